@@ -1,0 +1,131 @@
+"""The action model of a knot: integrated dynamics + cost sum + constraints.
+
+One `ActionModel` serves a whole run of knots that share it: `create_data(N)` allocates
+every buffer for N knots once, and `calc` / `calc_diff` evaluate all N knots in one
+Pinocchio loop (dynamics, then the frames the costs need, read from the same Pinocchio
+data) followed by stacked numpy algebra. `U=None` marks the terminal knot: no dynamics,
+cost not scaled by dt (DESIGN section 1).
+
+Constraints (`constraints`) are evaluated by the solvers that handle them; `penalties`
+are objects that add to the cost and its derivatives after the cost sum (the Augmented
+Lagrangian loop installs one there, so the unconstrained solvers see only a cost).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .costs import CostSum
+from .errors import InputError, names_list
+from .integrators import INTEGRATORS
+from .kinematics import KinematicsData
+
+__all__ = ["ActionModel", "ActionData"]
+
+
+class ActionData:
+    """Buffers for N knots.
+
+    xnext (N, nx); Fx (N, ndx, ndx); Fu (N, ndx, nu); cost (N,); Lx (N, ndx); Lu (N, nu);
+    Lxx (N, ndx, ndx); Lxu (N, ndx, nu); Luu (N, nu, nu). For a terminal model the
+    dynamics and control blocks are None.
+    """
+
+    def __init__(self, model: "ActionModel", N: int):
+        self.N = N
+        self.kin = KinematicsData(model.state.model, model.request(), N)
+        self.costs = model.costs.create_data(N, terminal=model.terminal)
+        if model.terminal:
+            self.integ = None
+            self.xnext = self.Fx = self.Fu = None
+            self.pin = model.state.model.createData()
+        else:
+            self.integ = model.integrator.create_data(model.state, model.dynamics, N)
+            self.xnext, self.Fx, self.Fu = self.integ.xnext, self.integ.Fx, self.integ.Fu
+            self.pin = self.integ.dyn.pin
+        c = self.costs
+        self.cost, self.Lx, self.Lu, self.Lxx, self.Lxu, self.Luu = c.cost, c.Lx, c.Lu, c.Lxx, c.Lxu, c.Luu
+        self.constraints = [cm.create_data(N) for cm in model.constraints]
+        self.penalties = [p.create_data(N) for p in model.penalties]
+
+    @property
+    def dyn(self):
+        """The dynamics data at the knots (accelerations, inverse-dynamics torques)."""
+        return None if self.integ is None else self.integ.dyn
+
+
+class ActionModel:
+    """dynamics: ForwardDynamics | InverseDynamics; costs: CostSum; dt: [s];
+    integrator: "euler" | "rk4"; terminal: no dynamics, cost not scaled by dt."""
+
+    def __init__(self, dynamics, costs: CostSum, dt: float = 0.0, integrator: str = "euler",
+                 constraints=(), terminal: bool = False):
+        self.dynamics = dynamics
+        self.state = dynamics.state
+        self.nu = dynamics.nu
+        if costs.nu != self.nu or costs.state is not self.state:
+            raise InputError("the cost sum was built for another state or control dimension")
+        self.costs = costs
+        self.terminal = bool(terminal)
+        dt = float(dt)
+        if not terminal and not (np.isfinite(dt) and dt > 0):
+            raise InputError(f"dt must be a finite number > 0 [s], got {dt!r}")
+        self.dt = dt
+        if integrator not in INTEGRATORS:
+            raise InputError(f"unknown integrator {integrator!r}; valid: {names_list(INTEGRATORS)}")
+        self.integrator = INTEGRATORS[integrator]()
+        self.constraints = list(constraints)
+        self.penalties = []
+
+    def request(self):
+        req = self.costs.request()
+        for c in [*self.constraints, *self.penalties]:
+            req.merge(c.request())
+        return req
+
+    def create_data(self, N: int = 1) -> ActionData:
+        return ActionData(self, int(N))
+
+    def _knots(self, data, X, U, derivatives):
+        """Dynamics (running) or kinematics (terminal) for every knot; frames gathered."""
+        if self.terminal:
+            nq = self.state.nq
+            gather, pdata = data.kin.gather, data.pin
+            for t in range(X.shape[0]):
+                gather(t, X[t, :nq], X[t, nq:], pdata, derivatives)
+            return
+        kin = data.kin
+        on_knot = None if kin.empty else kin.gather
+        step = self.integrator.calc_diff if derivatives else self.integrator.calc
+        step(data.integ, self.state, self.dynamics, X, U, self.dt, on_knot)
+
+    def calc(self, data: ActionData, X, U=None) -> np.ndarray:
+        """Next states and costs of N knots. X: (N, nx), U: (N, nu) or None (terminal)."""
+        self._knots(data, X, U, False)
+        return self.calc_costs(data, X, U)
+
+    def step(self, data: ActionData, X, U, t: int) -> np.ndarray:
+        """Dynamics of knot t alone: returns data.xnext[t] and gathers knot t's frames.
+        The forward pass steps every knot in turn, then calls `calc_costs` once."""
+        kin = data.kin
+        gather = None if kin.empty else kin.gather
+        return self.integrator.step(data.integ, self.state, self.dynamics, X, U, t, self.dt, gather)
+
+    def calc_costs(self, data: ActionData, X, U=None) -> np.ndarray:
+        """Costs of N knots whose dynamics/frames were computed by `step` or `_knots`."""
+        self.costs.calc(data.costs, data.kin, X, U)
+        if not self.terminal:
+            data.cost *= self.dt
+        for p, pd in zip(self.penalties, data.penalties):
+            p.calc(pd, data, X, U)
+        return data.cost
+
+    def calc_diff(self, data: ActionData, X, U=None) -> None:
+        """Values and first-order (Gauss-Newton) derivatives of N knots."""
+        self._knots(data, X, U, True)
+        self.costs.calc_diff(data.costs, data.kin, X, U)
+        if not self.terminal:
+            dt = self.dt
+            for a in (data.cost, data.Lx, data.Lu, data.Lxx, data.Lxu, data.Luu):
+                a *= dt
+        for p, pd in zip(self.penalties, data.penalties):
+            p.calc_diff(pd, data, X, U)

@@ -1,0 +1,115 @@
+"""Weighted sums of squared residuals: cost = sum_i w_i * 0.5 * ||r_i||^2 per knot.
+
+`CostSum` holds named terms that can be switched on and off and re-weighted between
+solves; residual references are changed through the term's residual (e.g.
+`costs["goal"].residual.translation = p`), nothing is rebuilt. Its data holds the cost
+and its Gauss-Newton derivatives for a stack of knots; the dt scaling of running knots
+is the action model's business (DESIGN section 1).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .errors import InputError, closest, names_list
+from .kinematics import KinematicsRequest
+from .residuals import Residual
+
+__all__ = ["CostTerm", "CostSum", "CostData"]
+
+
+@dataclasses.dataclass
+class CostTerm:
+    name: str
+    residual: Residual
+    weight: float
+    active: bool = True
+
+
+class CostData:
+    """cost: (N,); Lx (N, ndx); Lu (N, nu) or None (terminal); Lxx (N, ndx, ndx);
+    Lxu (N, ndx, nu); Luu (N, nu, nu); residual data per term name."""
+
+    def __init__(self, costs: "CostSum", N: int, terminal: bool):
+        ndx, nu = costs.state.ndx, costs.nu
+        self.cost = np.zeros(N)
+        self.Lx = np.zeros((N, ndx))
+        self.Lxx = np.zeros((N, ndx, ndx))
+        self.Lu = None if terminal else np.zeros((N, nu))
+        self.Luu = None if terminal else np.zeros((N, nu, nu))
+        self.Lxu = None if terminal else np.zeros((N, ndx, nu))
+        self.residuals = {t.name: t.residual.create_data(N) for t in costs.terms.values()}
+
+
+class CostSum:
+    """Named cost terms over one state and control dimension nu."""
+
+    def __init__(self, state, nu: int):
+        self.state, self.nu = state, nu
+        self.terms: dict[str, CostTerm] = {}
+
+    def add(self, name: str, residual: Residual, weight: float = 1.0, active: bool = True) -> CostTerm:
+        if name in self.terms:
+            raise InputError(f"a cost term named {name!r} exists already")
+        w = float(weight)
+        if not np.isfinite(w) or w < 0:
+            raise InputError(f"cost {name!r}: weight must be finite and >= 0, got {weight!r}")
+        term = CostTerm(name, residual, w, active)
+        self.terms[name] = term
+        return term
+
+    def __getitem__(self, name: str) -> CostTerm:
+        if name not in self.terms:
+            raise InputError(f"no cost term {name!r}{closest(name, self.terms)}; terms: {names_list(self.terms)}")
+        return self.terms[name]
+
+    def __contains__(self, name) -> bool:
+        return name in self.terms
+
+    def set_active(self, name: str, active: bool) -> None:
+        self[name].active = bool(active)
+
+    def set_weight(self, name: str, weight: float) -> None:
+        w = float(weight)
+        if not np.isfinite(w) or w < 0:
+            raise InputError(f"cost {name!r}: weight must be finite and >= 0, got {weight!r}")
+        self[name].weight = w
+
+    def request(self) -> KinematicsRequest:
+        req = KinematicsRequest()
+        for term in self.terms.values():
+            req.merge(term.residual.request())
+        return req
+
+    def create_data(self, N: int, terminal: bool = False) -> CostData:
+        if terminal:
+            for term in self.terms.values():
+                if term.residual.uses_u:
+                    raise InputError(f"cost {term.name!r} ({term.residual.kind}) depends on the control: not allowed at the terminal knot")
+        return CostData(self, N, terminal)
+
+    def _active(self):
+        return [t for t in self.terms.values() if t.active and t.weight > 0]
+
+    def calc(self, data: CostData, kin, X, U) -> np.ndarray:
+        data.cost[:] = 0.0
+        for term in self._active():
+            rd = data.residuals[term.name]
+            term.residual.calc(rd, kin, X, U)
+            data.cost += (0.5 * term.weight) * np.einsum("nr,nr->n", rd.r, rd.r)
+        return data.cost
+
+    def calc_diff(self, data: CostData, kin, X, U) -> None:
+        data.cost[:] = 0.0
+        data.Lx[:] = 0.0
+        data.Lxx[:] = 0.0
+        if data.Lu is not None:
+            data.Lu[:] = 0.0
+            data.Luu[:] = 0.0
+            data.Lxu[:] = 0.0
+        for term in self._active():
+            rd = data.residuals[term.name]
+            term.residual.calc_diff(rd, kin, X, U)
+            data.cost += (0.5 * term.weight) * np.einsum("nr,nr->n", rd.r, rd.r)
+            term.residual.add_gauss_newton(rd, term.weight, data)

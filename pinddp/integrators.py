@@ -1,0 +1,168 @@
+"""Time integrators x+ = F(x, u) with exact chain-rule Jacobians Fx, Fu on the tangent space.
+
+- `Euler` is symplectic: v+ = v + dt a, q+ = q (+) dt v+ (Crocoddyl's IntegratedActionModelEuler).
+- `RK4` is classic Runge-Kutta 4 with every stage increment applied at x on the Lie group:
+  y1 = x, y(i+1) = x (+) c_i k_i with k_i = (v(y_i), a(y_i, u)), c = (dt/2, dt/2, dt), and
+  x+ = x (+) dt/6 (k1 + 2 k2 + 2 k3 + k4) (Crocoddyl's IntegratedActionModelRK4).
+Controls are held constant over the step. Costs are not integrated here (DESIGN section 1:
+the action model scales the knot's cost by dt).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["Euler", "RK4", "IntegratorData", "INTEGRATORS"]
+
+
+class IntegratorData:
+    """xnext: (N, nx); Fx: (N, ndx, ndx); Fu: (N, ndx, nu); dyn: the dynamics data of the
+    first stage (accelerations at the knots); stages: extra stage data (RK4)."""
+
+    def __init__(self, state, dynamics, N: int, n_stages: int):
+        self.xnext = np.zeros((N, state.nx))
+        self.Fx = np.zeros((N, state.ndx, state.ndx))
+        self.Fu = np.zeros((N, state.ndx, dynamics.nu))
+        self.dyn = dynamics.create_data(N)
+        self.stages = [dynamics.create_data(N) for _ in range(n_stages - 1)]
+
+
+def _step(state, X, dX):
+    """X (+) dX for stacks, and the Jacobians (d/dX, d/ddX) (None when the identity)."""
+    nq, nv = state.nq, state.nv
+    Xn = np.empty_like(X)
+    Xn[:, :nq] = state.integrate_q(X[:, :nq], dX[:, :nv])
+    np.add(X[:, nq:], dX[:, nv:], out=Xn[:, nq:])
+    if state.vector_space:
+        return Xn, None, None
+    Ix, Id = state.Jintegrate(X, dX)
+    return Xn, Ix, Id
+
+
+class Euler:
+    """Symplectic Euler."""
+
+    name = "euler"
+    n_stages = 1
+
+    def create_data(self, state, dynamics, N: int) -> IntegratorData:
+        return IntegratorData(state, dynamics, N, 1)
+
+    def calc(self, data: IntegratorData, state, dynamics, X, U, dt: float, on_knot=None):
+        dynamics.evaluate(data.dyn, X, U, False, on_knot)
+        self._next(data, state, X, dt)
+
+    def _next(self, data, state, X, dt):
+        nq, nv = state.nq, state.nv
+        vnext = data.xnext[:, nq:]
+        np.multiply(data.dyn.a, dt, out=vnext)
+        vnext += X[:, nq:]
+        data.xnext[:, :nq] = state.integrate_q(X[:, :nq], dt * vnext)
+        return vnext
+
+    def step(self, data: IntegratorData, state, dynamics, X, U, t: int, dt: float, on_knot=None):
+        """Next state of knot t alone (the forward pass): data.xnext[t]."""
+        dynamics.evaluate(data.dyn, X, U, False, on_knot, rows=range(t, t + 1))
+        nq = state.nq
+        xn = data.xnext[t]
+        vnext = np.add(X[t, nq:], dt * data.dyn.a[t], out=xn[nq:])
+        xn[:nq] = state.integrate_q(X[t, :nq], dt * vnext)
+        return xn
+
+    def calc_diff(self, data: IntegratorData, state, dynamics, X, U, dt: float, on_knot=None):
+        dynamics.evaluate(data.dyn, X, U, True, on_knot)
+        nq, nv = state.nq, state.nv
+        vnext = self._next(data, state, X, dt)
+        d = data.dyn
+        Fx, Fu = data.Fx, data.Fu
+        # velocity rows: d v+ = dt da + dv
+        np.multiply(d.da_dx, dt, out=Fx[:, nv:, :])
+        Fx[:, nv:, nv:] += np.eye(nv)
+        np.multiply(d.da_du, dt, out=Fu[:, nv:, :])
+        # configuration rows: q+ = q (+) dt v+
+        Jq, Jdq = state.Jintegrate_q(X[:, :nq], dt * vnext)
+        if Jdq is None:
+            np.multiply(Fx[:, nv:, :], dt, out=Fx[:, :nv, :])
+            Fx[:, :nv, :nv] += np.eye(nv)
+            np.multiply(Fu[:, nv:, :], dt, out=Fu[:, :nv, :])
+        else:
+            np.matmul(Jdq, Fx[:, nv:, :] * dt, out=Fx[:, :nv, :])
+            Fx[:, :nv, :nv] += Jq
+            np.matmul(Jdq, Fu[:, nv:, :] * dt, out=Fu[:, :nv, :])
+
+
+class RK4:
+    """Classic Runge-Kutta 4 on the Lie group (stage increments applied at x)."""
+
+    name = "rk4"
+    n_stages = 4
+
+    def create_data(self, state, dynamics, N: int) -> IntegratorData:
+        return IntegratorData(state, dynamics, N, 4)
+
+    def _run(self, data, state, dynamics, X, U, dt, on_knot, derivatives):
+        N, nv, ndx, nu = X.shape[0], state.nv, state.ndx, dynamics.nu
+        nq = state.nq
+        c = (0.5 * dt, 0.5 * dt, dt)
+        stage_data = [data.dyn, *data.stages]
+        Y = X
+        dY_dx = None  # identity for the first stage
+        dY_du = None  # zero for the first stage
+        ksum = np.zeros((N, ndx))
+        dk_dx_sum = np.zeros((N, ndx, ndx)) if derivatives else None
+        dk_du_sum = np.zeros((N, ndx, nu)) if derivatives else None
+        for i, (w, sd) in enumerate(zip((1.0, 2.0, 2.0, 1.0), stage_data)):
+            dynamics.evaluate(sd, Y, U, derivatives, on_knot if i == 0 else None)
+            k = np.concatenate([Y[:, nq:], sd.a], axis=1)
+            ksum += w * k
+            if derivatives:
+                # dk/dy = [[0, I], [da/dq, da/dv]]; dk/du (direct) = [0; da/du]
+                Ky = np.zeros((N, ndx, ndx))
+                Ky[:, :nv, nv:] = np.eye(nv)
+                Ky[:, nv:, :] = sd.da_dx
+                dk_dx = Ky if dY_dx is None else np.matmul(Ky, dY_dx)
+                dk_du = np.zeros((N, ndx, nu))
+                dk_du[:, nv:, :] = sd.da_du
+                if dY_du is not None:
+                    dk_du += np.matmul(Ky, dY_du)
+                dk_dx_sum += w * dk_dx
+                dk_du_sum += w * dk_du
+            if i < 3:
+                Y, Ix, Id = _step(state, X, c[i] * k)
+                if derivatives:
+                    if Id is None:
+                        dY_dx = np.eye(ndx) + c[i] * dk_dx
+                        dY_du = c[i] * dk_du
+                    else:
+                        dY_dx = Ix + c[i] * np.matmul(Id, dk_dx)
+                        dY_du = c[i] * np.matmul(Id, dk_du)
+        Xn, Ix, Id = _step(state, X, (dt / 6.0) * ksum)
+        data.xnext[:] = Xn
+        if derivatives:
+            if Id is None:
+                np.multiply(dk_dx_sum, dt / 6.0, out=data.Fx)
+                data.Fx += np.eye(ndx)
+                np.multiply(dk_du_sum, dt / 6.0, out=data.Fu)
+            else:
+                data.Fx[:] = Ix + (dt / 6.0) * np.matmul(Id, dk_dx_sum)
+                data.Fu[:] = (dt / 6.0) * np.matmul(Id, dk_du_sum)
+
+    def calc(self, data, state, dynamics, X, U, dt, on_knot=None):
+        self._run(data, state, dynamics, X, U, dt, on_knot, False)
+
+    def step(self, data: IntegratorData, state, dynamics, X, U, t: int, dt: float, on_knot=None):
+        """Next state of knot t alone (the forward pass): data.xnext[t]."""
+        one = getattr(data, "_one", None)
+        if one is None:
+            one = data._one = IntegratorData(state, dynamics, 1, 4)
+        gather = None if on_knot is None else (lambda _i, *args: on_knot(t, *args))
+        self._run(one, state, dynamics, X[t : t + 1], U[t : t + 1], dt, gather, False)
+        data.dyn.a[t] = one.dyn.a[0]
+        data.dyn.tau[t] = one.dyn.tau[0]
+        data.xnext[t] = one.xnext[0]
+        return data.xnext[t]
+
+    def calc_diff(self, data, state, dynamics, X, U, dt, on_knot=None):
+        self._run(data, state, dynamics, X, U, dt, on_knot, True)
+
+
+INTEGRATORS = {"euler": Euler, "rk4": RK4}

@@ -1,0 +1,92 @@
+"""Frame kinematics gathered per knot, stored as stacks for the residuals.
+
+Residuals declare what they read (`KinematicsRequest`); an action model merges the
+requests of its costs and constraints and, inside its one Pinocchio loop over the knots,
+copies exactly those quantities out of Pinocchio's data into stacked arrays:
+
+- placement: H[fid] (N, 4, 4) world placement of the frame;
+- jacobian: J[fid] (N, 6, nv) in the LOCAL frame;
+- velocity: vf[fid] (N, 6) LOCAL spatial velocity, and with derivatives
+  dvf_dq[fid], dvf_dv[fid] (N, 6, nv);
+- gravity: g (N, nv) generalized gravity, with derivatives dg_dq (N, nv, nv).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+__all__ = ["KinematicsRequest", "KinematicsData"]
+
+_LOCAL = pin.ReferenceFrame.LOCAL
+
+
+class KinematicsRequest:
+    """The frames (by id) and quantities a set of residuals reads."""
+
+    def __init__(self):
+        self.placement: set[int] = set()
+        self.velocity: set[int] = set()
+        self.gravity = False
+        self.collision = False
+
+    def merge(self, other: "KinematicsRequest") -> "KinematicsRequest":
+        self.placement |= other.placement
+        self.velocity |= other.velocity
+        self.gravity |= other.gravity
+        self.collision |= other.collision
+        return self
+
+
+class KinematicsData:
+    """Stacks of frame quantities for N knots; `gather` fills knot t from Pinocchio's data."""
+
+    def __init__(self, model: pin.Model, request: KinematicsRequest, N: int):
+        nv = model.nv
+        self.model = model
+        self.request = request
+        self.N = N
+        self.H = {f: np.tile(np.eye(4), (N, 1, 1)) for f in sorted(request.placement)}
+        self.J = {f: np.zeros((N, 6, nv)) for f in sorted(request.placement)}
+        self.vf = {f: np.zeros((N, 6)) for f in sorted(request.velocity)}
+        self.dvf_dq = {f: np.zeros((N, 6, nv)) for f in sorted(request.velocity)}
+        self.dvf_dv = {f: np.zeros((N, 6, nv)) for f in sorted(request.velocity)}
+        self.g = np.zeros((N, nv)) if request.gravity else None
+        self.dg_dq = np.zeros((N, nv, nv)) if request.gravity else None
+        self._placement = sorted(request.placement)
+        self._velocity = sorted(request.velocity)
+        self.empty = not (self._placement or self._velocity or request.gravity)
+
+    def gather(self, t: int, q, v, pdata, derivatives: bool, positions: bool = False, velocities: bool = False):
+        """Copy knot t's requested quantities out of Pinocchio's data.
+
+        positions / velocities: whether the caller's Pinocchio pass already left this
+        knot's joint placements (and, with derivatives, joint Jacobians) / LOCAL joint
+        velocities in pdata (ABA in LOCAL convention leaves velocities but not world
+        placements; its derivatives leave placements and Jacobians but not velocities).
+        """
+        if self.empty:
+            return
+        model = self.model
+        if derivatives:
+            if self._velocity:  # one pass gives placements, Jacobians, velocities and their derivatives
+                pin.computeForwardKinematicsDerivatives(model, pdata, q, v, np.zeros(model.nv))
+            elif self._placement and not positions:
+                pin.computeJointJacobians(model, pdata, q)
+        elif self._velocity and not velocities:
+            pin.forwardKinematics(model, pdata, q, v)
+        elif self._placement and not positions:
+            pin.forwardKinematics(model, pdata, q)
+        for f in self._placement:
+            self.H[f][t] = pin.updateFramePlacement(model, pdata, f).homogeneous
+            if derivatives:
+                self.J[f][t] = pin.getFrameJacobian(model, pdata, f, _LOCAL)
+        for f in self._velocity:
+            self.vf[f][t] = pin.getFrameVelocity(model, pdata, f, _LOCAL).vector
+            if derivatives:
+                dq, dv = pin.getFrameVelocityDerivatives(model, pdata, f, _LOCAL)
+                self.dvf_dq[f][t] = dq
+                self.dvf_dv[f][t] = dv
+        if self.g is not None:  # last: gravity passes overwrite Pinocchio's kinematics
+            if derivatives:
+                self.dg_dq[t] = pin.computeGeneralizedGravityDerivatives(model, pdata, q)
+            self.g[t] = pin.computeGeneralizedGravity(model, pdata, q)

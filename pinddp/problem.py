@@ -1,0 +1,177 @@
+"""The shooting problem: x0, T running knots and a terminal knot, apart from any solver.
+
+`ShootingProblem(x0, running, terminal, T)` takes one running `ActionModel` used at
+every knot, or a list of T models (knots that share a model object are evaluated
+together, so a list of one repeated model costs the same as the single model).
+`ProblemData` holds the stacked arrays the solvers read:
+
+    xnext (T, nx)       f(xs[t], us[t])
+    fs    (T+1, ndx)    gaps: fs[0] = x0 (-) xs[0], fs[t+1] = f(xs[t], us[t]) (-) xs[t+1]
+    Fx (T, ndx, ndx), Fu (T, ndx, nu)
+    cost (T+1,)         running costs (already times dt) and the terminal cost
+    Lx (T+1, ndx), Lxx (T+1, ndx, ndx), Lu (T, nu), Lxu (T, ndx, nu), Luu (T, nu, nu)
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .action import ActionModel
+from .errors import InputError
+
+__all__ = ["ShootingProblem", "ProblemData"]
+
+
+class ProblemData:
+    def __init__(self, problem: "ShootingProblem"):
+        T, nx, ndx, nu = problem.T, problem.state.nx, problem.state.ndx, problem.nu
+        self.segments = [(m, a, b, m.create_data(b - a)) for m, a, b in problem.segments]
+        self.terminal = problem.terminal_model.create_data(1)
+        self.single = len(self.segments) == 1
+        if self.single:  # the stacks are the segment's own buffers: no copies
+            d = self.segments[0][3]
+            self.xnext, self.Fx, self.Fu = d.xnext, d.Fx, d.Fu
+            self.Lu, self.Lxu, self.Luu = d.Lu, d.Lxu, d.Luu
+        else:
+            self.xnext = np.zeros((T, nx))
+            self.Fx = np.zeros((T, ndx, ndx))
+            self.Fu = np.zeros((T, ndx, nu))
+            self.Lu = np.zeros((T, nu))
+            self.Lxu = np.zeros((T, ndx, nu))
+            self.Luu = np.zeros((T, nu, nu))
+        self.cost = np.zeros(T + 1)
+        self.Lx = np.zeros((T + 1, ndx))
+        self.Lxx = np.zeros((T + 1, ndx, ndx))
+        self.fs = np.zeros((T + 1, ndx))
+
+    def collect(self, derivatives: bool) -> None:
+        """Copy the segments' results into the stacks (running) and the terminal row."""
+        for _, a, b, d in self.segments:
+            self.cost[a:b] = d.cost
+            if not self.single:
+                self.xnext[a:b] = d.xnext
+            if derivatives:
+                self.Lx[a:b] = d.Lx
+                self.Lxx[a:b] = d.Lxx
+                if not self.single:
+                    self.Fx[a:b], self.Fu[a:b] = d.Fx, d.Fu
+                    self.Lu[a:b], self.Lxu[a:b], self.Luu[a:b] = d.Lu, d.Lxu, d.Luu
+        dT = self.terminal
+        self.cost[-1] = dT.cost[0]
+        if derivatives:
+            self.Lx[-1] = dT.Lx[0]
+            self.Lxx[-1] = dT.Lxx[0]
+
+
+class ShootingProblem:
+    """x0: (nx,); running: ActionModel or list of T ActionModels; terminal: ActionModel."""
+
+    def __init__(self, x0, running, terminal: ActionModel, T: int | None = None):
+        if isinstance(running, ActionModel):
+            if T is None:
+                raise InputError("give the horizon T with a single running model")
+            models = [running] * int(T)
+        else:
+            models = list(running)
+            if T is not None and int(T) != len(models):
+                raise InputError(f"T = {T} but {len(models)} running models were given")
+        if len(models) < 1:
+            raise InputError(f"the horizon T must be >= 1, got {len(models)}")
+        if not terminal.terminal:
+            raise InputError("the terminal model must be built with terminal=True")
+        self.state = terminal.state
+        self.nu = models[0].nu
+        for m in models:
+            if m.state is not self.state or m.nu != self.nu or m.terminal:
+                raise InputError("running models must share the terminal model's state and nu, and not be terminal")
+        self.T = len(models)
+        self.running_models = models
+        self.terminal_model = terminal
+        self.x0 = self.state.check(x0, "x0").copy()
+        self.segments = []  # (model, start, end) runs of knots sharing one model object
+        start = 0
+        for t in range(1, self.T + 1):
+            if t == self.T or models[t] is not models[start]:
+                self.segments.append((models[start], start, t))
+                start = t
+
+    def create_data(self) -> ProblemData:
+        return ProblemData(self)
+
+    # -- guesses ---------------------------------------------------------------------
+    def check_trajectory(self, xs, us):
+        T, nx, nu = self.T, self.state.nx, self.nu
+        xs = np.asarray(xs, dtype=float)
+        us = np.asarray(us, dtype=float)
+        if xs.shape != (T + 1, nx):
+            raise InputError(f"xs must have shape (T+1, nx) = ({T + 1}, {nx}), got {xs.shape}")
+        if us.shape != (T, nu):
+            raise InputError(f"us must have shape (T, nu) = ({T}, {nu}), got {us.shape}")
+        if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
+            raise InputError("the warm start xs/us has non-finite entries")
+        return xs, us
+
+    def quasi_static(self, x=None) -> np.ndarray:
+        """Controls that keep x = (q, v) at zero acceleration: RNEA(q, v, 0) through the
+        actuation (forward dynamics) or zero accelerations (inverse dynamics)."""
+        import pinocchio as pin
+
+        x = self.x0 if x is None else x
+        dyn = self.running_models[0].dynamics
+        if dyn.kind == "inverse":
+            return np.zeros(self.nu)
+        model = self.state.model
+        tau = pin.rnea(model, model.createData(), x[: self.state.nq], x[self.state.nq :], np.zeros(model.nv))
+        return np.linalg.lstsq(dyn.actuation.S, tau, rcond=None)[0]
+
+    def initial_guess(self):
+        """DESIGN section 1: xs = [x0] * (T+1), us = [g(q0)] * T."""
+        return np.tile(self.x0, (self.T + 1, 1)), np.tile(self.quasi_static(), (self.T, 1))
+
+    # -- evaluation --------------------------------------------------------------------
+    def _gaps(self, data: ProblemData, xs) -> None:
+        st = self.state
+        data.fs[0] = st.diff(xs[0], self.x0)
+        data.fs[1:] = st.diff(xs[1:], data.xnext)
+
+    def calc(self, data: ProblemData, xs, us) -> float:
+        """Total cost of (xs, us) and the gaps data.fs. xs: (T+1, nx), us: (T, nu)."""
+        for m, a, b, d in data.segments:
+            m.calc(d, xs[a:b], us[a:b])
+        self.terminal_model.calc(data.terminal, xs[-1:])
+        data.collect(False)
+        self._gaps(data, xs)
+        return float(data.cost.sum())
+
+    def calc_diff(self, data: ProblemData, xs, us) -> float:
+        """Values, gaps and derivatives of every knot at (xs, us); returns the total cost."""
+        for m, a, b, d in data.segments:
+            m.calc_diff(d, xs[a:b], us[a:b])
+        self.terminal_model.calc_diff(data.terminal, xs[-1:])
+        data.collect(True)
+        self._gaps(data, xs)
+        return float(data.cost.sum())
+
+    def step(self, data: ProblemData, xs, us, t: int) -> np.ndarray:
+        """f(xs[t], us[t]) for knot t alone (frames for its cost gathered on the way)."""
+        for m, a, b, d in data.segments:
+            if a <= t < b:
+                return m.step(d, xs[a:b], us[a:b], t - a)
+        raise IndexError(t)
+
+    def costs_after_steps(self, data: ProblemData, xs, us) -> float:
+        """Total cost once `step` has run every knot of (xs, us)."""
+        for m, a, b, d in data.segments:
+            m.calc_costs(d, xs[a:b], us[a:b])
+        self.terminal_model.calc(data.terminal, xs[-1:])
+        data.collect(False)
+        return float(data.cost.sum())
+
+    def rollout(self, us, data: ProblemData | None = None) -> np.ndarray:
+        """xs (T+1, nx) of the dynamics from x0 under the controls us (T, nu)."""
+        data = data or self.create_data()
+        us = np.asarray(us, dtype=float)
+        xs = np.zeros((self.T + 1, self.state.nx))
+        xs[0] = self.x0
+        for t in range(self.T):
+            xs[t + 1] = self.step(data, xs, us, t)
+        return xs

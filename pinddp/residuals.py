@@ -1,0 +1,319 @@
+"""Residuals r(x, u) and their Jacobians over a stack of knots (DESIGN section 1).
+
+Each residual writes, for N knots, `r` (N, nr) and the Jacobian blocks `Rq`, `Rv`
+(N, nr, nv) and `Ru` (N, nr, nu); a block the residual does not depend on stays None.
+References are plain attributes (`translation`, `reference`, ...) so they can be changed
+between solves without rebuilding anything (MPC).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import InputError
+from .kinematics import KinematicsRequest
+
+__all__ = [
+    "Residual",
+    "ResidualData",
+    "FramePlacementResidual",
+    "FrameTranslationResidual",
+    "FrameRotationResidual",
+    "FrameVelocityResidual",
+    "StateResidual",
+    "ControlResidual",
+    "ControlGravityResidual",
+    "RESIDUAL_KINDS",
+]
+
+
+def _vector(value, n: int, name: str) -> np.ndarray:
+    a = np.asarray(value, dtype=float).reshape(-1)
+    if a.shape != (n,):
+        raise InputError(f"{name} must have {n} entries, got {a.size}")
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{name} has non-finite entries: {a.tolist()}")
+    return a
+
+
+def _rotation(value, name: str = "rotation") -> np.ndarray:
+    R = np.asarray(value, dtype=float)
+    if R.shape != (3, 3):
+        raise InputError(f"{name} must be a 3x3 matrix, got shape {R.shape}")
+    if not np.all(np.isfinite(R)):
+        raise InputError(f"{name} has non-finite entries")
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise InputError(f"{name} is not a rotation matrix (R^T R = I, det R = 1)")
+    return R
+
+
+class ResidualData:
+    """r: (N, nr); Rq, Rv: (N, nr, nv) or None; Ru: (N, nr, nu) or None."""
+
+    def __init__(self, residual: "Residual", N: int):
+        nr, nv, nu = residual.nr, residual.nv, residual.nu
+        self.r = np.zeros((N, nr))
+        self.Rq = np.zeros((N, nr, nv)) if residual.uses_q else None
+        self.Rv = np.zeros((N, nr, nv)) if residual.uses_v else None
+        self.Ru = np.zeros((N, nr, nu)) if residual.uses_u else None
+
+
+class Residual:
+    """Base: `calc` fills r, `calc_diff` fills r and the Jacobian blocks."""
+
+    kind = ""
+    uses_q = uses_v = uses_u = False
+
+    def __init__(self, state, nu: int, nr: int):
+        self.state, self.nu, self.nr, self.nv = state, nu, nr, state.nv
+
+    def request(self) -> KinematicsRequest:
+        return KinematicsRequest()
+
+    def create_data(self, N: int) -> ResidualData:
+        return ResidualData(self, N)
+
+    def calc(self, data, kin, X, U):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def calc_diff(self, data, kin, X, U):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def add_gauss_newton(self, data, w: float, L):
+        """L.Lx += w Rx^T r, L.Lxx += w Rx^T Rx (and the u blocks): the Gauss-Newton
+        terms of w/2 |r|^2. Subclasses with identity Jacobians override it."""
+        r = data.r
+        nv = self.nv
+        blocks = [(B, sl) for B, sl in ((data.Rq, slice(0, nv)), (data.Rv, slice(nv, 2 * nv))) if B is not None]
+        for B, sl in blocks:
+            L.Lx[:, sl] += w * np.einsum("nri,nr->ni", B, r)
+        for i, (Bi, si) in enumerate(blocks):
+            for Bj, sj in blocks[i:]:
+                H = w * np.matmul(Bi.transpose(0, 2, 1), Bj)
+                L.Lxx[:, si, sj] += H
+                if si != sj:
+                    L.Lxx[:, sj, si] += H.transpose(0, 2, 1)
+        if data.Ru is not None and L.Lu is not None:
+            Ru = data.Ru
+            L.Lu += w * np.einsum("nri,nr->ni", Ru, r)
+            L.Luu += w * np.matmul(Ru.transpose(0, 2, 1), Ru)
+            for B, sl in blocks:
+                L.Lxu[:, sl, :] += w * np.matmul(B.transpose(0, 2, 1), Ru)
+
+
+class _FrameResidual(Residual):
+    uses_q = True
+
+    def __init__(self, state, nu: int, nr: int, frame_id: int):
+        super().__init__(state, nu, nr)
+        if not (0 <= int(frame_id) < state.model.nframes):
+            raise InputError(f"frame id {frame_id} out of range [0, {state.model.nframes})")
+        self.frame_id = int(frame_id)
+
+    def request(self):
+        req = KinematicsRequest()
+        req.placement.add(self.frame_id)
+        return req
+
+
+class FramePlacementResidual(_FrameResidual):
+    """r = log6(M_ref^-1 oMf) (6: linear, angular; LOCAL); Rq = Jlog6(r) J_local."""
+
+    kind = "frame_placement"
+
+    def __init__(self, state, nu: int, frame_id: int, translation=(0, 0, 0), rotation=None):
+        super().__init__(state, nu, 6, frame_id)
+        self.translation = _vector(translation, 3, "translation")
+        self.rotation = np.eye(3) if rotation is None else _rotation(rotation)
+
+    def _relative(self, kin):
+        H = kin.H[self.frame_id]
+        Rt = self.rotation.T
+        Rrel = np.matmul(Rt, H[:, :3, :3])
+        prel = (H[:, :3, 3] - self.translation) @ self.rotation
+        return Rrel, prel
+
+    def calc(self, data, kin, X, U):
+        Rrel, prel = self._relative(kin)
+        for t in range(Rrel.shape[0]):
+            data.r[t] = pin.log6(pin.SE3(Rrel[t], prel[t])).vector
+
+    def calc_diff(self, data, kin, X, U):
+        Rrel, prel = self._relative(kin)
+        J = kin.J[self.frame_id]
+        for t in range(Rrel.shape[0]):
+            M = pin.SE3(Rrel[t], prel[t])
+            data.r[t] = pin.log6(M).vector
+            data.Rq[t] = pin.Jlog6(M) @ J[t]
+
+
+class FrameTranslationResidual(_FrameResidual):
+    """r = p_f - p_ref (world); Rq = R_f J_local[:3]."""
+
+    kind = "frame_translation"
+
+    def __init__(self, state, nu: int, frame_id: int, translation=(0, 0, 0)):
+        super().__init__(state, nu, 3, frame_id)
+        self.translation = _vector(translation, 3, "translation")
+
+    def calc(self, data, kin, X, U):
+        np.subtract(kin.H[self.frame_id][:, :3, 3], self.translation, out=data.r)
+
+    def calc_diff(self, data, kin, X, U):
+        H = kin.H[self.frame_id]
+        np.subtract(H[:, :3, 3], self.translation, out=data.r)
+        np.matmul(H[:, :3, :3], kin.J[self.frame_id][:, :3, :], out=data.Rq)
+
+
+class FrameRotationResidual(_FrameResidual):
+    """r = log3(R_ref^T R_f); Rq = Jlog3(r) J_local[3:]."""
+
+    kind = "frame_rotation"
+
+    def __init__(self, state, nu: int, frame_id: int, rotation=None):
+        super().__init__(state, nu, 3, frame_id)
+        self.rotation = np.eye(3) if rotation is None else _rotation(rotation)
+
+    def calc(self, data, kin, X, U):
+        Rrel = np.matmul(self.rotation.T, kin.H[self.frame_id][:, :3, :3])
+        for t in range(Rrel.shape[0]):
+            data.r[t] = pin.log3(Rrel[t])
+
+    def calc_diff(self, data, kin, X, U):
+        Rrel = np.matmul(self.rotation.T, kin.H[self.frame_id][:, :3, :3])
+        J = kin.J[self.frame_id]
+        for t in range(Rrel.shape[0]):
+            data.r[t] = pin.log3(Rrel[t])
+            data.Rq[t] = pin.Jlog3(Rrel[t]) @ J[t, 3:, :]
+
+
+class FrameVelocityResidual(Residual):
+    """r = v_f - v_ref (LOCAL spatial velocity, 6: linear, angular)."""
+
+    kind = "frame_velocity"
+    uses_q = uses_v = True
+
+    def __init__(self, state, nu: int, frame_id: int, velocity=(0, 0, 0, 0, 0, 0)):
+        super().__init__(state, nu, 6)
+        self.frame_id = int(frame_id)
+        self.velocity = _vector(velocity, 6, "velocity")
+
+    def request(self):
+        req = KinematicsRequest()
+        req.velocity.add(self.frame_id)
+        return req
+
+    def calc(self, data, kin, X, U):
+        np.subtract(kin.vf[self.frame_id], self.velocity, out=data.r)
+
+    def calc_diff(self, data, kin, X, U):
+        self.calc(data, kin, X, U)
+        data.Rq[:] = kin.dvf_dq[self.frame_id]
+        data.Rv[:] = kin.dvf_dv[self.frame_id]
+
+
+class StateResidual(Residual):
+    """r = x (-) x_ref = (q (-) q_ref, v - v_ref)."""
+
+    kind = "state"
+    uses_q = uses_v = True
+
+    def __init__(self, state, nu: int, reference=None):
+        super().__init__(state, nu, state.ndx)
+        self.reference = state.zero() if reference is None else state.check(reference, "state reference")
+
+    def create_data(self, N):
+        data = ResidualData(self, N)
+        nv = self.nv
+        data.Rq[:, :nv, :] = np.eye(nv)  # fixed parts of the Jacobian
+        data.Rv[:, nv:, :] = np.eye(nv)
+        return data
+
+    def calc(self, data, kin, X, U):
+        nq, nv = self.state.nq, self.nv
+        ref = self.reference
+        data.r[:, :nv] = self.state.difference_q(ref[:nq], X[:, :nq])
+        np.subtract(X[:, nq:], ref[nq:], out=data.r[:, nv:])
+
+    def calc_diff(self, data, kin, X, U):
+        self.calc(data, kin, X, U)
+        if not self.state.vector_space:
+            _, J1 = self.state.Jdifference_q(self.reference[: self.state.nq], X[:, : self.state.nq])
+            data.Rq[:, : self.nv, :] = J1
+
+    def add_gauss_newton(self, data, w, L):
+        nv = self.nv
+        if not self.state.vector_space:
+            return super().add_gauss_newton(data, w, L)
+        L.Lx += w * data.r
+        idx = np.arange(2 * nv)
+        L.Lxx[:, idx, idx] += w
+
+
+class ControlResidual(Residual):
+    """r = u - u_ref."""
+
+    kind = "control"
+    uses_u = True
+
+    def __init__(self, state, nu: int, reference=None):
+        super().__init__(state, nu, nu)
+        self.reference = np.zeros(nu) if reference is None else _vector(reference, nu, "control reference")
+
+    def create_data(self, N):
+        data = ResidualData(self, N)
+        data.Ru[:] = np.eye(self.nu)
+        return data
+
+    def calc(self, data, kin, X, U):
+        np.subtract(U, self.reference, out=data.r)
+
+    calc_diff = calc
+
+    def add_gauss_newton(self, data, w, L):
+        L.Lu += w * data.r
+        idx = np.arange(self.nu)
+        L.Luu[:, idx, idx] += w
+
+
+class ControlGravityResidual(Residual):
+    """r = u - g(q) (fully actuated: nu = nv)."""
+
+    kind = "control_gravity"
+    uses_q = uses_u = True
+
+    def __init__(self, state, nu: int):
+        if nu != state.nv:
+            raise InputError(f"control_gravity needs full actuation (nu = nv = {state.nv}), got nu = {nu}")
+        super().__init__(state, nu, nu)
+
+    def request(self):
+        req = KinematicsRequest()
+        req.gravity = True
+        return req
+
+    def create_data(self, N):
+        data = ResidualData(self, N)
+        data.Ru[:] = np.eye(self.nu)
+        return data
+
+    def calc(self, data, kin, X, U):
+        np.subtract(U, kin.g, out=data.r)
+
+    def calc_diff(self, data, kin, X, U):
+        np.subtract(U, kin.g, out=data.r)
+        np.negative(kin.dg_dq, out=data.Rq)
+
+
+RESIDUAL_KINDS = {
+    cls.kind: cls
+    for cls in (
+        FramePlacementResidual,
+        FrameTranslationResidual,
+        FrameRotationResidual,
+        FrameVelocityResidual,
+        StateResidual,
+        ControlResidual,
+        ControlGravityResidual,
+    )
+}

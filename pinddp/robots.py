@@ -1,0 +1,191 @@
+"""Robot loading: example-robot-data names or a URDF, locked joints, reference configurations.
+
+A `Robot` bundles the Pinocchio model with its collision and visual geometry and the
+named reference configurations of its SRDF, so every later stage (task files, costs,
+obstacles, HTML export) reads the same objects.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import pathlib
+from typing import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import InputError, JointNotFound, RobotNotFound, closest, names_list
+
+__all__ = ["Robot", "load_robot", "example_robot_names", "catalogue_dir", "bundled_tasks"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass
+class Robot:
+    """A loaded robot.
+
+    model: pinocchio.Model (after locking joints); collision_model / visual_model:
+    pinocchio.GeometryModel (may be empty); q0: (nq,) default configuration;
+    reference_configurations: SRDF name -> (nq,) configuration.
+    """
+
+    name: str
+    model: pin.Model
+    collision_model: pin.GeometryModel
+    visual_model: pin.GeometryModel
+    q0: np.ndarray
+    reference_configurations: dict
+    locked_joints: tuple = ()
+    source: str = ""
+
+    def frame_id(self, name: str) -> int:
+        """Index of frame `name`; FrameNotFound listing the valid names otherwise."""
+        from .errors import FrameNotFound
+
+        if not isinstance(name, str) or not self.model.existFrame(name):
+            valid = [f.name for f in self.model.frames]
+            raise FrameNotFound(
+                f"robot {self.name!r} has no frame {name!r}{closest(name, valid)}; "
+                f"valid frames: {names_list(valid)}"
+            )
+        return self.model.getFrameId(name)
+
+    def configuration(self, q0) -> np.ndarray:
+        """Resolve a q0 spec: an SRDF reference name or a list of nq floats."""
+        model = self.model
+        if isinstance(q0, str):
+            if q0 in self.reference_configurations:
+                return np.array(self.reference_configurations[q0], dtype=float)
+            if q0 == "default":
+                return self.q0.copy()
+            valid = ["default", *self.reference_configurations]
+            raise InputError(
+                f"robot {self.name!r} has no reference configuration {q0!r}"
+                f"{closest(q0, valid)}; valid: {names_list(valid)}"
+            )
+        q = np.asarray(q0, dtype=float).reshape(-1)
+        if q.shape != (model.nq,):
+            raise InputError(
+                f"q0 for robot {self.name!r} must have nq = {model.nq} entries, got {q.size}"
+            )
+        if not np.all(np.isfinite(q)):
+            raise InputError(f"q0 for robot {self.name!r} has non-finite entries: {q.tolist()}")
+        return q
+
+
+def example_robot_names() -> list[str]:
+    """Every robot name example-robot-data can load (fixed-base or not)."""
+    from example_robot_data.robots_loader import ROBOTS
+
+    return sorted(ROBOTS)
+
+
+def _load_example_robot(name: str):
+    from example_robot_data.robots_loader import ROBOTS
+
+    if name not in ROBOTS:
+        valid = sorted(ROBOTS)
+        raise RobotNotFound(
+            f"unknown robot {name!r}{closest(name, valid)}; example-robot-data robots: "
+            f"{names_list(valid, limit=100)}"
+        )
+    loader = ROBOTS[name]()
+    wrapper = loader.robot
+    refs = {}
+    srdf = getattr(loader, "srdf_path", None)
+    if srdf:
+        try:
+            model_copy = wrapper.model.copy()
+            pin.loadReferenceConfigurations(model_copy, srdf, False)
+            refs = {k: np.array(v) for k, v in model_copy.referenceConfigurations.items()}
+        except Exception as exc:  # an SRDF without reference configurations
+            log.debug("no reference configurations in %s: %s", srdf, exc)
+    q0 = np.array(wrapper.q0, dtype=float) if wrapper.q0 is not None else pin.neutral(wrapper.model)
+    refs.setdefault(getattr(loader, "ref_posture", "default") or "default", q0.copy())
+    return wrapper.model, wrapper.collision_model, wrapper.visual_model, q0, refs, loader.df_path
+
+
+def _load_urdf(path: str, package_dirs: Sequence[str] = ()):
+    p = pathlib.Path(path).expanduser()
+    if not p.is_file():
+        raise InputError(f"URDF file not found: {str(p)!r}")
+    dirs = [str(d) for d in package_dirs] + [str(p.parent), str(p.parent.parent)]
+    try:
+        model, collision, visual = pin.buildModelsFromUrdf(str(p), dirs)
+    except Exception as exc:
+        try:  # the meshes may be unreachable: the kinematics still load
+            model = pin.buildModelFromUrdf(str(p))
+            collision, visual = pin.GeometryModel(), pin.GeometryModel()
+            log.warning("URDF %s: geometry not loaded (%s)", p, exc)
+        except Exception as exc2:
+            raise InputError(f"cannot parse URDF {str(p)!r}: {exc2}") from None
+    q0 = pin.neutral(model)
+    return model, collision, visual, q0, {}, str(p)
+
+
+def load_robot(
+    name: str | None = None,
+    *,
+    urdf: str | None = None,
+    package_dirs: Sequence[str] = (),
+    locked_joints: Sequence[str] = (),
+    lock_configuration=None,
+) -> Robot:
+    """Load a robot by example-robot-data `name` or from a `urdf` path.
+
+    locked_joints: joint names removed with `pin.buildReducedModel`, frozen at
+    `lock_configuration` (default: the robot's q0).
+    """
+    if (name is None) == (urdf is None):
+        raise InputError("give exactly one of a robot name (model = ...) or a URDF path (urdf = ...)")
+    if name is not None:
+        if not isinstance(name, str):
+            raise RobotNotFound(f"robot name must be a string, got {name!r}")
+        model, collision, visual, q0, refs, source = _load_example_robot(name)
+        label = name
+    else:
+        model, collision, visual, q0, refs, source = _load_urdf(urdf, package_dirs)
+        label = pathlib.Path(urdf).stem
+
+    locked = tuple(locked_joints or ())
+    if locked:
+        valid = [n for n in model.names[1:]]
+        ids = []
+        for j in locked:
+            if not isinstance(j, str) or not model.existJointName(j):
+                raise JointNotFound(
+                    f"robot {label!r} has no joint {j!r}{closest(j, valid)}; valid joints: {names_list(valid)}"
+                )
+            ids.append(model.getJointId(j))
+        q_lock = q0 if lock_configuration is None else np.asarray(lock_configuration, float)
+        geoms = [collision, visual]
+        reduced, reduced_geoms = pin.buildReducedModel(model, geoms, ids, q_lock)
+        keep = _kept_q_indices(model, ids)
+        refs = {k: np.asarray(v)[keep] for k, v in refs.items()}
+        q0 = q0[keep]
+        model, (collision, visual) = reduced, reduced_geoms
+    return Robot(label, model, collision, visual, np.array(q0, float), refs, locked, source)
+
+
+def _kept_q_indices(model: pin.Model, locked_ids) -> np.ndarray:
+    """Configuration indices that survive locking `locked_ids` (to reduce SRDF configurations)."""
+    drop = set()
+    for jid in locked_ids:
+        j = model.joints[jid]
+        drop.update(range(j.idx_q, j.idx_q + j.nq))
+    return np.array([i for i in range(model.nq) if i not in drop], dtype=int)
+
+
+def catalogue_dir() -> pathlib.Path:
+    """The bundled task catalogue: inside the installed package, or the source tree's robots/."""
+    here = pathlib.Path(__file__).resolve().parent
+    for candidate in (here / "robots", here.parent / "robots"):
+        if candidate.is_dir() and any(candidate.glob("*.toml")):
+            return candidate
+    raise InputError("the bundled robot catalogue (robots/*.toml) is missing from this installation")
+
+
+def bundled_tasks() -> dict[str, pathlib.Path]:
+    """Bundled robot name -> its default task file."""
+    return {p.stem: p for p in sorted(catalogue_dir().glob("*.toml")) if not p.stem.startswith("_")}
