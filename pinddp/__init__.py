@@ -1,0 +1,31 @@
+"""pinddp: trajectory optimization for real robots.
+
+DDP/FDDP (and an Augmented Lagrangian outer loop for hard constraints) in Python on top
+of Pinocchio's analytic dynamics derivatives. Conventions follow Crocoddyl's (see
+DESIGN): x = (q, v), running cost dt * sum w/2 |r|^2, symplectic Euler or RK4.
+"""
+from .action import ActionData, ActionModel
+from .costs import CostSum, CostTerm
+from .dynamics import Actuation, ForwardDynamics, InverseDynamics
+from .errors import (FrameNotFound, InputError, JointNotFound, PinddpError, RobotNotFound,
+                     SolverError, TaskError)
+from .integrators import RK4, Euler
+from .problem import ProblemData, ShootingProblem
+from .residuals import (ControlGravityResidual, ControlResidual, FramePlacementResidual,
+                        FrameRotationResidual, FrameTranslationResidual, FrameVelocityResidual,
+                        StateResidual)
+from .robots import Robot, bundled_tasks, load_robot
+from .solvers import DDP, FDDP, SOLVERS, SolverOptions, SolverResult
+from .state import StateMultibody
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ActionData", "ActionModel", "Actuation", "ControlGravityResidual", "ControlResidual",
+    "CostSum", "CostTerm", "DDP", "Euler", "FDDP", "ForwardDynamics", "FrameNotFound",
+    "FramePlacementResidual", "FrameRotationResidual", "FrameTranslationResidual",
+    "FrameVelocityResidual", "InputError", "InverseDynamics", "JointNotFound", "PinddpError",
+    "ProblemData", "RK4", "Robot", "RobotNotFound", "SOLVERS", "ShootingProblem",
+    "SolverError", "SolverOptions", "SolverResult", "StateMultibody", "StateResidual",
+    "TaskError", "bundled_tasks", "load_robot", "__version__",
+]

@@ -1,0 +1,293 @@
+"""What DDP and FDDP share: options, the result, regularization, the iteration loop.
+
+The loop (Crocoddyl's, see docs): compute derivatives at (xs, us); run the shared
+backward pass, raising the regularization until Quu + reg I is positive definite; try the
+step lengths 1, 1/2, ..., 2^-9 with a forward pass; accept on the expected improvement;
+lower the regularization after a long step and raise it after a short or failed one.
+
+Stopping criterion: the trajectory is dynamically feasible (no gaps) and
+`stop = |d1 + d2/2| < th_stop` (default 1e-9), the cost decrease the LQ model predicts
+for a full step (for a feasible trajectory `sum_t Qu_t^T Quu_t^-1 Qu_t / 2`, half the
+squared Newton decrement; zero exactly at a stationary point). This is Crocoddyl 3's
+measure, so iteration counts compare one to one.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from typing import Callable
+
+import numpy as np
+
+from ..backward import RiccatiBuffers, backward_pass
+from ..errors import InputError, SolverError
+
+__all__ = ["SolverOptions", "SolverResult", "ShootingSolver", "STATUSES"]
+
+log = logging.getLogger("pinddp.solver")
+
+STATUSES = ("converged", "max_iter", "regularization_ceiling", "line_search_failed", "non_finite")
+
+
+@dataclasses.dataclass
+class SolverOptions:
+    """max_iter: iteration budget; th_stop: tolerance on sum ||Qu||^2; reg_*: the
+    Levenberg-Marquardt schedule on Quu and Vxx; alphas: step lengths tried in order;
+    th_acceptstep: Armijo fraction of the expected improvement; th_acceptnegstep:
+    accepted cost increase (relative to a negative expected improvement) while gaps
+    close; th_grad: expected-improvement level under which any step is accepted;
+    th_gaptol: largest gap counted as feasible."""
+
+    max_iter: int = 100
+    th_stop: float = 1e-9
+    reg_init: float = 1e-9
+    reg_min: float = 1e-9
+    reg_max: float = 1e9
+    reg_incfactor: float = 10.0
+    reg_decfactor: float = 10.0
+    th_stepdec: float = 0.5
+    th_stepinc: float = 0.01
+    alphas: tuple = tuple(2.0 ** -i for i in range(10))
+    th_acceptstep: float = 0.1
+    th_acceptnegstep: float = 2.0
+    th_grad: float = 1e-12
+    th_gaptol: float = 1e-16
+
+    def validate(self) -> "SolverOptions":
+        if not (isinstance(self.max_iter, (int, np.integer)) and not isinstance(self.max_iter, bool)) or self.max_iter < 0:
+            raise InputError(f"max_iter must be an integer >= 0, got {self.max_iter!r}")
+        for name in ("th_stop", "reg_init", "reg_min", "reg_max", "th_acceptstep", "th_gaptol"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+                raise InputError(f"{name} must be a finite number >= 0, got {v!r}")
+        if not (self.reg_min <= self.reg_init <= self.reg_max):
+            raise InputError("regularization must satisfy reg_min <= reg_init <= reg_max")
+        if self.reg_incfactor <= 1 or self.reg_decfactor <= 1:
+            raise InputError("reg_incfactor and reg_decfactor must be > 1")
+        if not self.alphas or any(not (0 < a <= 1) for a in self.alphas):
+            raise InputError("alphas must be step lengths in (0, 1]")
+        return self
+
+
+@dataclasses.dataclass
+class SolverResult:
+    """xs (T+1, nx), us (T, nu), K (T, nu, ndx), k (T, nu): the solution and its
+    feedback policy u = us + k-step + K (x (-) xs); cost: the total cost of (xs, us);
+    status: one of STATUSES; history: one dict per iteration; solve_time_s: [s]."""
+
+    xs: np.ndarray
+    us: np.ndarray
+    K: np.ndarray
+    k: np.ndarray
+    cost: float
+    iterations: int
+    converged: bool
+    status: str
+    max_gap: float
+    stop: float
+    solver: str
+    history: list
+    solve_time_s: float
+    reg: float = 0.0
+    message: str = ""
+
+    def shifted(self):
+        """(xs, us) moved one knot ahead, the last knot repeated: a warm start for MPC."""
+        xs = np.concatenate([self.xs[1:], self.xs[-1:]])
+        us = np.concatenate([self.us[1:], self.us[-1:]])
+        return xs, us
+
+    def summary(self) -> dict:
+        return {
+            "solver": self.solver, "converged": self.converged, "status": self.status,
+            "iterations": self.iterations, "cost": self.cost, "stop": self.stop,
+            "max_gap": self.max_gap, "solve_time_s": self.solve_time_s,
+        }
+
+
+class ShootingSolver:
+    """Base of DDP and FDDP. Subclasses set `name`, `gaps` (allow infeasible iterates)."""
+
+    name = ""
+    gaps = True
+
+    def __init__(self, problem, options: SolverOptions | None = None, callbacks: list[Callable] = (), **kw):
+        self.problem = problem
+        self.options = dataclasses.replace(options or SolverOptions(), **kw).validate()
+        self.callbacks = list(callbacks)
+        T, ndx, nu = problem.T, problem.state.ndx, problem.nu
+        self.data = problem.create_data()
+        self.riccati = RiccatiBuffers.allocate(T, ndx, nu)
+        self.xs_try = np.zeros((T + 1, problem.state.nx))
+        self.us_try = np.zeros((T, nu))
+        self.fs_zero = np.zeros((T + 1, ndx))
+        self.reg = self.options.reg_init
+
+    # -- hooks for subclasses ------------------------------------------------------------
+    def prepare(self, xs, us):
+        """The starting trajectory (DDP rolls the controls out; FDDP keeps the gaps)."""
+        return xs, us
+
+    def second_order(self, xs, us):
+        """A contraction callable for the backward pass, or None (Gauss-Newton)."""
+        return None
+
+    # -- regularization ------------------------------------------------------------------
+    def _increase_reg(self):
+        o = self.options
+        self.reg = min(max(self.reg * o.reg_incfactor, o.reg_min), o.reg_max)
+
+    def _decrease_reg(self):
+        o = self.options
+        self.reg = max(self.reg / o.reg_decfactor, o.reg_min)
+
+    # -- one forward pass ----------------------------------------------------------------
+    def forward_pass(self, xs, us, fs, alpha: float, feasible: bool) -> float:
+        """Roll out u = us + alpha k + K (x (-) xs) with the gaps closed by the fraction
+        alpha (FDDP); returns the trial cost, inf when anything is non-finite."""
+        problem, data, st = self.problem, self.data, self.problem.state
+        R = self.riccati
+        xt, ut = self.xs_try, self.us_try
+        close = feasible or alpha == 1.0 or not self.gaps
+        xt[0] = problem.x0 if close else st.integrate(xs[0], alpha * fs[0])
+        vec = st.vector_space
+        for t in range(problem.T):
+            dx = xt[t] - xs[t] if vec else st.diff(xs[t], xt[t])
+            np.add(us[t], alpha * R.k[t] + R.K[t] @ dx, out=ut[t])
+            xnext = problem.step(data, xt, ut, t)
+            if close:
+                xt[t + 1] = xnext
+            elif vec:
+                np.add(xnext, (alpha - 1.0) * fs[t + 1], out=xt[t + 1])
+            else:
+                xt[t + 1] = st.integrate(xnext, (alpha - 1.0) * fs[t + 1])
+        if not (np.isfinite(xt).all() and np.isfinite(ut).all()):
+            return np.inf
+        cost = problem.costs_after_steps(data, xt, ut)
+        return cost if np.isfinite(cost) else np.inf
+
+    # -- the loop ------------------------------------------------------------------------
+    def solve(self, xs=None, us=None, max_iter: int | None = None) -> SolverResult:
+        """Solve from the warm start (xs, us) (default: DESIGN's initial guess)."""
+        problem, o = self.problem, self.options
+        max_iter = o.max_iter if max_iter is None else max_iter
+        if not isinstance(max_iter, (int, np.integer)) or isinstance(max_iter, bool) or max_iter < 0:
+            raise InputError(f"max_iter must be an integer >= 0, got {max_iter!r}")
+        if xs is None or us is None:
+            gx, gu = problem.initial_guess()
+            xs = gx if xs is None else xs
+            us = gu if us is None else us
+        xs, us = problem.check_trajectory(xs, us)
+        xs, us = xs.copy(), us.copy()
+        t_start = time.perf_counter()
+        xs, us = self.prepare(xs, us)
+        data, R = self.data, self.riccati
+        history = []
+        self.reg = o.reg_init
+        status, message = "max_iter", ""
+        stop = np.inf
+        alpha = 0.0
+        it = 0
+        cost = problem.calc_diff(data, xs, us)
+        for it in range(1, max_iter + 1):
+            fs = data.fs if self.gaps else self.fs_zero
+            max_gap = float(np.abs(data.fs).max())
+            feasible = (max_gap <= o.th_gaptol) or not self.gaps
+            if not (np.isfinite(cost) and _finite_derivatives(data)):
+                status, message = "non_finite", "non-finite cost or derivatives at the current trajectory"
+                it -= 1
+                break
+            hess = self.second_order(xs, us)
+            while True:
+                fail = backward_pass(data.Fx, data.Fu, data.Lx, data.Lu, data.Lxx, data.Lxu, data.Luu,
+                                     fs, self.reg, R, hess)
+                if fail < 0:
+                    break
+                if self.reg >= o.reg_max:
+                    status = "regularization_ceiling"
+                    message = f"Quu not positive definite at knot {fail} with regularization {self.reg:.1e}"
+                    break
+                self._increase_reg()
+            if status == "regularization_ceiling":
+                break
+            # expected improvement (Mastalli et al. 2020), gap terms vanish when feasible
+            dg = -float(np.einsum("ti,ti->", R.Qu, R.k))
+            Quuk = np.einsum("tij,tj->ti", R.Quu, R.k)
+            dq = -float(np.einsum("ti,ti->", R.k, Quuk))
+            if not feasible:
+                dg -= float(np.einsum("ti,ti->", R.Vx, fs))
+                dq += float(np.einsum("ti,tij,tj->", fs, R.Vxx, fs))
+            stop = abs(dg + 0.5 * dq)
+            accepted = False
+            dV = dVexp = 0.0
+            for alpha in o.alphas:
+                cost_try = self.forward_pass(xs, us, fs, alpha, feasible)
+                if not np.isfinite(cost_try):
+                    continue
+                dv = 0.0
+                if not feasible:
+                    dx = self.problem.state.diff(xs, self.xs_try)
+                    dv = -float(np.einsum("ti,tij,tj->", fs, R.Vxx, dx))
+                d1, d2 = dg + dv, dq - 2.0 * dv
+                dVexp = alpha * (d1 + 0.5 * alpha * d2)
+                dV = cost - cost_try
+                if dVexp >= 0:
+                    ok = abs(d1) < o.th_grad or dV > o.th_acceptstep * dVexp
+                else:
+                    ok = dV > o.th_acceptnegstep * dVexp
+                if ok:
+                    accepted = True
+                    break
+            if accepted:
+                closed = feasible or alpha == 1.0
+                xs[:], us[:] = self.xs_try, self.us_try
+                cost = problem.calc_diff(data, xs, us)
+                if closed:  # the rollout closed every gap: they are zero, not round-off
+                    data.fs[:] = 0.0
+            if accepted and alpha > o.th_stepdec:
+                self._decrease_reg()
+            if not accepted or alpha <= o.th_stepinc:
+                self._increase_reg()
+            record = {
+                "iter": it, "cost": cost, "stop": stop, "step": alpha if accepted else 0.0,
+                "reg": self.reg, "max_gap": float(np.abs(data.fs).max()), "dV": dV, "dV_exp": dVexp,
+                "time_s": time.perf_counter() - t_start,
+            }
+            history.append(record)
+            log.info("%4d  cost %.8e  stop %.3e  step %.4f  reg %.1e  gap %.2e",
+                     it, cost, stop, record["step"], self.reg, record["max_gap"])
+            for cb in self.callbacks:
+                cb(self, record)
+            was_feasible = feasible or (accepted and alpha == 1.0)
+            if was_feasible and stop < o.th_stop:
+                status = "converged"
+                break
+            if not accepted and self.reg >= o.reg_max:
+                status, message = "line_search_failed", "no step length decreased the cost, regularization at its ceiling"
+                break
+        else:
+            if max_iter == 0:
+                it = 0
+        elapsed = time.perf_counter() - t_start
+        max_gap = float(np.abs(data.fs).max()) if self.gaps else 0.0
+        finite = bool(np.isfinite(xs).all() and np.isfinite(us).all() and np.isfinite(cost))
+        converged = status == "converged" and finite
+        if status == "converged" and not finite:
+            status = "non_finite"
+        if not message:
+            message = {"converged": f"converged: expected improvement {stop:.2e} < th_stop = {o.th_stop:.1e}",
+                       "max_iter": f"reached max_iter = {max_iter} (expected improvement {stop:.2e} >= th_stop = {o.th_stop:.1e})"}.get(status, status)
+        return SolverResult(
+            xs=xs, us=us, K=R.K.copy(), k=R.k.copy(), cost=float(cost), iterations=int(it),
+            converged=converged, status=status, max_gap=max_gap, stop=float(stop), solver=self.name,
+            history=history, solve_time_s=elapsed, reg=self.reg, message=message,
+        )
+
+
+def _finite_derivatives(data) -> bool:
+    return bool(
+        np.isfinite(data.Lx).all() and np.isfinite(data.Lxx).all() and np.isfinite(data.Fx).all()
+        and np.isfinite(data.Fu).all() and np.isfinite(data.Lu).all() and np.isfinite(data.Luu).all()
+        and np.isfinite(data.fs).all()
+    )
