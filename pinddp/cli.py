@@ -1,0 +1,227 @@
+"""The `pinddp` command (DESIGN section 3).
+
+    pinddp solve TASK [--solver ddp|fddp] [--max-iter N] [--json FILE|-] [--save FILE.npz]
+                      [--html FILE.html] [--quiet]
+    pinddp robots
+    pinddp bench ...          # pinddp.bench, when installed
+
+Exit status: 0 converged, 3 solved but not converged (outputs still written), 2 bad
+input (one line on stderr: `pinddp: error: ...`).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import os
+import json
+import pathlib
+import sys
+import tomllib
+
+import numpy as np
+
+__all__ = ["main", "EXIT_OK", "EXIT_NOT_CONVERGED", "EXIT_BAD_INPUT"]
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 0, 2, 3
+
+
+class _BadInput(Exception):
+    """A usage error found by argparse or by the command itself."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage dump (exit status 2 by the caller)
+        raise _BadInput(f"{message} (see 'pinddp {self.prog.split()[-1]} --help')"
+                        if " " in self.prog else f"{message} (see 'pinddp --help')")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="pinddp", description="Trajectory optimization for rigid-body robots: "
+                "DDP/FDDP + Augmented Lagrangian on Pinocchio's analytic derivatives.")
+    from . import __version__
+
+    p.add_argument("--version", action="version", version=f"pinddp {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="{solve,robots,bench}", parser_class=_Parser)
+    s = sub.add_parser("solve", help="solve a task file or a bundled robot's task",
+                       description="Solve TASK (a task file, or a bundled robot name: see 'pinddp robots').")
+    s.add_argument("task", metavar="TASK", help="task file path or bundled robot name")
+    s.add_argument("--solver", choices=("ddp", "fddp"), help="override [solver].name")
+    s.add_argument("--max-iter", type=_non_negative_int, metavar="N",
+                   help="override [solver].max_iter (iterations of the whole solve)")
+    s.add_argument("--json", metavar="FILE|-", help="write the result summary as JSON ('-': stdout)")
+    s.add_argument("--save", metavar="FILE.npz", help="write xs (T+1, nx), us (T, nu) [, multipliers]")
+    s.add_argument("--html", metavar="FILE.html", help="write a self-contained MeshCat animation")
+    s.add_argument("--quiet", action="store_true", help="no per-iteration lines")
+    sub.add_parser("robots", help="list the bundled robots/tasks, one per line",
+                   description="List the bundled robots (task names usable as 'pinddp solve NAME').")
+    sub.add_parser("bench", help="benchmarks against Crocoddyl (pinddp.bench)", add_help=False)
+    return p
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {n}")
+    return n
+
+
+# -- progress ----------------------------------------------------------------------------------
+def _progress(stream):
+    """A solver callback printing one line per iteration."""
+    state = {"header": False}
+
+    def cb(solver, rec):
+        if not state["header"]:
+            print(f"{'iter':>5} {'cost':>15} {'stop':>10} {'step':>7} {'reg':>8} {'gap':>9} {'violation':>10}",
+                  file=stream)
+            state["header"] = True
+        viol = rec.get("max_violation", 0.0)
+        print(f"{rec.get('iter', 0):5d} {rec.get('cost', float('nan')):15.8e} {rec.get('stop', float('nan')):10.3e} "
+              f"{rec.get('step', 0.0):7.4f} {rec.get('reg', 0.0):8.1e} {rec.get('max_gap', 0.0):9.2e} {viol:10.3e}",
+              file=stream, flush=True)
+
+    return cb
+
+
+# -- outputs -----------------------------------------------------------------------------------
+def _write_text(path: str, text: str) -> None:
+    if path == "-":
+        sys.stdout.write(text + "\n")
+        sys.stdout.flush()
+    else:
+        pathlib.Path(path).write_text(text + "\n")
+
+
+def _save_npz(path: str, result) -> None:
+    arrays = {"xs": result.xs, "us": result.us}
+    m = result.multipliers
+    if m is not None:
+        if isinstance(m, dict):
+            for k, v in m.items():
+                arrays[f"multipliers_{k}"] = np.asarray(v, dtype=float)
+        elif isinstance(m, (list, tuple)) and m and not np.isscalar(m[0]):
+            try:
+                arrays["multipliers"] = np.asarray(m, dtype=float)
+            except ValueError:  # ragged: one array per constraint/knot
+                for i, v in enumerate(m):
+                    arrays[f"multipliers_{i}"] = np.asarray(v, dtype=float)
+        else:
+            arrays["multipliers"] = np.asarray(m, dtype=float)
+    with open(path, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def _report(task, result) -> dict:
+    """The side panel of the HTML page: convergence history, joint positions and torques."""
+    import pinocchio as pin
+
+    robot = task.robot
+    model = robot.model
+    nq, nv = model.nq, model.nv
+    xs, us = result.xs, result.us
+    if task.dynamics == "forward" and us.shape[1] == nv:
+        tau = us
+    else:  # inverse dynamics: torques from RNEA along the trajectory
+        data = model.createData()
+        tau = np.array([pin.rnea(model, data, xs[t, :nq], xs[t, nq:], us[t]) for t in range(len(us))])
+    summary = {k: v for k, v in result.to_json().items() if k != "history"}
+    return {
+        "history": result.history, "q": xs[:, :nq], "q_lower": np.array(model.lowerPositionLimit),
+        "q_upper": np.array(model.upperPositionLimit), "tau": tau,
+        "tau_limit": np.array(model.effortLimit), "summary": summary,
+    }
+
+
+def _export_html(path: str, task, result) -> None:
+    from .visualization import export_html
+
+    robot = task.robot
+    target = task.target()
+    export_html(path, robot.model, robot.visual_model, result.xs[:, : robot.model.nq], task.dt,
+                target=None if target is None else target[1], obstacles=task.obstacles(),
+                path_frame=None if target is None else target[0], report=_report(task, result),
+                title=f"pinddp: {task.name}")
+
+
+# -- commands ----------------------------------------------------------------------------------
+def _solve(args) -> int:
+    from .task import load_task, solve_task
+
+    task = load_task(args.task)
+    for option, path in (("--json", args.json), ("--save", args.save), ("--html", args.html)):
+        if path and path != "-":
+            parent = pathlib.Path(path).expanduser().resolve().parent
+            if not parent.is_dir():
+                raise _BadInput(f"{option} {path}: directory {str(parent)!r} does not exist")
+    if args.html == "-" or args.save == "-":
+        raise _BadInput("only --json can write to stdout ('-')")
+    stream = sys.stderr if args.json == "-" else sys.stdout  # keep stdout pure JSON
+    callbacks = () if args.quiet else (_progress(stream),)
+    result = solve_task(task, solver=args.solver, max_iter=args.max_iter, callbacks=callbacks)
+    if args.json:
+        _write_text(args.json, json.dumps(result.to_json(), indent=1))
+    if args.save:
+        _save_npz(args.save, result)
+    if args.html:
+        _export_html(args.html, task, result)
+    if not args.quiet:
+        print(f"{task.name}: {result.status} after {result.iterations} iterations, cost {result.cost:.8e}, "
+              f"max gap {result.max_gap:.2e}, max violation {result.max_violation:.2e}, "
+              f"{result.solve_time_s:.3f} s ({result.solver})", file=stream)
+    return EXIT_OK if result.converged else EXIT_NOT_CONVERGED
+
+
+def _robots(args) -> int:
+    from .robots import bundled_tasks
+
+    for name in bundled_tasks():
+        print(name)
+    return EXIT_OK
+
+
+def _bench(argv) -> int:
+    if importlib.util.find_spec("pinddp.bench") is None:
+        raise _BadInput("'pinddp bench' needs the pinddp.bench module, which this installation lacks")
+    bench = importlib.import_module("pinddp.bench")
+    rc = bench.main(argv)
+    return int(rc or 0)
+
+
+def main(argv=None) -> int:
+    """Run the command; returns the exit status (the console script passes it to sys.exit)."""
+    from .errors import PinddpError
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        if argv and argv[0] == "bench":  # its own options belong to pinddp.bench
+            return _bench(argv[1:])
+        args = _parser().parse_args(argv)
+        if args.command == "solve":
+            return _solve(args)
+        if args.command == "robots":
+            return _robots(args)
+        _parser().print_help()
+        return EXIT_BAD_INPUT
+    except (_BadInput, PinddpError, tomllib.TOMLDecodeError) as exc:
+        return _fail(str(exc))
+    except BrokenPipeError:  # e.g. `pinddp robots | head -1`: stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_OK
+    except OSError as exc:
+        where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
+        return _fail(f"{exc.strerror or exc}{where}")
+
+
+def _fail(message: str) -> int:
+    line = " ".join(str(message).split())  # exactly one line
+    print(f"pinddp: error: {line}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

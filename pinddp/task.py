@@ -1,0 +1,600 @@
+"""Task files: TOML (or a dict) -> validated `Task` -> pinddp problem and solver.
+
+The format is DESIGN section 2. Everything a task names is checked by `load_task` before
+any solve: unknown keys (with the closest valid one), types, lengths, finiteness, signs,
+and the names the robot must know (frames, joints, reference configurations). Errors are
+`TaskError` (or the more precise `RobotNotFound` / `FrameNotFound` / `JointNotFound`),
+each message starting with where the problem is (`panda.toml: [[cost]] #2 ...`).
+
+    task = load_task("panda")                 # a bundled robot, a path, or a dict
+    problem, solver = task.build()            # fresh objects, ready to solve
+    result = solve_task(task, solver="ddp")   # TaskResult: xs, us, cost, converged, ...
+
+`Task` keeps the validated values; the API objects are built from them, so this module
+is only the translation from the file format to the Python API.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import pathlib
+import tomllib
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from .action import ActionModel
+from .costs import CostSum
+from .dynamics import ForwardDynamics, InverseDynamics
+from .errors import InputError, TaskError, closest, names_list
+from .integrators import INTEGRATORS
+from .problem import ShootingProblem
+from .residuals import (ControlGravityResidual, ControlResidual, FramePlacementResidual,
+                        FrameRotationResidual, FrameTranslationResidual, FrameVelocityResidual,
+                        StateResidual)
+from .robots import Robot, bundled_tasks, load_robot
+from .solvers import SOLVERS, SolverOptions
+
+__all__ = ["Task", "TaskResult", "load_task", "solve_task", "COST_KINDS", "DYNAMICS"]
+
+log = logging.getLogger(__name__)
+
+DYNAMICS = ("forward", "inverse")
+# cost kind -> (keys besides kind/name/weight/terminal_weight, required ones)
+COST_KINDS = {
+    "frame_placement": (("frame", "translation", "rotation"), ("frame", "translation")),
+    "frame_translation": (("frame", "translation"), ("frame", "translation")),
+    "frame_rotation": (("frame", "rotation"), ("frame",)),
+    "frame_velocity": (("frame", "velocity"), ("frame",)),
+    "state": (("reference",), ()),
+    "control": (("reference",), ()),
+    "control_gravity": ((), ()),
+}
+_COMMON_COST_KEYS = ("kind", "name", "weight", "terminal_weight")
+_TOP_KEYS = ("name", "description", "robot", "problem", "cost", "constraint", "solver")
+_ROBOT_KEYS = ("model", "urdf", "package_dirs", "locked_joints", "q0")
+_PROBLEM_KEYS = ("T", "dt", "integrator", "dynamics")
+_SOLVER_KEYS = ("name", "max_iter", "second_order", "th_stop")
+
+
+# -- small validators: every message starts with the location --------------------------------
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _type_name(v) -> str:
+    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
+            list: "a list", dict: "a table"}.get(type(v), type(v).__name__)
+
+
+class _Table:
+    """A TOML table being read at location `where`; `done()` rejects the keys not read."""
+
+    def __init__(self, value, where: str, allowed: Sequence[str]):
+        if not isinstance(value, dict):
+            raise TaskError(f"{where} must be a table, got {_type_name(value)}")
+        self.value, self.where, self.allowed = value, where, tuple(allowed)
+        for key in value:
+            if key not in self.allowed:
+                raise TaskError(f"{where}: unknown key {key!r}{closest(key, self.allowed)}; "
+                                f"valid keys: {names_list(self.allowed)}")
+
+    def key(self, name: str) -> str:
+        return f"{self.where}.{name}"
+
+    def has(self, name: str) -> bool:
+        return name in self.value
+
+    def raw(self, name: str, default=None, required: bool = False):
+        if name not in self.value:
+            if required:
+                raise TaskError(f"{self.where}: missing key {name!r}")
+            return default
+        return self.value[name]
+
+    def string(self, name: str, default=None, required=False, choices=None):
+        v = self.raw(name, default, required)
+        if v is None:
+            return v
+        if not isinstance(v, str):
+            raise TaskError(f"{self.key(name)} must be a string, got {_type_name(v)} {v!r}")
+        if choices is not None and v not in choices:
+            raise TaskError(f"{self.key(name)}: unknown value {v!r}{closest(v, choices)}; "
+                            f"valid: {names_list(choices)}")
+        return v
+
+    def integer(self, name: str, default=None, required=False, minimum=None):
+        v = self.raw(name, default, required)
+        if v is None:
+            return v
+        if isinstance(v, float) and math.isfinite(v) and v.is_integer():
+            v = int(v)
+        if not isinstance(v, int) or isinstance(v, bool):
+            raise TaskError(f"{self.key(name)} must be an integer, got {_type_name(v)} {v!r}")
+        if minimum is not None and v < minimum:
+            raise TaskError(f"{self.key(name)} must be >= {minimum}, got {v}")
+        return v
+
+    def number(self, name: str, default=None, required=False, positive=False, nonnegative=False):
+        v = self.raw(name, default, required)
+        if v is None:
+            return v
+        return _number(v, self.key(name), positive, nonnegative)
+
+    def boolean(self, name: str, default=None):
+        v = self.raw(name, default)
+        if v is not None and not isinstance(v, bool):
+            raise TaskError(f"{self.key(name)} must be true or false, got {_type_name(v)} {v!r}")
+        return v
+
+    def strings(self, name: str, default=()):
+        v = self.raw(name, default)
+        if not isinstance(v, (list, tuple)) or not all(isinstance(s, str) for s in v):
+            raise TaskError(f"{self.key(name)} must be a list of strings, got {v!r}")
+        return tuple(v)
+
+    def vector(self, name: str, n: int | None = None, default=None, required=False):
+        v = self.raw(name, default, required)
+        if v is None:
+            return v
+        return _vector(v, self.key(name), n)
+
+
+def _number(v, where: str, positive=False, nonnegative=False) -> float:
+    if not _is_number(v):
+        raise TaskError(f"{where} must be a number, got {_type_name(v)} {v!r}")
+    v = float(v)
+    if not math.isfinite(v):
+        raise TaskError(f"{where} must be a finite number, got {v!r}")
+    if positive and v <= 0:
+        raise TaskError(f"{where} must be > 0, got {v!r}")
+    if nonnegative and v < 0:
+        raise TaskError(f"{where} must be >= 0, got {v!r}")
+    return v
+
+
+def _vector(v, where: str, n: int | None = None) -> np.ndarray:
+    if not isinstance(v, (list, tuple)) or not all(_is_number(x) for x in v):
+        raise TaskError(f"{where} must be a list of numbers, got {v!r}")
+    if n is not None and len(v) != n:
+        raise TaskError(f"{where} must have {n} entries, got {len(v)}")
+    a = np.array(v, dtype=float)
+    if not np.all(np.isfinite(a)):
+        raise TaskError(f"{where} must contain finite numbers, got {list(v)!r}")
+    return a
+
+
+def _rotation(v, where: str):
+    """'initial' or a 3x3 rotation matrix (list of 3 rows)."""
+    if isinstance(v, str):
+        if v != "initial":
+            raise TaskError(f"{where}: unknown value {v!r}; give \"initial\" (the frame's "
+                            "orientation at q0) or a 3x3 rotation matrix (list of 3 rows)")
+        return v
+    if not (isinstance(v, (list, tuple)) and len(v) == 3
+            and all(isinstance(row, (list, tuple)) for row in v)):
+        raise TaskError(f"{where} must be \"initial\" or a 3x3 rotation matrix (list of 3 rows of 3 numbers), got {v!r}")
+    R = np.array([_vector(row, f"{where} row {i + 1}", 3) for i, row in enumerate(v)])
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise TaskError(f"{where} is not a rotation matrix (needs R^T R = I and det R = 1)")
+    return R
+
+
+# -- the validated task ------------------------------------------------------------------
+@dataclasses.dataclass
+class CostSpec:
+    """One [[cost]] table, validated. params: the kind's own keys (arrays, 'initial')."""
+
+    kind: str
+    name: str
+    weight: float
+    terminal_weight: float
+    params: dict
+    where: str
+
+
+@dataclasses.dataclass
+class Task:
+    """A validated task (DESIGN section 2). `robot` is loaded on first use and cached.
+
+    model / urdf: robot source; q0: SRDF name or (nq,) list; T: knots; dt: [s];
+    costs: CostSpec list; constraints: the [[constraint]] tables (pinddp.constraints
+    validates them); solver: "ddp" | "fddp"; max_iter: iteration budget of the whole solve.
+    """
+
+    name: str
+    source: str
+    model: str | None
+    urdf: str | None
+    package_dirs: tuple
+    locked_joints: tuple
+    q0: Any
+    T: int
+    dt: float
+    integrator: str
+    dynamics: str
+    costs: list
+    constraints: list
+    solver: str = "fddp"
+    max_iter: int = 100
+    second_order: bool = False
+    th_stop: float | None = None
+    description: str = ""
+    _robot: Robot | None = dataclasses.field(default=None, repr=False, compare=False)
+
+    # -- the robot ------------------------------------------------------------------------
+    @property
+    def robot(self) -> Robot:
+        if self._robot is None:
+            try:
+                self._robot = load_robot(self.model, urdf=self.urdf, package_dirs=self.package_dirs,
+                                         locked_joints=self.locked_joints)
+            except TaskError:
+                raise
+            except InputError as exc:  # RobotNotFound, JointNotFound, URDF problems: keep the class
+                raise type(exc)(f"{self.source}: [robot]: {exc}") from None
+        return self._robot
+
+    @property
+    def x0(self) -> np.ndarray:
+        robot = self.robot
+        try:
+            q0 = robot.configuration(self.q0)
+        except InputError as exc:
+            raise TaskError(f"{self.source}: [robot].q0: {exc}") from None
+        return np.concatenate([q0, np.zeros(robot.model.nv)])
+
+    # -- building ------------------------------------------------------------------------
+    def build_problem(self) -> ShootingProblem:
+        """A fresh ShootingProblem (its models carry the constraints, if any)."""
+        from .state import StateMultibody
+
+        robot = self.robot
+        state = StateMultibody(robot.model)
+        x0 = self.x0
+        dyn = ForwardDynamics(state) if self.dynamics == "forward" else InverseDynamics(state)
+        running, terminal = CostSum(state, dyn.nu), CostSum(state, dyn.nu)
+        for spec in self.costs:
+            self._add_cost(spec, robot, state, dyn.nu, x0, running, terminal)
+        c_run, c_term = self._constraints(robot, state, dyn)
+        run = ActionModel(dyn, running, self.dt, self.integrator, constraints=c_run)
+        term = ActionModel(dyn, terminal, terminal=True, constraints=c_term)
+        return ShootingProblem(x0, run, term, self.T)
+
+    def _constraints(self, robot, state, dyn):
+        if not self.constraints:
+            return [], []
+        try:
+            from .constraints import build_constraints
+        except ImportError as exc:
+            raise TaskError(f"{self.source}: [[constraint]] tables need pinddp.constraints and pinddp.al, "
+                            f"which this installation lacks ({exc})") from None
+        try:
+            running, terminal = build_constraints(robot, state, dyn, [dict(c) for c in self.constraints])
+        except TaskError as exc:
+            raise TaskError(f"{self.source}: {exc}") from None
+        except InputError as exc:
+            raise type(exc)(f"{self.source}: [[constraint]]: {exc}") from None
+        return list(running), list(terminal)
+
+    def _add_cost(self, spec: CostSpec, robot, state, nu, x0, running, terminal):
+        where, p = spec.where, spec.params
+        if spec.kind.startswith("frame_"):
+            try:
+                fid = robot.frame_id(p["frame"])
+            except InputError as exc:
+                raise type(exc)(f"{where}.frame: {exc}") from None
+        if spec.kind in ("frame_placement", "frame_rotation"):
+            rot = p.get("rotation", "initial")
+            if isinstance(rot, str):  # "initial": the frame's orientation at q0
+                data = robot.model.createData()
+                pin.framesForwardKinematics(robot.model, data, x0[: state.nq])
+                rot = data.oMf[fid].rotation.copy()
+        if spec.kind == "frame_placement":
+            make = lambda: FramePlacementResidual(state, nu, fid, p["translation"], rot)
+        elif spec.kind == "frame_translation":
+            make = lambda: FrameTranslationResidual(state, nu, fid, p["translation"])
+        elif spec.kind == "frame_rotation":
+            make = lambda: FrameRotationResidual(state, nu, fid, rot)
+        elif spec.kind == "frame_velocity":
+            make = lambda: FrameVelocityResidual(state, nu, fid, p.get("velocity", np.zeros(6)))
+        elif spec.kind == "state":
+            ref = p.get("reference")
+            if ref is not None and ref.shape != (state.nx,):
+                raise TaskError(f"{where}.reference must have nx = nq + nv = {state.nx} entries "
+                                f"for robot {robot.name!r}, got {ref.size}")
+            make = lambda: StateResidual(state, nu, x0 if ref is None else ref)
+        elif spec.kind == "control":
+            ref = p.get("reference")
+            if ref is not None and ref.shape != (nu,):
+                raise TaskError(f"{where}.reference must have nu = {nu} entries for robot "
+                                f"{robot.name!r}, got {ref.size}")
+            make = lambda: ControlResidual(state, nu, ref)
+        else:  # control_gravity
+            if self.dynamics != "forward":
+                raise TaskError(f"{where}: control_gravity compares torques with g(q); with "
+                                "dynamics = \"inverse\" the controls are accelerations: use kind = \"control\"")
+            make = lambda: ControlGravityResidual(state, nu)
+        try:
+            if spec.weight > 0:
+                running.add(spec.name, make(), spec.weight)
+            if spec.terminal_weight > 0:
+                terminal.add(spec.name, make(), spec.terminal_weight)
+        except TaskError:
+            raise
+        except InputError as exc:
+            raise TaskError(f"{where}: {exc}") from None
+
+    def make_solver(self, problem: ShootingProblem, solver: str | None = None,
+                    max_iter: int | None = None, callbacks: Sequence[Callable] = ()):
+        """The solver of this task for `problem`: DDP/FDDP, wrapped in the Augmented
+        Lagrangian loop when the problem has constraints."""
+        name = self.solver if solver is None else solver
+        if name not in SOLVERS:
+            raise TaskError(f"unknown solver {name!r}{closest(name, SOLVERS)}; valid: {names_list(SOLVERS)}")
+        budget = self.max_iter if max_iter is None else max_iter
+        if not isinstance(budget, int) or isinstance(budget, bool) or budget < 0:
+            raise TaskError(f"max_iter must be an integer >= 0, got {budget!r}")
+        opts = {"max_iter": budget}
+        if self.th_stop is not None:
+            opts["th_stop"] = self.th_stop
+        extra = {"second_order": True} if (self.second_order and name == "ddp") else {}
+        if self.constraints:
+            try:
+                from .al import AugmentedLagrangian
+            except ImportError as exc:
+                raise TaskError(f"{self.source}: [[constraint]] tables need pinddp.al, which this "
+                                f"installation lacks ({exc})") from None
+            return AugmentedLagrangian(problem, name, options=SolverOptions(**opts),
+                                       callbacks=list(callbacks), **extra)
+        return SOLVERS[name](problem, SolverOptions(**opts), list(callbacks), **extra)
+
+    def build(self, solver: str | None = None, max_iter: int | None = None,
+              callbacks: Sequence[Callable] = ()):
+        """(problem, solver), freshly built; `solver.solve()` runs the task."""
+        problem = self.build_problem()
+        return problem, self.make_solver(problem, solver, max_iter, callbacks)
+
+    def target(self):
+        """(frame name, pinocchio.SE3 or 3-vector) of the task's reaching goal, or None:
+        the first frame_placement / frame_translation cost (terminal ones first)."""
+        frames = [c for c in self.costs if c.kind in ("frame_placement", "frame_translation")]
+        frames.sort(key=lambda c: c.terminal_weight <= 0)
+        if not frames:
+            return None
+        c = frames[0]
+        return c.params["frame"], np.array(c.params["translation"], float)
+
+    def obstacles(self) -> list[dict]:
+        """The obstacle constraints as export_html obstacle dicts."""
+        out = []
+        for c in self.constraints:
+            if c.get("kind") == "obstacle":
+                ob = {k: c[k] for k in ("shape", "center", "radius", "size", "length", "rotation") if k in c}
+                ob.setdefault("shape", "sphere")
+                out.append(ob)
+        return out
+
+
+# -- parsing -----------------------------------------------------------------------------
+def _parse_cost(i: int, value, src: str) -> CostSpec:
+    where = f"{src}: [[cost]] #{i + 1}"
+    if not isinstance(value, dict):
+        raise TaskError(f"{where} must be a table, got {_type_name(value)}")
+    kind = value.get("kind")
+    if kind is None:
+        raise TaskError(f"{where}: missing key 'kind'; valid kinds: {names_list(COST_KINDS)}")
+    if not isinstance(kind, str) or kind not in COST_KINDS:
+        raise TaskError(f"{where}.kind: unknown cost kind {kind!r}{closest(kind, COST_KINDS)}; "
+                        f"valid kinds: {names_list(COST_KINDS)}")
+    where = f"{src}: [[cost]] #{i + 1} ({kind})"
+    own, required = COST_KINDS[kind]
+    t = _Table(value, where, _COMMON_COST_KEYS + own)
+    name = t.string("name", default=kind)
+    weight = t.number("weight", 0.0, nonnegative=True)
+    tweight = t.number("terminal_weight", 0.0, nonnegative=True)
+    for key in required:
+        t.raw(key, required=True)
+    params: dict = {}
+    if "frame" in own:
+        params["frame"] = t.string("frame", required=True)
+    if t.has("translation"):
+        params["translation"] = t.vector("translation", 3)
+    if t.has("rotation"):
+        params["rotation"] = _rotation(t.raw("rotation"), t.key("rotation"))
+    if t.has("velocity"):
+        params["velocity"] = t.vector("velocity", 6)
+    if t.has("reference"):
+        params["reference"] = t.vector("reference")
+    if kind in ("control", "control_gravity") and tweight > 0:
+        raise TaskError(f"{where}.terminal_weight: a {kind} cost depends on the control, which the "
+                        "terminal knot does not have; use weight only")
+    return CostSpec(kind, name, weight, tweight, params, where)
+
+
+def _parse(doc: dict, src: str, name: str, base: pathlib.Path | None) -> Task:
+    top = _Table(doc, src, _TOP_KEYS)
+    for section in ("robot", "problem"):
+        if not top.has(section):
+            raise TaskError(f"{src}: missing table [{section}]")
+    r = _Table(doc["robot"], f"{src}: [robot]", _ROBOT_KEYS)
+    model = r.string("model")
+    urdf = r.string("urdf")
+    if (model is None) == (urdf is None):
+        raise TaskError(f"{src}: [robot] needs exactly one of 'model' (an example-robot-data name) "
+                        "or 'urdf' (a path to a URDF file)")
+    if urdf is not None and base is not None and not pathlib.Path(urdf).expanduser().is_absolute():
+        urdf = str(base / urdf)  # relative to the task file
+    package_dirs = r.strings("package_dirs")
+    locked = r.strings("locked_joints")
+    q0 = r.raw("q0", "default")
+    if not isinstance(q0, str):
+        q0 = _vector(q0, r.key("q0"))
+
+    p = _Table(doc["problem"], f"{src}: [problem]", _PROBLEM_KEYS)
+    T = p.integer("T", required=True, minimum=1)
+    dt = p.number("dt", required=True, positive=True)
+    integrator = p.string("integrator", "euler", choices=tuple(INTEGRATORS))
+    dynamics = p.string("dynamics", "forward", choices=DYNAMICS)
+
+    costs_raw = top.raw("cost", [])
+    if not isinstance(costs_raw, list):
+        raise TaskError(f"{src}: 'cost' must be an array of tables ([[cost]]), got {_type_name(costs_raw)}")
+    costs = [_parse_cost(i, c, src) for i, c in enumerate(costs_raw)]
+    if not costs:
+        raise TaskError(f"{src}: the task has no [[cost]] table; kinds: {names_list(COST_KINDS)}")
+    seen = {}
+    for c in costs:  # unique names: kind, kind_2, ... unless given
+        if c.name in seen and "name" not in costs_raw[costs.index(c)]:
+            k = 2
+            while f"{c.name}_{k}" in seen:
+                k += 1
+            c.name = f"{c.name}_{k}"
+        if c.name in seen:
+            raise TaskError(f"{c.where}.name: the name {c.name!r} is used by another cost")
+        seen[c.name] = c
+    if all(c.weight == 0 and c.terminal_weight == 0 for c in costs):
+        raise TaskError(f"{src}: every [[cost]] has weight = terminal_weight = 0: nothing to minimize")
+
+    cons_raw = top.raw("constraint", [])
+    if not isinstance(cons_raw, list) or not all(isinstance(c, dict) for c in cons_raw):
+        raise TaskError(f"{src}: 'constraint' must be an array of tables ([[constraint]])")
+    for i, c in enumerate(cons_raw):
+        if not isinstance(c.get("kind"), str):
+            raise TaskError(f"{src}: [[constraint]] #{i + 1}: missing or non-string key 'kind'")
+
+    s = _Table(top.raw("solver", {}), f"{src}: [solver]", _SOLVER_KEYS)
+    solver = s.string("name", "fddp", choices=tuple(SOLVERS))
+    max_iter = s.integer("max_iter", 100, minimum=0)
+    second_order = s.boolean("second_order", False)
+    if second_order and solver != "ddp":
+        raise TaskError(f"{s.key('second_order')}: only the ddp solver has second-order terms "
+                        f"(name = {solver!r}); set name = \"ddp\" or remove second_order")
+    th_stop = s.number("th_stop", None, positive=True)
+    return Task(
+        name=top.string("name", name), source=src, model=model, urdf=urdf,
+        package_dirs=package_dirs, locked_joints=locked, q0=q0, T=T, dt=dt,
+        integrator=integrator, dynamics=dynamics, costs=costs, constraints=[dict(c) for c in cons_raw],
+        solver=solver, max_iter=max_iter, second_order=second_order, th_stop=th_stop,
+        description=top.string("description", ""),
+    )
+
+
+def _read_toml(path: pathlib.Path) -> dict:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise TaskError(f"{path.name}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise TaskError(f"cannot read task file {str(path)!r}: {exc.strerror or exc}") from None
+
+
+def load_task(task, validate: bool = True) -> Task:
+    """A Task from a path, a bundled robot name (`pinddp robots`), a dict, or a Task.
+
+    validate: also load the robot and build the problem once, so that frame, joint,
+    configuration and constraint errors surface now rather than at solve time.
+    """
+    if isinstance(task, Task):
+        return task
+    if isinstance(task, dict):
+        src, name, doc, base = "task", str(task.get("name", "task")), task, None
+    elif isinstance(task, (str, pathlib.Path)):
+        path = pathlib.Path(task).expanduser()
+        if path.is_file():
+            src, name, base = path.name, path.stem, path.resolve().parent
+            doc = _read_toml(path)
+        else:
+            text = str(task)
+            bundled = bundled_tasks()
+            looks_like_name = not (text.endswith(".toml") or "/" in text or "\\" in text)
+            if looks_like_name and text in bundled:
+                path = bundled[text]
+                src, name, base = path.name, text, path.parent
+                doc = _read_toml(path)
+            elif looks_like_name:
+                raise TaskError(f"unknown task {text!r}{closest(text, bundled)}: give a task file path "
+                                f"or a bundled robot: {names_list(bundled, limit=100)}")
+            else:
+                raise TaskError(f"task file not found: {text!r}")
+    else:
+        raise TaskError(f"a task is a file path, a bundled robot name or a dict, got {type(task).__name__}")
+    t = _parse(doc, src, name, base)
+    if validate:
+        t.build_problem()
+    return t
+
+
+# -- solving -----------------------------------------------------------------------------
+@dataclasses.dataclass
+class TaskResult:
+    """The outcome of `solve_task`. xs (T+1, nx), us (T, nu); cost: DESIGN section-1 cost
+    of (xs, us); max_violation: largest constraint violation (0 without constraints);
+    multipliers: the AL multipliers (None without constraints); raw: the solver's result."""
+
+    task: str
+    robot: str
+    solver: str
+    converged: bool
+    status: str
+    iterations: int
+    cost: float
+    max_gap: float
+    max_violation: float
+    solve_time_s: float
+    xs: np.ndarray
+    us: np.ndarray
+    history: list
+    multipliers: Any = None
+    message: str = ""
+    raw: Any = dataclasses.field(default=None, repr=False)
+
+    def to_json(self) -> dict:
+        """The --json document (DESIGN section 3)."""
+        return {
+            "task": self.task, "robot": self.robot, "solver": self.solver,
+            "converged": bool(self.converged), "status": self.status,
+            "iterations": int(self.iterations), "cost": float(self.cost),
+            "max_gap": float(self.max_gap), "max_violation": float(self.max_violation),
+            "solve_time_s": float(self.solve_time_s), "message": self.message,
+            "history": [_jsonable(h) for h in self.history],
+        }
+
+
+def _jsonable(v):
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, (np.floating, float)):
+        return float(v) if math.isfinite(v) else str(float(v))
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
+def solve_task(task, solver: str | None = None, max_iter: int | None = None,
+               callbacks: Sequence[Callable] = ()) -> TaskResult:
+    """Load (if needed), build and solve a task from the default guess (DESIGN section 1).
+
+    solver / max_iter override the task's [solver] table; callbacks: `cb(solver, record)`
+    called after every iteration with the iteration's history record.
+    """
+    t = load_task(task)
+    problem, s = t.build(solver, max_iter, callbacks)
+    res = s.solve()
+    return TaskResult(
+        task=t.name, robot=t.robot.name, solver=getattr(res, "solver", solver or t.solver),
+        converged=bool(res.converged), status=res.status, iterations=int(res.iterations),
+        cost=float(res.cost), max_gap=float(res.max_gap),
+        max_violation=float(getattr(res, "max_violation", 0.0)), solve_time_s=float(res.solve_time_s),
+        xs=np.asarray(res.xs), us=np.asarray(res.us), history=list(res.history),
+        multipliers=getattr(res, "multipliers", None), message=getattr(res, "message", ""), raw=res,
+    )
