@@ -1,0 +1,158 @@
+"""MPC: x0 update, shifted warm start, feedback policy, references, and the reaching example."""
+from __future__ import annotations
+
+import importlib.util
+import json
+import pathlib
+import sys
+
+import numpy as np
+import pytest
+
+import pinddp
+from pinddp.errors import InputError
+from pinddp.mpc import MPC
+
+EXAMPLE = pathlib.Path(__file__).resolve().parents[1] / "examples" / "mpc_reach.py"
+
+
+def _example():
+    spec = importlib.util.spec_from_file_location("mpc_reach", EXAMPLE)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # its dataclasses look their module up there
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def ex():
+    return _example()
+
+
+@pytest.fixture(scope="module")
+def robot(ex):
+    return pinddp.load_robot("panda", locked_joints=ex.LOCKED)
+
+
+def _problem(ex, robot, T=20):
+    return ex.build_problem(robot, ex.Settings(horizon=T))
+
+
+def test_solve_sets_x0_and_starts_from_the_measured_state(ex, robot):
+    problem, x0 = _problem(ex, robot)
+    mpc = MPC(problem, "fddp", max_iter=3, th_stop=1e-8)
+    mpc.solve(x0)
+    x = x0.copy()
+    x[:7] += 0.05
+    x[7:] = 0.3
+    mpc.solve(x)
+    assert np.array_equal(problem.x0, x)
+    r = mpc.result
+    # a full FDDP step closes every gap, the first one (x0 (-) xs[0]) included
+    assert r.max_gap < 1e-12
+    assert np.allclose(r.xs[0], x, atol=1e-12)
+    # and xs is the rollout of us from the new x0
+    assert np.allclose(problem.rollout(r.us), r.xs, atol=1e-10)
+
+
+def test_warm_start_is_the_shifted_solution(ex, robot):
+    problem, x0 = _problem(ex, robot)
+    mpc = MPC(problem, "fddp", max_iter=3)
+    mpc.solve(x0)
+    prev = mpc.result
+    x = prev.xs[1] + 1e-3
+    xs, us = mpc.warm_start(x)
+    assert np.array_equal(xs[1:-1], prev.xs[2:]) and np.array_equal(xs[-1], prev.xs[-1])
+    assert np.array_equal(xs[0], x)
+    assert np.array_equal(us[:-1], prev.us[1:]) and np.array_equal(us[-1], prev.us[-1])
+
+
+def test_warm_started_solve_reaches_the_cold_optimum(ex, robot):
+    """Warm starting changes the path, not the answer: same optimum as a cold FDDP solve."""
+    problem, x0 = _problem(ex, robot)
+    mpc = MPC(problem, "fddp", max_iter=3, th_stop=1e-6)
+    pol = mpc.solve(x0)
+    x = problem.rollout(mpc.result.us)[1]  # where the plant is one knot later
+    mpc.solver.options.th_stop = 1e-12  # a tight tolerance for this one solve
+    mpc.solve(x, max_iter=100)
+    warm = mpc.result
+    assert warm.converged
+    cold = pinddp.FDDP(problem, max_iter=200, th_stop=1e-12).solve()
+    assert cold.converged
+    assert abs(warm.cost - cold.cost) <= 1e-8 * cold.cost
+    assert np.allclose(warm.us, cold.us, atol=1e-4)
+    assert pol.u0.shape == (7,)
+
+
+def test_policy_gain_matches_the_sensitivity_of_the_optimal_control(ex, robot):
+    """K[0] against central differences of the converged u0*(x0): equal up to the
+    Gauss-Newton approximation of the Hessians (measured 16 % on this problem); a sign or
+    transposition error in K would give > 100 %."""
+    problem, x0 = _problem(ex, robot)
+
+    def optimal(x):
+        mpc = MPC(problem, "fddp", first_max_iter=200, th_stop=1e-14)
+        pol = mpc.solve(x)
+        assert mpc.result.converged
+        return pol
+
+    pol = optimal(x0)
+    e = np.random.default_rng(0).standard_normal(problem.state.ndx)
+    eps = 1e-4
+    fd = (optimal(x0 + eps * e).u0 - optimal(x0 - eps * e).u0) / (2 * eps)
+    # the policy is affine in x with slope K[0]
+    assert np.allclose(pol(x0 + eps * e) - pol(x0), eps * pol.K[0] @ e, atol=1e-12)
+    rel = np.linalg.norm(pol.K[0] @ e - fd) / np.linalg.norm(fd)
+    assert rel < 0.3
+
+
+def test_set_reference_changes_running_and_terminal_terms(ex, robot):
+    problem, x0 = _problem(ex, robot)
+    mpc = MPC(problem)
+    assert len(mpc.cost_sums()) == 2
+    p = np.array([0.3, -0.1, 0.7])
+    assert mpc.set_reference("goal", "translation", p) == 2
+    assert np.array_equal(problem.running_models[0].costs["goal"].residual.translation, p)
+    assert np.array_equal(problem.terminal_model.costs["goal"].residual.translation, p)
+    with pytest.raises(InputError, match="no cost term 'gaol'.*goal"):
+        mpc.set_reference("gaol", "translation", p)
+    with pytest.raises(InputError, match="shape"):
+        mpc.set_reference("goal", "translation", [1.0, 2.0])
+    with pytest.raises(InputError, match="no reference attribute 'position'"):
+        mpc.set_reference("goal", "position", p)
+
+
+def test_bad_arguments(ex, robot):
+    problem, x0 = _problem(ex, robot, T=5)
+    with pytest.raises(InputError, match="unknown solver 'ilqr'.*ddp.*fddp"):
+        MPC(problem, "ilqr")
+    with pytest.raises(InputError, match="max_iter must be an integer >= 1"):
+        MPC(problem, max_iter=0)
+    mpc = MPC(problem)
+    with pytest.raises(InputError, match="no solve has run"):
+        mpc.policy()
+    with pytest.raises(InputError, match="measured state x must have shape"):
+        mpc.solve(x0[:5])
+
+
+def test_example_reaches_the_moving_target(ex, tmp_path):
+    """The full closed loop: Panda at 1 ms, 200 solves of T = 40, target jump at 1 s."""
+    out = tmp_path / "mpc.json"
+    assert ex.main(["--quiet", "--json", str(out)]) == 0
+    m = json.loads(out.read_text())
+    assert m["error_before_switch_m"] < 0.01
+    assert m["final_error_m"] < 0.01
+    assert m["iterations_mean"] <= 3.0
+    assert m["iterations_max"] <= m["settings"]["max_iter"]
+    assert m["solves"] == 200 and len(m["errors_m"]) == 200
+    # the jump is real: right after it the tcp is far from the new target
+    assert m["errors_m"][100] > 0.1
+
+
+def test_example_html_and_bad_input(ex, tmp_path, capsys):
+    page = tmp_path / "mpc.html"
+    assert ex.main(["--quiet", "--steps", "4", "--html", str(page)]) == 0
+    text = page.read_text()
+    assert "pinddp MPC reach" in text and len(text) > 100_000
+    assert ex.main(["--quiet", "--steps", "1"]) == 2
+    assert "--steps must be >= 2" in capsys.readouterr().err
