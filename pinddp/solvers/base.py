@@ -133,6 +133,12 @@ class ShootingSolver:
         """A contraction callable for the backward pass, or None (Gauss-Newton)."""
         return None
 
+    def backward(self, fs, hess) -> int:
+        """One backward pass at the current regularization (-1: success, else the failing
+        knot); `hess` is what `second_order` returned. DDP overrides it."""
+        d = self.data
+        return backward_pass(d.Fx, d.Fu, d.Lx, d.Lu, d.Lxx, d.Lxu, d.Luu, fs, self.reg, self.riccati, hess)
+
     # -- regularization ------------------------------------------------------------------
     def _increase_reg(self):
         o = self.options
@@ -200,8 +206,7 @@ class ShootingSolver:
                 break
             hess = self.second_order(xs, us)
             while True:
-                fail = backward_pass(data.Fx, data.Fu, data.Lx, data.Lu, data.Lxx, data.Lxu, data.Luu,
-                                     fs, self.reg, R, hess)
+                fail = self.backward(fs, hess)
                 if fail < 0:
                     break
                 if self.reg >= o.reg_max:
