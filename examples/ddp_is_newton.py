@@ -1,0 +1,303 @@
+"""DDP is Newton's method, solved by a Riccati recursion: the steps side by side with dense algebra.
+
+    python examples/ddp_is_newton.py [--T 10] [--point-iters 2] [--seed 0] [--json OUT.json] [--quiet]
+
+On the bundled talos_arm task (horizon cut to T = 10 knots) the example linearizes the
+problem once with `problem.calc_diff` (Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, gaps fs) and
+computes each step twice (at the iterate after --point-iters Gauss-Newton DDP
+iterations from the default guess: feasible, not optimal, exact Newton model convex): with the shared Riccati backward pass
+(`pinddp.backward.backward_pass`, regularization 0, then the linear rollout of
+du = k + K dx), and densely, by assembling and solving the whole stacked problem:
+
+1. Gauss-Newton DDP (iLQR) at a feasible trajectory vs the Newton step of the stacked
+   quadratic model: the KKT system over all (dx_0..dx_T, du_0..du_T-1) with the
+   linearized dynamics as equalities. Same numbers up to round-off.
+2. FDDP at a trajectory with gaps vs the same KKT system, its equalities now carrying
+   the gaps: the multiple-shooting (SQP) Newton step. Same numbers.
+3. Exact Newton on the single-shooting cost J(U): full cost Hessians plus the dynamics'
+   second derivatives weighted by the costates lam_t = Lx_t + Fx_t^T lam_t+1, vs the
+   Riccati pass fed with lam . f''. Same numbers. Second-order DDP weights f'' by the
+   value gradient Vx' instead, which differs from lam away from the optimum: its step
+   is not Newton's, but the difference shrinks faster than the step along the iterates
+   (printed next to Gauss-Newton's, whose distance to Newton shrinks only like the step).
+
+Second derivatives (f'' and the full cost Hessians) are the central differences of the
+analytic first derivatives (`pinddp.solvers.ddp.SecondOrderModel`, as DDP's second-order
+mode uses them), the same on both sides. Sections 1-2 use the Gauss-Newton cost Hessians
+the models provide. Finally, the three solvers run on the same task from DESIGN's
+default guess and their iteration counts are printed.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import pathlib
+import sys
+import tomllib
+import types
+
+import numpy as np
+
+try:
+    import pinddp  # noqa: F401
+except ImportError:  # run from a checkout without installing
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+import pinddp  # noqa: E402
+from pinddp.backward import RiccatiBuffers, backward_pass  # noqa: E402
+from pinddp.solvers.ddp import SecondOrderModel  # noqa: E402
+from pinddp.task import load_task  # noqa: E402
+
+log = logging.getLogger("ddp_is_newton")
+
+
+# ----------------------------------------------------------------------------- Riccati side
+def riccati_step(data, reg: float = 0.0, second_order=None, gaps: bool = False) -> np.ndarray:
+    """dU (T, nu) of the backward pass on the linearization in `data`, rolled out on the
+    linearized dynamics dx_t+1 = Fx dx_t + Fu du_t (+ fs_t+1 with gaps), dx_0 (= fs_0)."""
+    T, ndx, nu = data.Fu.shape
+    fs = data.fs if gaps else np.zeros_like(data.fs)
+    R = RiccatiBuffers.allocate(T, ndx, nu)
+    fail = backward_pass(data.Fx, data.Fu, data.Lx, data.Lu, data.Lxx, data.Lxu, data.Luu, fs, reg, R,
+                         second_order)
+    if fail >= 0:
+        raise pinddp.SolverError(f"Quu is not positive definite at knot {fail} (regularization {reg})")
+    dU = np.zeros((T, nu))
+    dx = fs[0].copy()
+    for t in range(T):
+        dU[t] = R.k[t] + R.K[t] @ dx
+        dx = data.Fx[t] @ dx + data.Fu[t] @ dU[t] + fs[t + 1]
+    return dU
+
+
+# ----------------------------------------------------------------------------- dense side
+def kkt_step(data, gaps: bool = False) -> np.ndarray:
+    """dU (T, nu) from the dense KKT system of the stacked LQ problem.
+
+    Unknowns w = (dx_0..dx_T, du_0..du_T-1); minimize sum_t 1/2 z_t^T [[Lxx Lxu] [Lux Luu]]
+    z_t + [Lx Lu] z_t + terminal, z_t = (dx_t, du_t), subject to dx_0 = fs_0 and
+    dx_t+1 - Fx_t dx_t - Fu_t du_t = fs_t+1 (fs = 0 without gaps)."""
+    T, ndx, nu = data.Fu.shape
+    nX = (T + 1) * ndx
+    n = nX + T * nu
+    m = (T + 1) * ndx
+    H, g = np.zeros((n, n)), np.zeros(n)
+    C, c = np.zeros((m, n)), np.zeros(m)
+    fs = data.fs if gaps else np.zeros_like(data.fs)
+
+    def xi(t):
+        return slice(t * ndx, (t + 1) * ndx)
+
+    def ui(t):
+        return slice(nX + t * nu, nX + (t + 1) * nu)
+
+    for t in range(T + 1):
+        H[xi(t), xi(t)] = data.Lxx[t]
+        g[xi(t)] = data.Lx[t]
+    C[xi(0), xi(0)] = np.eye(ndx)
+    c[xi(0)] = fs[0]
+    for t in range(T):
+        H[xi(t), ui(t)] = data.Lxu[t]
+        H[ui(t), xi(t)] = data.Lxu[t].T
+        H[ui(t), ui(t)] = data.Luu[t]
+        g[ui(t)] = data.Lu[t]
+        rows = xi(t + 1)
+        C[rows, xi(t + 1)] = np.eye(ndx)
+        C[rows, xi(t)] = -data.Fx[t]
+        C[rows, ui(t)] = -data.Fu[t]
+        c[rows] = fs[t + 1]
+    K = np.block([[H, C.T], [C, np.zeros((m, m))]])
+    sol = np.linalg.solve(K, np.concatenate([-g, c]))
+    return sol[nX:n].reshape(T, nu)
+
+
+def sensitivities(data) -> np.ndarray:
+    """G (T+1, ndx, T nu): dx_t = G_t dU on the linearized dynamics from dx_0 = 0."""
+    T, ndx, nu = data.Fu.shape
+    G = np.zeros((T + 1, ndx, T * nu))
+    for t in range(T):
+        G[t + 1] = data.Fx[t] @ G[t]
+        G[t + 1][:, t * nu:(t + 1) * nu] += data.Fu[t]
+    return G
+
+
+def costates(data) -> np.ndarray:
+    """lam (T+1, ndx): lam_T = Lx_T, lam_t = Lx_t + Fx_t^T lam_t+1 (the gradient of the
+    cost-to-go along a fixed control sequence: the adjoint of single shooting)."""
+    T = data.Fu.shape[0]
+    lam = np.zeros_like(data.Lx)
+    lam[T] = data.Lx[T]
+    for t in range(T - 1, -1, -1):
+        lam[t] = data.Lx[t] + data.Fx[t].T @ lam[t + 1]
+    return lam
+
+
+def single_shooting_newton(data, contraction=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(dU (T, nu), gradient (T nu,), Hessian (T nu, T nu)) of J(U) = sum l_t + l_T along
+    the rollout, by the chain rule on dense matrices. contraction: None (Gauss-Newton in
+    the dynamics) or a callable (t, lam) -> (Hxx, Hxu, Huu) giving lam . f''_t."""
+    T, ndx, nu = data.Fu.shape
+    G = sensitivities(data)
+    lam = costates(data)
+    n = T * nu
+    grad, hess = G[T].T @ data.Lx[T], G[T].T @ data.Lxx[T] @ G[T]
+    for t in range(T):
+        Z = np.zeros((ndx + nu, n))
+        Z[:ndx] = G[t]
+        Z[ndx:, t * nu:(t + 1) * nu] = np.eye(nu)
+        Q = np.block([[data.Lxx[t], data.Lxu[t]], [data.Lxu[t].T, data.Luu[t]]])
+        if contraction is not None:
+            Hxx, Hxu, Huu = contraction(t, lam[t + 1])
+            Q = Q + np.block([[Hxx, Hxu], [Hxu.T, Huu]])
+        grad += Z.T @ np.concatenate([data.Lx[t], data.Lu[t]])
+        hess += Z.T @ Q @ Z
+    hess = 0.5 * (hess + hess.T)
+    return -np.linalg.solve(hess, grad).reshape(T, nu), grad, hess
+
+
+# ----------------------------------------------------------------------------- the task
+def talos_task(T: int):
+    path = pinddp.bundled_tasks()["talos_arm"]
+    doc = tomllib.loads(path.read_text())
+    doc["problem"]["T"] = int(T)
+    doc["name"] = f"talos_arm_T{T}"
+    return load_task(doc)
+
+
+def exact_newton(problem, data, xs, us) -> dict:
+    """Section 3 at the feasible point (xs, us), `data` linearized there: the exact Newton
+    step on J(U) densely and by Riccati with costates, second-order DDP, Gauss-Newton."""
+    so = SecondOrderModel(problem)  # f'' and the full cost Hessians, same on both sides
+    so.compute(xs, us)
+    exact = types.SimpleNamespace(Fx=data.Fx, Fu=data.Fu, Lx=data.Lx, Lu=data.Lu, fs=data.fs,
+                                  Lxx=so.Lxx, Lxu=so.Lxu, Luu=so.Luu)
+    lam = costates(data)
+    d_newton, grad, H = single_shooting_newton(exact, so.contraction)
+    d_newton_ric = riccati_step(exact, second_order=lambda t, vx: so.contraction(t, lam[t + 1]))
+    d_ddp2 = riccati_step(exact, second_order=so.contraction)  # what DDP(second_order=True) does
+    d_gn = riccati_step(data)
+    return {"max_abs_dU": float(np.abs(d_newton).max()),
+            "riccati_with_costates_vs_dense": float(np.abs(d_newton_ric - d_newton).max()),
+            "second_order_ddp_vs_dense": float(np.abs(d_ddp2 - d_newton).max()),
+            "gauss_newton_vs_dense": float(np.abs(d_gn - d_newton).max()),
+            "hessian_min_eig": float(np.linalg.eigvalsh(H).min()),
+            "gradient_norm": float(np.linalg.norm(grad))}
+
+
+def compare_steps(T: int = 10, seed: int = 0, point_iters: int = 2, table_iters=range(2, 7)) -> dict:
+    """The step comparisons (module docstring, 1-3); max abs differences in dU [N m]."""
+    problem = talos_task(T).build_problem()
+    st, nu = problem.state, problem.nu
+    data = problem.create_data()
+
+    def iterate(k):
+        # a feasible point, not optimal; at the default guess and after one iteration the
+        # exact Hessian of J(U) is indefinite (no Newton step), from two on it is convex
+        r = pinddp.DDP(problem, max_iter=k).solve()
+        problem.calc_diff(data, r.xs, r.us)
+        return r.xs, r.us
+
+    xs, us = iterate(point_iters)
+    out = {"T": T, "nu": nu, "ndx": st.ndx, "point_iters": point_iters, "cost_at_point": float(data.cost.sum())}
+
+    # 1. Gauss-Newton DDP vs the KKT system of the stacked LQ problem (feasible)
+    d_ric = riccati_step(data)
+    d_kkt = kkt_step(data)
+    d_ss, _, _ = single_shooting_newton(data)
+    out["gauss_newton"] = {"max_abs_dU": float(np.abs(d_kkt).max()),
+                           "ddp_vs_kkt": float(np.abs(d_ric - d_kkt).max()),
+                           "kkt_vs_single_shooting": float(np.abs(d_kkt - d_ss).max())}
+    # 3. exact Newton
+    out["exact_newton"] = exact_newton(problem, data, xs, us)
+    # 2. FDDP at a gapped trajectory vs the KKT system with the gaps
+    rng = np.random.default_rng(seed)
+    xs_gap = xs + rng.normal(scale=0.05, size=xs.shape)
+    problem.calc_diff(data, xs_gap, us)
+    d_fddp = riccati_step(data, gaps=True)
+    d_kkt_gap = kkt_step(data, gaps=True)
+    out["gaps"] = {"max_gap": float(np.abs(data.fs).max()), "max_abs_dU": float(np.abs(d_kkt_gap).max()),
+                   "fddp_vs_kkt": float(np.abs(d_fddp - d_kkt_gap).max())}
+    # along the Gauss-Newton DDP iterates: how far second-order DDP and Gauss-Newton are from Newton
+    table = []
+    for k in table_iters:
+        xs, us = iterate(k)
+        row = exact_newton(problem, data, xs, us)
+        row.update(iteration=k, cost=float(data.cost.sum()))
+        table.append(row)
+    out["along_iterates"] = table
+    return out
+
+
+def iteration_counts(T: int = 10, max_iter: int = 200) -> dict:
+    """DDP (Gauss-Newton), DDP (second order) and FDDP on the task from the default guess."""
+    task = talos_task(T)
+    out = {}
+    for label, name, kw in (("ddp_gauss_newton", "ddp", {}), ("ddp_second_order", "ddp", {"second_order": True}),
+                            ("fddp", "fddp", {})):
+        problem = task.build_problem()
+        r = pinddp.SOLVERS[name](problem, max_iter=max_iter, **kw).solve()
+        out[label] = {"iterations": r.iterations, "converged": r.converged, "cost": r.cost,
+                      "stop": r.stop, "solve_time_s": r.solve_time_s}
+    return out
+
+
+def report_text(steps: dict, iters: dict) -> str:
+    gn, ex, gp = steps["gauss_newton"], steps["exact_newton"], steps["gaps"]
+    lines = [
+        f"talos_arm, T = {steps['T']} (nu = {steps['nu']}, ndx = {steps['ndx']}), linearized at the iterate after "
+        f"{steps['point_iters']} Gauss-Newton DDP iterations (cost {steps['cost_at_point']:.6g}); regularization 0",
+        "  max |dU_riccati - dU_dense| [N m]:",
+        f"  1. Gauss-Newton DDP vs KKT of the stacked LQ problem     {gn['ddp_vs_kkt']:.2e}  "
+        f"(|dU| up to {gn['max_abs_dU']:.3g}; KKT vs dense single-shooting Gauss-Newton {gn['kkt_vs_single_shooting']:.2e})",
+        f"  2. FDDP vs KKT of the stacked problem with gaps {gp['max_gap']:.2g}  {gp['fddp_vs_kkt']:.2e}  "
+        f"(|dU| up to {gp['max_abs_dU']:.3g})",
+        f"  3. Riccati with costates vs dense exact Newton on J(U)   {ex['riccati_with_costates_vs_dense']:.2e}  "
+        f"(|dU| up to {ex['max_abs_dU']:.3g}, Hessian min eigenvalue {ex['hessian_min_eig']:.2e})",
+        "  along the Gauss-Newton DDP iterates, distance to the exact Newton step dU_N (Vx != lam off the optimum):",
+        f"  {'iter':>6} {'cost':>14} {'max|dU_N|':>10} {'2nd-order DDP':>14} {'Gauss-Newton':>13}",
+    ]
+    for r in steps["along_iterates"]:
+        lines.append(f"  {r['iteration']:>6} {r['cost']:>14.10g} {r['max_abs_dU']:>10.2e} "
+                     f"{r['second_order_ddp_vs_dense']:>14.2e} {r['gauss_newton_vs_dense']:>13.2e}")
+    lines.append(f"iterations from the default guess (T = {steps['T']}, th_stop 1e-9):")
+    for label, r in iters.items():
+        lines.append(f"  {label:<18} {r['iterations']:4d} iterations  converged {str(r['converged']):<5}  "
+                     f"cost {r['cost']:.10g}")
+    return "\n".join(lines)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--T", type=int, default=10, help="horizon (default 10; the dense systems grow like T^2)")
+    p.add_argument("--point-iters", type=int, default=2,
+                   help="linearize at the iterate after this many Gauss-Newton DDP iterations (default 2)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the state perturbation that makes the gaps")
+    p.add_argument("--json", metavar="PATH", help="write the figures to this JSON file")
+    p.add_argument("--quiet", action="store_true", help="do not print the figures")
+    return p
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    if not 1 <= args.T <= 200:
+        print(f"ddp_is_newton: --T must be in [1, 200] (dense algebra), got {args.T}", file=sys.stderr)
+        return 2
+    try:
+        steps = compare_steps(args.T, args.seed, args.point_iters)
+        iters = iteration_counts(args.T)
+    except pinddp.PinddpError as exc:
+        print(f"ddp_is_newton: {exc}", file=sys.stderr)
+        return 2
+    if not args.quiet:
+        print(report_text(steps, iters))
+    if args.json:
+        path = pathlib.Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"steps": steps, "iterations": iters}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    logging.basicConfig(level=logging.WARNING)
+    sys.exit(main())
