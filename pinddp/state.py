@@ -64,10 +64,15 @@ class StateMultibody:
         if self.vector_space:
             return np.add(q, dq, out=out)
         q2, dq2 = np.atleast_2d(q), np.atleast_2d(dq)
-        res = np.empty(q2.shape) if out is None else out.reshape(q2.shape)
-        for t in range(q2.shape[0]):
+        n = max(q2.shape[0], dq2.shape[0])  # one q or one dq broadcasts over a stack
+        q2 = np.broadcast_to(q2, (n, self.nq))
+        dq2 = np.broadcast_to(dq2, (n, self.nv))
+        res = np.empty((n, self.nq)) if out is None else out.reshape(n, self.nq)
+        for t in range(n):
             res[t] = pin.integrate(self.model, q2[t], dq2[t])
-        return res.reshape(np.shape(q)) if out is None else out
+        if out is not None:
+            return out
+        return res.reshape(-1) if (np.ndim(q) == 1 and np.ndim(dq) == 1) else res
 
     def difference_q(self, q0, q1, out=None):
         """q1 (-) q0, the tangent vector taking q0 to q1."""
@@ -125,7 +130,7 @@ class StateMultibody:
         nq, nv = self.nq, self.nv
         q = self.integrate_q(x[..., :nq], dx[..., :nv])
         v = x[..., nq:] + dx[..., nv:]
-        return np.concatenate([np.reshape(q, x[..., :nq].shape), v], axis=-1)
+        return np.concatenate([np.reshape(q, v.shape[:-1] + (nq,)), v], axis=-1)
 
     def Jdiff(self, x0, x1):
         """(d(x1 (-) x0)/dx0, d(x1 (-) x0)/dx1), each (N, ndx, ndx) (or (ndx, ndx) for one state)."""
