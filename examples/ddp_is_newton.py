@@ -2,18 +2,18 @@
 
     python examples/ddp_is_newton.py [--T 10] [--point-iters 2] [--seed 0] [--json OUT.json] [--quiet]
 
-On the bundled talos_arm task (horizon cut to T = 10 knots) the example linearizes the
-problem once with `problem.calc_diff` (Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, gaps fs) and
-computes each step twice (at the iterate after --point-iters Gauss-Newton DDP
-iterations from the default guess: feasible, not optimal, exact Newton model convex): with the shared Riccati backward pass
+On the bundled talos_arm task (horizon cut to T = 10 knots) each step is computed twice,
+at the iterate after --point-iters Gauss-Newton DDP iterations from the default guess
+(feasible, not optimal, exact Newton model convex): by the shared Riccati backward pass
 (`pinddp.backward.backward_pass`, regularization 0, then the linear rollout of
-du = k + K dx), and densely, by assembling and solving the whole stacked problem:
+du = k + K dx) and densely, by assembling and solving the whole stacked problem:
 
-1. Gauss-Newton DDP (iLQR) at a feasible trajectory vs the Newton step of the stacked
-   quadratic model: the KKT system over all (dx_0..dx_T, du_0..du_T-1) with the
-   linearized dynamics as equalities. Same numbers up to round-off.
-2. FDDP at a trajectory with gaps vs the same KKT system, its equalities now carrying
-   the gaps: the multiple-shooting (SQP) Newton step. Same numbers.
+1. Gauss-Newton DDP (iLQR) vs the Newton step of the stacked quadratic model in the
+   controls (`pinddp.dense.ddp_step` vs `pinddp.dense.newton_step`), and vs the KKT
+   system over all (dx_0..dx_T, du_0..du_T-1) with the linearized dynamics as
+   equalities (the multiple-shooting form, built here). Same numbers up to round-off.
+2. FDDP at a trajectory with gaps (the states perturbed) vs the same two dense steps,
+   the gaps now in the dynamics equalities: the multiple-shooting (SQP) Newton step.
 3. Exact Newton on the single-shooting cost J(U): full cost Hessians plus the dynamics'
    second derivatives weighted by the costates lam_t = Lx_t + Fx_t^T lam_t+1, vs the
    Riccati pass fed with lam . f''. Same numbers. Second-order DDP weights f'' by the
@@ -45,6 +45,7 @@ except ImportError:  # run from a checkout without installing
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 import pinddp  # noqa: E402
+from pinddp import dense  # noqa: E402
 from pinddp.backward import RiccatiBuffers, backward_pass  # noqa: E402
 from pinddp.solvers.ddp import SecondOrderModel  # noqa: E402
 from pinddp.task import load_task  # noqa: E402
@@ -53,27 +54,31 @@ log = logging.getLogger("ddp_is_newton")
 
 
 # ----------------------------------------------------------------------------- Riccati side
-def riccati_step(data, reg: float = 0.0, second_order=None, gaps: bool = False) -> np.ndarray:
-    """dU (T, nu) of the backward pass on the linearization in `data`, rolled out on the
-    linearized dynamics dx_t+1 = Fx dx_t + Fu du_t (+ fs_t+1 with gaps), dx_0 (= fs_0)."""
+def riccati_step(data, second_order=None) -> np.ndarray:
+    """dU (T, nu) of one backward pass at regularization 0 on the derivatives in `data`
+    (a feasible point: no gaps), rolled out on the linearized dynamics from dx_0 = 0.
+    `pinddp.dense.ddp_step` does this with the problem's own (Gauss-Newton) derivatives;
+    here `data` may carry other Hessians and `second_order` a contraction callback
+    (t, lam) -> (Hxx, Hxu, Huu), which ddp_step does not take."""
     T, ndx, nu = data.Fu.shape
-    fs = data.fs if gaps else np.zeros_like(data.fs)
+    fs = np.zeros((T + 1, ndx))
     R = RiccatiBuffers.allocate(T, ndx, nu)
-    fail = backward_pass(data.Fx, data.Fu, data.Lx, data.Lu, data.Lxx, data.Lxu, data.Luu, fs, reg, R,
+    fail = backward_pass(data.Fx, data.Fu, data.Lx, data.Lu, data.Lxx, data.Lxu, data.Luu, fs, 0.0, R,
                          second_order)
     if fail >= 0:
-        raise pinddp.SolverError(f"Quu is not positive definite at knot {fail} (regularization {reg})")
+        raise pinddp.SolverError(f"Quu is not positive definite at knot {fail} (regularization 0)")
     dU = np.zeros((T, nu))
-    dx = fs[0].copy()
+    dx = np.zeros(ndx)
     for t in range(T):
         dU[t] = R.k[t] + R.K[t] @ dx
-        dx = data.Fx[t] @ dx + data.Fu[t] @ dU[t] + fs[t + 1]
+        dx = data.Fx[t] @ dx + data.Fu[t] @ dU[t]
     return dU
 
 
 # ----------------------------------------------------------------------------- dense side
 def kkt_step(data, gaps: bool = False) -> np.ndarray:
-    """dU (T, nu) from the dense KKT system of the stacked LQ problem.
+    """dU (T, nu) from the dense KKT system of the stacked LQ problem, states kept as
+    unknowns (the multiple-shooting form; `pinddp.dense` eliminates them instead).
 
     Unknowns w = (dx_0..dx_T, du_0..du_T-1); minimize sum_t 1/2 z_t^T [[Lxx Lxu] [Lux Luu]]
     z_t + [Lx Lu] z_t + terminal, z_t = (dx_t, du_t), subject to dx_0 = fs_0 and
@@ -112,16 +117,6 @@ def kkt_step(data, gaps: bool = False) -> np.ndarray:
     return sol[nX:n].reshape(T, nu)
 
 
-def sensitivities(data) -> np.ndarray:
-    """G (T+1, ndx, T nu): dx_t = G_t dU on the linearized dynamics from dx_0 = 0."""
-    T, ndx, nu = data.Fu.shape
-    G = np.zeros((T + 1, ndx, T * nu))
-    for t in range(T):
-        G[t + 1] = data.Fx[t] @ G[t]
-        G[t + 1][:, t * nu:(t + 1) * nu] += data.Fu[t]
-    return G
-
-
 def costates(data) -> np.ndarray:
     """lam (T+1, ndx): lam_T = Lx_T, lam_t = Lx_t + Fx_t^T lam_t+1 (the gradient of the
     cost-to-go along a fixed control sequence: the adjoint of single shooting)."""
@@ -133,27 +128,27 @@ def costates(data) -> np.ndarray:
     return lam
 
 
-def single_shooting_newton(data, contraction=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(dU (T, nu), gradient (T nu,), Hessian (T nu, T nu)) of J(U) = sum l_t + l_T along
-    the rollout, by the chain rule on dense matrices. contraction: None (Gauss-Newton in
-    the dynamics) or a callable (t, lam) -> (Hxx, Hxu, Huu) giving lam . f''_t."""
-    T, ndx, nu = data.Fu.shape
-    G = sensitivities(data)
+def exact_newton_lq(problem, data, so, xs, us):
+    """(dU (T, nu), gradient (T nu,), Hessian (T nu, T nu)) of the exact Newton step on
+    J(U) at the rollout (xs, us): the dense Gauss-Newton model of `pinddp.dense` plus, at
+    every knot, Z_t^T (full - Gauss-Newton cost Hessian + lam_t+1 . f''_t) Z_t, with
+    Z_t = d(dx_t, du_t)/dU. `data` holds the problem's derivatives at (xs, us), `so` a
+    `SecondOrderModel` computed there."""
+    lq = dense.single_shooting_lq(problem, xs, us)
+    T, ndx, nu = lq.T, lq.ndx, lq.nu
+    G = lq.G.reshape(T + 1, ndx, T * nu)
     lam = costates(data)
-    n = T * nu
-    grad, hess = G[T].T @ data.Lx[T], G[T].T @ data.Lxx[T] @ G[T]
+    H = lq.H + G[T].T @ (so.Lxx[T] - data.Lxx[T]) @ G[T]
     for t in range(T):
-        Z = np.zeros((ndx + nu, n))
+        Z = np.zeros((ndx + nu, T * nu))
         Z[:ndx] = G[t]
         Z[ndx:, t * nu:(t + 1) * nu] = np.eye(nu)
-        Q = np.block([[data.Lxx[t], data.Lxu[t]], [data.Lxu[t].T, data.Luu[t]]])
-        if contraction is not None:
-            Hxx, Hxu, Huu = contraction(t, lam[t + 1])
-            Q = Q + np.block([[Hxx, Hxu], [Hxu.T, Huu]])
-        grad += Z.T @ np.concatenate([data.Lx[t], data.Lu[t]])
-        hess += Z.T @ Q @ Z
-    hess = 0.5 * (hess + hess.T)
-    return -np.linalg.solve(hess, grad).reshape(T, nu), grad, hess
+        Hxx, Hxu, Huu = so.contraction(t, lam[t + 1])
+        D = np.block([[so.Lxx[t] - data.Lxx[t] + Hxx, so.Lxu[t] - data.Lxu[t] + Hxu],
+                      [(so.Lxu[t] - data.Lxu[t] + Hxu).T, so.Luu[t] - data.Luu[t] + Huu]])
+        H += Z.T @ D @ Z
+    H = 0.5 * (H + H.T)
+    return -np.linalg.solve(H, lq.g).reshape(T, nu), lq.g, H
 
 
 # ----------------------------------------------------------------------------- the task
@@ -173,10 +168,10 @@ def exact_newton(problem, data, xs, us) -> dict:
     exact = types.SimpleNamespace(Fx=data.Fx, Fu=data.Fu, Lx=data.Lx, Lu=data.Lu, fs=data.fs,
                                   Lxx=so.Lxx, Lxu=so.Lxu, Luu=so.Luu)
     lam = costates(data)
-    d_newton, grad, H = single_shooting_newton(exact, so.contraction)
+    d_newton, grad, H = exact_newton_lq(problem, data, so, xs, us)
     d_newton_ric = riccati_step(exact, second_order=lambda t, vx: so.contraction(t, lam[t + 1]))
     d_ddp2 = riccati_step(exact, second_order=so.contraction)  # what DDP(second_order=True) does
-    d_gn = riccati_step(data)
+    d_gn = dense.ddp_step(problem, xs, us)
     return {"max_abs_dU": float(np.abs(d_newton).max()),
             "riccati_with_costates_vs_dense": float(np.abs(d_newton_ric - d_newton).max()),
             "second_order_ddp_vs_dense": float(np.abs(d_ddp2 - d_newton).max()),
@@ -201,22 +196,24 @@ def compare_steps(T: int = 10, seed: int = 0, point_iters: int = 2, table_iters=
     xs, us = iterate(point_iters)
     out = {"T": T, "nu": nu, "ndx": st.ndx, "point_iters": point_iters, "cost_at_point": float(data.cost.sum())}
 
-    # 1. Gauss-Newton DDP vs the KKT system of the stacked LQ problem (feasible)
-    d_ric = riccati_step(data)
+    # 1. Gauss-Newton DDP vs the dense Newton step (pinddp.dense) and the KKT system
+    d_ric = dense.ddp_step(problem, xs, us)
+    d_newton = dense.newton_step(problem, xs, us)
     d_kkt = kkt_step(data)
-    d_ss, _, _ = single_shooting_newton(data)
-    out["gauss_newton"] = {"max_abs_dU": float(np.abs(d_kkt).max()),
-                           "ddp_vs_kkt": float(np.abs(d_ric - d_kkt).max()),
-                           "kkt_vs_single_shooting": float(np.abs(d_kkt - d_ss).max())}
+    out["gauss_newton"] = {"max_abs_dU": float(np.abs(d_newton).max()),
+                           "ddp_vs_newton": float(np.abs(d_ric - d_newton).max()),
+                           "ddp_vs_kkt": float(np.abs(d_ric - d_kkt).max())}
     # 3. exact Newton
     out["exact_newton"] = exact_newton(problem, data, xs, us)
     # 2. FDDP at a gapped trajectory vs the KKT system with the gaps
     rng = np.random.default_rng(seed)
     xs_gap = xs + rng.normal(scale=0.05, size=xs.shape)
     problem.calc_diff(data, xs_gap, us)
-    d_fddp = riccati_step(data, gaps=True)
+    d_fddp = dense.ddp_step(problem, xs_gap, us)
+    d_newton_gap = dense.newton_step(problem, xs_gap, us)
     d_kkt_gap = kkt_step(data, gaps=True)
-    out["gaps"] = {"max_gap": float(np.abs(data.fs).max()), "max_abs_dU": float(np.abs(d_kkt_gap).max()),
+    out["gaps"] = {"max_gap": float(np.abs(data.fs).max()), "max_abs_dU": float(np.abs(d_newton_gap).max()),
+                   "fddp_vs_newton": float(np.abs(d_fddp - d_newton_gap).max()),
                    "fddp_vs_kkt": float(np.abs(d_fddp - d_kkt_gap).max())}
     # along the Gauss-Newton DDP iterates: how far second-order DDP and Gauss-Newton are from Newton
     table = []
@@ -248,11 +245,11 @@ def report_text(steps: dict, iters: dict) -> str:
         f"talos_arm, T = {steps['T']} (nu = {steps['nu']}, ndx = {steps['ndx']}), linearized at the iterate after "
         f"{steps['point_iters']} Gauss-Newton DDP iterations (cost {steps['cost_at_point']:.6g}); regularization 0",
         "  max |dU_riccati - dU_dense| [N m]:",
-        f"  1. Gauss-Newton DDP vs KKT of the stacked LQ problem     {gn['ddp_vs_kkt']:.2e}  "
-        f"(|dU| up to {gn['max_abs_dU']:.3g}; KKT vs dense single-shooting Gauss-Newton {gn['kkt_vs_single_shooting']:.2e})",
-        f"  2. FDDP vs KKT of the stacked problem with gaps {gp['max_gap']:.2g}  {gp['fddp_vs_kkt']:.2e}  "
-        f"(|dU| up to {gp['max_abs_dU']:.3g})",
-        f"  3. Riccati with costates vs dense exact Newton on J(U)   {ex['riccati_with_costates_vs_dense']:.2e}  "
+        f"  {'1. Gauss-Newton DDP vs dense Newton step (stacked controls)':<62}{gn['ddp_vs_newton']:.2e}  "
+        f"(|dU| up to {gn['max_abs_dU']:.3g}; vs the KKT system with states {gn['ddp_vs_kkt']:.2e})",
+        f"  {'2. FDDP vs dense Newton step, gaps up to %.2g' % gp['max_gap']:<62}{gp['fddp_vs_newton']:.2e}  "
+        f"(|dU| up to {gp['max_abs_dU']:.3g}; vs the KKT system with states {gp['fddp_vs_kkt']:.2e})",
+        f"  {'3. Riccati with costates vs dense exact Newton on J(U)':<62}{ex['riccati_with_costates_vs_dense']:.2e}  "
         f"(|dU| up to {ex['max_abs_dU']:.3g}, Hessian min eigenvalue {ex['hessian_min_eig']:.2e})",
         "  along the Gauss-Newton DDP iterates, distance to the exact Newton step dU_N (Vx != lam off the optimum):",
         f"  {'iter':>6} {'cost':>14} {'max|dU_N|':>10} {'2nd-order DDP':>14} {'Gauss-Newton':>13}",

@@ -30,13 +30,14 @@ def steps(ex):
 def test_gauss_newton_ddp_step_is_the_dense_newton_step(steps):
     gn = steps["gauss_newton"]
     assert gn["max_abs_dU"] > 0.1  # a real step, not a converged point
-    assert gn["ddp_vs_kkt"] < 1e-8
-    assert gn["kkt_vs_single_shooting"] < 1e-8
+    assert gn["ddp_vs_newton"] < 1e-8  # pinddp.dense: states eliminated
+    assert gn["ddp_vs_kkt"] < 1e-8  # the KKT system with the states kept
 
 
 def test_fddp_step_is_the_dense_multiple_shooting_step(steps):
     gp = steps["gaps"]
     assert gp["max_gap"] > 0.01
+    assert gp["fddp_vs_newton"] < 1e-8
     assert gp["fddp_vs_kkt"] < 1e-8
 
 
@@ -67,8 +68,6 @@ def _total_cost(problem, data, us):
 def test_dense_gradient_and_hessian_match_finite_differences(ex):
     """The dense single-shooting gradient and exact Hessian against central differences of
     J(U) = problem.calc(rollout(U)) (independent of the Riccati code)."""
-    import types
-
     import pinddp
     from pinddp.solvers.ddp import SecondOrderModel
 
@@ -82,9 +81,7 @@ def test_dense_gradient_and_hessian_match_finite_differences(ex):
         problem.calc_diff(data, xs, U)
         so = SecondOrderModel(problem)
         so.compute(xs, U)
-        exact = types.SimpleNamespace(Fx=data.Fx.copy(), Fu=data.Fu.copy(), Lx=data.Lx.copy(), Lu=data.Lu.copy(),
-                                      fs=data.fs.copy(), Lxx=so.Lxx, Lxu=so.Lxu, Luu=so.Luu)
-        return ex.single_shooting_newton(exact, so.contraction)
+        return ex.exact_newton_lq(problem, data, so, xs, U)
 
     _, grad, H = linearize(us)
     rng = np.random.default_rng(1)
@@ -104,7 +101,7 @@ def test_main_runs_headless(ex, tmp_path, capsys):
     assert ex.main(["--quiet", "--json", str(out)]) == 0
     assert capsys.readouterr().out == ""
     d = json.loads(out.read_text())
-    assert d["steps"]["gauss_newton"]["ddp_vs_kkt"] < 1e-8
+    assert d["steps"]["gauss_newton"]["ddp_vs_newton"] < 1e-8
     it = d["iterations"]
     assert set(it) == {"ddp_gauss_newton", "ddp_second_order", "fddp"}
     costs = [v["cost"] for v in it.values()]
