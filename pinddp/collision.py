@@ -1,0 +1,159 @@
+"""Obstacles (sphere, box, capsule) and signed distances to them.
+
+An `Obstacle` is a convex primitive fixed in the world. Two ways of measuring how far the
+robot is from it:
+
+- `signed_distance_points(P)`: closed form for points (the centres of spheres attached to
+  frames): the signed distance of each point to the obstacle's surface (negative inside)
+  and its gradient, a unit vector (for a box inside: the normal of the nearest face).
+- `distance_geometry(geom, M)`: coal's signed distance between a robot collision
+  geometry placed at `M` and the obstacle, with the witness point on the robot and the
+  unit normal; d(distance)/d(witness point motion) = -normal (coal's normal points from
+  the robot geometry to the obstacle).
+
+Shapes follow `pinddp.visualization.export_html`'s obstacle dicts: `size` = the box's full
+side lengths, `length` = the capsule's segment length along its local z axis, `rotation`
+= 3x3 world orientation.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["Obstacle", "SHAPES"]
+
+SHAPES = ("sphere", "box", "capsule")
+
+
+def _vec(value, n, name):
+    a = np.asarray(value, dtype=float).reshape(-1)
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise InputError(f"{name} must be {n} finite numbers, got {value!r}")
+    return a
+
+
+class Obstacle:
+    """shape: sphere | box | capsule; center: (3,) [m]; radius [m] (sphere, capsule);
+    size: (3,) full side lengths [m] (box); length: segment length [m] (capsule, along
+    local z); rotation: (3, 3) world orientation (default identity)."""
+
+    def __init__(self, shape="sphere", center=(0, 0, 0), radius=None, size=None, length=None, rotation=None):
+        if shape not in SHAPES:
+            raise InputError(f"unknown obstacle shape {shape!r}; valid: {', '.join(SHAPES)}")
+        self.shape = shape
+        self.center = _vec(center, 3, "center")
+        R = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
+        if R.shape != (3, 3) or not np.all(np.isfinite(R)) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) \
+                or np.linalg.det(R) < 0:
+            raise InputError(f"rotation must be a 3x3 rotation matrix, got {rotation!r}")
+        self.rotation = R
+        self.radius = self.size = self.length = None
+        if shape in ("sphere", "capsule"):
+            if radius is None:
+                raise InputError(f"a {shape} obstacle needs a radius [m]")
+            r = float(radius)
+            if not (np.isfinite(r) and r > 0):
+                raise InputError(f"radius must be a finite number > 0 [m], got {radius!r}")
+            self.radius = r
+        if shape == "box":
+            if size is None:
+                raise InputError("a box obstacle needs size = [lx, ly, lz] (full side lengths [m])")
+            s = _vec(size, 3, "size")
+            if np.any(s <= 0):
+                raise InputError(f"size must be > 0 [m], got {s.tolist()}")
+            self.size = s
+        if shape == "capsule":
+            if length is None:
+                raise InputError("a capsule obstacle needs a length [m] (its segment, along local z)")
+            L = float(length)
+            if not (np.isfinite(L) and L >= 0):
+                raise InputError(f"length must be a finite number >= 0 [m], got {length!r}")
+            self.length = L
+        self._coal = None
+
+    def as_dict(self) -> dict:
+        """The obstacle as an export_html obstacle dict."""
+        d = {"shape": self.shape, "center": self.center.copy(), "rotation": self.rotation.copy()}
+        if self.radius is not None:
+            d["radius"] = self.radius
+        if self.size is not None:
+            d["size"] = self.size.copy()
+        if self.length is not None:
+            d["length"] = self.length
+        return d
+
+    # -- closed form for points ----------------------------------------------------------
+    def signed_distance_points(self, P):
+        """P: (N, 3) world points -> (d (N,), n (N, 3)): signed distance to the surface
+        (negative inside) and its gradient d d / d P (unit vectors)."""
+        P = np.atleast_2d(np.asarray(P, dtype=float))
+        local = (P - self.center) @ self.rotation  # R^T (p - c), row-wise
+        if self.shape == "sphere":
+            d, n = _sd_ball(local, self.radius)
+        elif self.shape == "capsule":
+            h = 0.5 * self.length
+            z = np.clip(local[:, 2], -h, h)
+            axis = np.zeros_like(local)
+            axis[:, 2] = z
+            d, n = _sd_ball(local - axis, self.radius)
+        else:
+            d, n = _sd_box(local, 0.5 * self.size)
+        return d, n @ self.rotation.T
+
+    # -- coal ----------------------------------------------------------------------------
+    def coal_object(self):
+        """(coal geometry, coal.Transform3s) of the obstacle (built once)."""
+        if self._coal is None:
+            import coal
+
+            if self.shape == "sphere":
+                g = coal.Sphere(self.radius)
+            elif self.shape == "capsule":
+                g = coal.Capsule(self.radius, self.length)
+            else:
+                g = coal.Box(*self.size)
+            self._coal = (g, coal.Transform3s(self.rotation, self.center))
+        return self._coal
+
+    def distance_geometry(self, geometry, M, request=None, result=None):
+        """Signed distance between a coal geometry at placement M (4x4 or pin.SE3) and the
+        obstacle: (d, witness point on the geometry (3,), unit normal from it to the
+        obstacle (3,))."""
+        import coal
+
+        g, tf = self.coal_object()
+        H = np.asarray(M.homogeneous if hasattr(M, "homogeneous") else M)
+        req = request or coal.DistanceRequest()
+        res = result or coal.DistanceResult()
+        res.clear()
+        d = coal.distance(geometry, coal.Transform3s(H[:3, :3], H[:3, 3]), g, tf, req, res)
+        return float(d), np.array(res.getNearestPoint1()), np.array(res.normal)
+
+
+def _sd_ball(local, r):
+    dist = np.linalg.norm(local, axis=1)
+    n = np.zeros_like(local)
+    ok = dist > 1e-12
+    n[ok] = local[ok] / dist[ok, None]
+    n[~ok, 2] = 1.0  # at the centre any direction is a gradient: pick +z
+    return dist - r, n
+
+
+def _sd_box(local, half):
+    """Exact signed distance to an axis-aligned box centred at 0 with half sides `half`."""
+    q = np.abs(local) - half
+    s = np.where(local >= 0, 1.0, -1.0)
+    outside = np.maximum(q, 0.0)
+    out_norm = np.linalg.norm(outside, axis=1)
+    inside = np.max(q, axis=1)  # <= 0 when the point is inside
+    d = np.where(out_norm > 0, out_norm, inside)
+    n = np.zeros_like(local)
+    o = out_norm > 0
+    n[o] = s[o] * outside[o] / out_norm[o, None]
+    i = ~o
+    if np.any(i):
+        k = np.argmax(q[i], axis=1)
+        rows = np.nonzero(i)[0]
+        n[rows, k] = s[rows, k]
+    return d, n

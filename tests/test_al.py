@@ -1,0 +1,199 @@
+"""The Augmented Lagrangian loop: constrained solutions checked outside the solver
+(violations recomputed from the returned trajectory with Pinocchio / coal), against
+mim_solvers' SolverCSQP on the same problem (bench extra), KKT reports, infeasible cases."""
+import time
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from pinddp import (FDDP, ActionModel, ControlResidual, CostSum, ForwardDynamics, FrameTranslationResidual,
+                    ShootingProblem, StateMultibody, StateResidual, load_robot)
+from pinddp.al import AugmentedLagrangian
+from pinddp.constraints import JointPositionLimits, ResidualEquality
+
+LOCK = ["panda_finger_joint1", "panda_finger_joint2"]
+TARGET = np.array([0.8, 0.0, 0.3])  # far forward: the unconstrained optimum overextends joint 4
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return load_robot("panda", locked_joints=LOCK)
+
+
+def reach_problem(robot, target, running=(), terminal=(), T=100, dt=0.01):
+    """DESIGN-style reaching: frame translation (1 / 1000 terminal), state 0.1, control 0.1."""
+    state = StateMultibody(robot.model)
+    dyn = ForwardDynamics(state)
+    x0 = np.concatenate([robot.q0, np.zeros(robot.model.nv)])
+    fid = robot.frame_id("panda_hand_tcp")
+    run, term = CostSum(state, dyn.nu), CostSum(state, dyn.nu)
+    run.add("goal", FrameTranslationResidual(state, dyn.nu, fid, target), 1.0)
+    term.add("goal", FrameTranslationResidual(state, dyn.nu, fid, target), 1000.0)
+    run.add("state", StateResidual(state, dyn.nu, x0), 0.1)
+    term.add("state", StateResidual(state, dyn.nu, x0), 0.1)
+    run.add("control", ControlResidual(state, dyn.nu), 0.1)
+    rm = ActionModel(dyn, run, dt, constraints=[c(state, dyn) for c in running])
+    tm = ActionModel(dyn, term, terminal=True, constraints=[c(state, dyn) for c in terminal])
+    return ShootingProblem(x0, rm, tm, T)
+
+
+def limits(state, dyn):
+    return JointPositionLimits(state, dyn.nu)
+
+
+def position_violation(model, xs):
+    """Recomputed from the trajectory: largest excursion beyond the URDF position limits."""
+    q = xs[:, : model.nq]
+    return max(0.0, float(np.max(model.lowerPositionLimit - q)), float(np.max(q - model.upperPositionLimit)))
+
+
+@pytest.fixture(scope="module")
+def joint_limit_solution(panda):
+    free = FDDP(reach_problem(panda, TARGET), max_iter=200).solve()
+    problem = reach_problem(panda, TARGET, [limits], [limits])
+    res = AugmentedLagrangian(problem, "fddp", max_iter=400).solve()
+    return free, problem, res
+
+
+def test_unconstrained_optimum_leaves_the_limits(panda, joint_limit_solution):
+    free, _, _ = joint_limit_solution
+    assert free.converged
+    assert position_violation(panda.model, free.xs) > 0.1  # the test is not vacuous
+
+
+def test_joint_limits_hold_and_kkt(panda, joint_limit_solution):
+    free, problem, res = joint_limit_solution
+    assert res.converged and res.status == "converged", res.message
+    assert position_violation(panda.model, res.xs) <= 1e-6
+    assert res.max_violation <= 1e-6
+    assert res.max_gap <= 1e-9
+    # cost: the Section-1 cost of the returned trajectory, without penalties, not below the free optimum
+    clean = problem.create_data()
+    assert np.isclose(problem.calc(clean, res.xs, res.us), res.cost, rtol=1e-12)
+    assert res.cost >= free.cost - 1e-9
+    assert all(not m.penalties for m in (problem.running_models[0], problem.terminal_model))
+    # history: inner iterations summed, tagged by round
+    assert res.iterations == len(res.history) and res.al_rounds == len(res.kkt["rounds"]) >= 2
+    assert [h["al_round"] for h in res.history] == sorted(h["al_round"] for h in res.history)
+    assert all("max_violation" in h and np.isfinite(h["cost"]) for h in res.history)
+    # KKT: multipliers >= 0, complementarity, stationarity of the Lagrangian
+    lam = res.multipliers["joint_position_limits"]
+    assert lam.shape == (problem.T + 1, 14) and np.all(lam >= 0) and lam.max() > 0
+    fin = res.kkt["final"]
+    assert fin["dual_feasible"] and fin["complementarity"] < 1e-5 and fin["stationarity"] < 1e-4
+    # complementarity recomputed: lambda only where the bound is (nearly) active
+    c = problem.running_models[0].constraints[0]
+    q = res.xs[:, :7]
+    g = np.hstack([q[:, c.rows[c.sign > 0]] + c.offset[c.sign > 0], -q[:, c.rows[c.sign < 0]] + c.offset[c.sign < 0]])
+    assert np.abs(lam * g).max() < 1e-5
+
+
+def test_ddp_inner_reaches_the_same_constrained_optimum(panda, joint_limit_solution):
+    _, _, ref = joint_limit_solution
+    problem = reach_problem(panda, TARGET, [limits], [limits])
+    res = AugmentedLagrangian(problem, "ddp", max_iter=400).solve()
+    assert res.converged, res.message
+    assert position_violation(panda.model, res.xs) <= 1e-6
+    assert abs(res.cost - ref.cost) <= 1e-6 * ref.cost
+
+
+def test_joint_limits_vs_csqp(panda, joint_limit_solution):
+    """mim_solvers SolverCSQP (defaults) on the same problem and guess: our cost is no
+    worse by more than 1e-3 relative; time-to-solution ratio printed (same run)."""
+    pytest.importorskip("crocoddyl")
+    pytest.importorskip("mim_solvers")
+    import mim_solvers
+
+    from pinddp import oracle
+
+    _, problem, _ = joint_limit_solution
+    model = panda.model
+    x0 = problem.x0
+    costs = [dict(kind="frame_translation", frame="panda_hand_tcp", translation=TARGET, weight=1.0, terminal_weight=1000.0),
+             dict(kind="state", weight=0.1, terminal_weight=0.1), dict(kind="control", weight=0.1)]
+    xs0, us0 = problem.initial_guess()
+    # pinddp, timed in this run
+    t = time.perf_counter()
+    res = AugmentedLagrangian(problem, "fddp", max_iter=400).solve()
+    t_pinddp = time.perf_counter() - t
+    # CSQP: the oracle's problem, our own solver instance to time each iteration
+    built = oracle.solve_csqp_joint_limits(model, x0, problem.T, 0.01, costs, max_iter=0,
+                                           init_xs=list(xs0), init_us=list(us0))
+    csqp = mim_solvers.SolverCSQP(built["problem"])
+    trace = []
+
+    class Trace(mim_solvers.CallbackAbstract):
+        def __init__(self):
+            mim_solvers.CallbackAbstract.__init__(self)
+
+        def __call__(self, solver, *_):  # mim_solvers passes (solver, verbosity)
+            trace.append((time.perf_counter(), float(solver.cost), position_violation(model, np.array(solver.xs))))
+
+    csqp.setCallbacks([Trace()])
+    t = time.perf_counter()
+    csqp.solve(list(xs0), list(us0), 60, False)
+    t_csqp = time.perf_counter() - t
+    xs_c, us_c = np.array(csqp.xs), np.array(csqp.us)
+    cost_c, _ = oracle.problem_calc(built["problem"], xs_c, us_c)
+    viol_c = position_violation(model, xs_c)
+    assert res.converged and position_violation(model, res.xs) <= 1e-6
+    assert res.cost <= cost_c * (1 + 1e-3), (res.cost, cost_c)
+    # the two optima agree (CSQP stops near, not at, its optimum within 60 iterations)
+    assert abs(res.cost - cost_c) <= 1e-3 * cost_c
+    match = [tt - t for tt, c, v in trace if v <= 1e-6 and c <= res.cost * (1 + 1e-6)]
+    print(f"\npinddp AL: cost {res.cost:.10f}, {res.iterations} inner its, {res.al_rounds} rounds, {t_pinddp:.3f} s; "
+          f"CSQP: cost {cost_c:.10f}, violation {viol_c:.1e}, converged {csqp.isFeasible and csqp.KKT < csqp.termination_tolerance}, "
+          f"60 its {t_csqp:.3f} s, first within 1e-6 of our cost at "
+          f"{(match[0] if match else float('nan')):.3f} s; time ratio pinddp/CSQP(60 its) = {t_pinddp / t_csqp:.2f}")
+
+
+def test_terminal_equality(panda):
+    """A terminal frame translation equality ends within 1e-6 m (recomputed with Pinocchio)."""
+    goal = np.array([0.45, 0.25, 0.35])
+
+    def eq(state, dyn):
+        return ResidualEquality(FrameTranslationResidual(state, dyn.nu, panda.frame_id("panda_hand_tcp"), goal),
+                                name="reach")
+
+    problem = reach_problem(panda, TARGET, (), [eq])  # the cost pulls elsewhere
+    problem.terminal_model.costs.set_weight("goal", 1.0)
+    res = AugmentedLagrangian(problem, "fddp", max_iter=300).solve()
+    assert res.converged, res.message
+    d = panda.model.createData()
+    pin.framesForwardKinematics(panda.model, d, res.xs[-1, :7])
+    err = np.linalg.norm(d.oMf[panda.frame_id("panda_hand_tcp")].translation - goal)
+    assert err <= 1e-6
+    gam = res.multipliers["reach"]
+    assert gam.shape == (problem.T + 1, 3) and np.all(gam[:-1] == 0) and np.abs(gam[-1]).max() > 0
+
+
+def test_unreachable_equality_is_infeasible_in_bounded_time(panda):
+    goal = np.array([2.0, 0.0, 0.5])  # 2 m away: beyond the arm's reach
+
+    def eq(state, dyn):
+        return ResidualEquality(FrameTranslationResidual(state, dyn.nu, panda.frame_id("panda_hand_tcp"), goal))
+
+    problem = reach_problem(panda, TARGET, (), [eq], T=40)
+    t = time.perf_counter()
+    res = AugmentedLagrangian(problem, "fddp", max_iter=150).solve()
+    assert time.perf_counter() - t < 60
+    assert not res.converged and res.status in ("infeasible", "max_iter")
+    assert res.iterations <= 150
+    assert np.isfinite(res.xs).all() and np.isfinite(res.us).all() and np.isfinite(res.cost)
+    assert res.max_violation > 0.5
+
+
+def test_inconsistent_limits_are_infeasible(panda):
+    """q0 violates the limits at knot 0 (fixed): no trajectory can satisfy them."""
+    lo = np.array(panda.model.lowerPositionLimit)
+    lo[3] = panda.q0[3] + 0.3
+
+    def tight(state, dyn):
+        return JointPositionLimits(state, dyn.nu, lower=lo)
+
+    problem = reach_problem(panda, TARGET, [tight], [tight], T=30)
+    res = AugmentedLagrangian(problem, "fddp", max_iter=200, mu_max=1e5).solve()
+    assert not res.converged and res.status in ("infeasible", "max_iter")
+    assert abs(res.max_violation - 0.3) < 1e-6  # the best trajectory keeps only the unavoidable violation
+    assert np.isfinite(res.xs).all() and np.isfinite(res.cost)
