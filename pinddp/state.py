@@ -47,6 +47,7 @@ class StateMultibody:
         lo = np.where(np.isfinite(self.model.lowerPositionLimit), self.model.lowerPositionLimit, -np.pi)
         hi = np.where(np.isfinite(self.model.upperPositionLimit), self.model.upperPositionLimit, np.pi)
         q = pin.randomConfiguration(self.model, np.maximum(lo, -10), np.minimum(hi, 10))
+        pin.normalize(self.model, q)  # with explicit bounds the unit complex / quaternion parts may not be
         return np.concatenate([q, rng.standard_normal(self.nv)])
 
     def check(self, x, name: str = "x") -> np.ndarray:

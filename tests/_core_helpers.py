@@ -51,9 +51,26 @@ def humanoid_model() -> pin.Model:
 
 
 def random_states(state: StateMultibody, N: int, rng, vscale: float = 1.0) -> np.ndarray:
+    pin.seed(int(rng.integers(2**31)))  # pin.randomConfiguration draws from Pinocchio's own generator
     X = np.stack([state.rand(rng) for _ in range(N)])
     X[:, state.nq:] *= vscale
     return X
+
+
+def state_diff(state, X0, X1):
+    """x1 (-) x0 for stacks, by pin.difference except on unbounded revolute joints
+    (nq 2, nv 1), where atan2 is used: Pinocchio 4.0.0 returns exactly 0 there when
+    cos(q1 - q0) rounds to 1 + 1ulp, i.e. for differences below ~1e-8 rad, which ruins
+    finite differences."""
+    model = state.model
+    X0, X1 = np.atleast_2d(X0), np.atleast_2d(X1)
+    D = np.asarray(state.diff(X0, X1), dtype=float).reshape(X1.shape[0], state.ndx).copy()
+    for j in model.joints[1:]:
+        if j.nq == 2 and j.nv == 1:
+            c0, s0 = X0[:, j.idx_q], X0[:, j.idx_q + 1]
+            c1, s1 = X1[:, j.idx_q], X1[:, j.idx_q + 1]
+            D[:, j.idx_v] = np.arctan2(c0 * s1 - s0 * c1, c0 * c1 + s0 * s1)
+    return D
 
 
 def fd_jacobian(fun, state, X, eps: float = 1e-6, U=None, wrt: str = "x", out_state=None):
@@ -77,7 +94,7 @@ def fd_jacobian(fun, state, X, eps: float = 1e-6, U=None, wrt: str = "x", out_st
         yp = np.array(fun(Xp, Up), copy=True)
         ym = np.array(fun(Xm, Um), copy=True)
         if out_state is not None:
-            cols.append((out_state.diff(y0, yp) - out_state.diff(y0, ym)) / (2 * eps))
+            cols.append((state_diff(out_state, y0, yp) - state_diff(out_state, y0, ym)) / (2 * eps))
         else:
             cols.append((yp - ym) / (2 * eps))
     return np.stack(cols, axis=-1).reshape(N, -1, n)
@@ -133,3 +150,11 @@ ARM_COSTS_SPEC = [  # the same problem in the task-file format of pinddp.oracle
     {"kind": "state", "weight": 1e-1},
     {"kind": "control", "weight": 1e-1},
 ]
+
+
+def random_torques(state: StateMultibody, X, rng, ascale: float = 1.0) -> np.ndarray:
+    """Torques giving moderate accelerations: RNEA(q, v, a) with a ~ N(0, ascale^2)
+    (raw random torques make kinova's light wrist accelerate at 1e5 rad/s^2)."""
+    m, d = state.model, state.model.createData()
+    return np.stack([pin.rnea(m, d, x[: state.nq], x[state.nq:], ascale * rng.standard_normal(state.nv))
+                     for x in X])

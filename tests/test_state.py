@@ -4,7 +4,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from _core_helpers import assert_jacobian, humanoid_model, random_states, robot
+from _core_helpers import assert_jacobian, humanoid_model, random_states, robot, state_diff
 from pinddp import InputError, StateMultibody
 
 MODELS = ["talos_arm", "kinova", "humanoid"]
@@ -75,9 +75,10 @@ def test_Jintegrate_finite_differences(name):
         e = np.zeros(st.ndx)
         e[j] = eps
         # output tangent at Y; perturb x on the manifold, dx in the vector space
-        FA[:, :, j] = (st.diff(Y, st.integrate(st.integrate(X, e), dX))
-                       - st.diff(Y, st.integrate(st.integrate(X, -e), dX))) / (2 * eps)
-        FB[:, :, j] = (st.diff(Y, st.integrate(X, dX + e)) - st.diff(Y, st.integrate(X, dX - e))) / (2 * eps)
+        FA[:, :, j] = (state_diff(st, Y, st.integrate(st.integrate(X, e), dX))
+                       - state_diff(st, Y, st.integrate(st.integrate(X, -e), dX))) / (2 * eps)
+        FB[:, :, j] = (state_diff(st, Y, st.integrate(X, dX + e))
+                       - state_diff(st, Y, st.integrate(X, dX - e))) / (2 * eps)
     assert_jacobian(A, FA, what="d integrate / dx")
     assert_jacobian(B, FB, what="d integrate / d dx")
 
@@ -101,3 +102,12 @@ def test_zero_and_check():
         st.check(np.zeros(14))
     with pytest.raises(InputError, match="non-finite"):
         st.check(np.full(st.nx, np.nan))
+
+
+def test_helper_diff_agrees_with_pinocchio_away_from_zero():
+    """state_diff (used by the finite differences) only differs from pin.difference in
+    the < 1e-8 rad regime where Pinocchio 4.0.0 rounds unbounded-revolute differences to 0."""
+    st = _state("kinova")
+    rng = np.random.default_rng(5)
+    X0, X1 = random_states(st, 4, rng), random_states(st, 4, rng)
+    np.testing.assert_allclose(state_diff(st, X0, X1), st.diff(X0, X1), atol=1e-12)
