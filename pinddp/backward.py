@@ -44,6 +44,7 @@ class RiccatiBuffers:
 
     Vx (T+1, ndx), Vxx (T+1, ndx, ndx): gap-aware value expansion;
     Qu (T, nu), Quu (T, nu, nu) (regularized), k (T, nu), K (T, nu, ndx).
+    `ws` is the pass's stacked workspace (`_Workspace`, made on first use).
     """
 
     Vx: np.ndarray
@@ -52,6 +53,7 @@ class RiccatiBuffers:
     Quu: np.ndarray
     k: np.ndarray
     K: np.ndarray
+    ws: object = dataclasses.field(default=None, repr=False, compare=False)
 
     @classmethod
     def allocate(cls, T: int, ndx: int, nu: int) -> "RiccatiBuffers":
@@ -59,6 +61,36 @@ class RiccatiBuffers:
             np.zeros((T + 1, ndx)), np.zeros((T + 1, ndx, ndx)), np.zeros((T, nu)),
             np.zeros((T, nu, nu)), np.zeros((T, nu)), np.zeros((T, nu, ndx)),
         )
+
+
+class _Workspace:
+    """Stacks in z = (du, dx, 1), nz = nu + ndx + 1, and per-knot views made once.
+
+    F (T, ndx+1, nz) = [Fu Fx f'; 0 0 1]; L (T, nz, nz) the cost Hessian in z;
+    Q (T, nz, nz) the Q-function; V (T+1, ndx+1, ndx+1) = [Vxx vx; vx^T .];
+    Xt (T, ndx+1, nu): X[t].T = Quu^-1 [Qux Qu], Fortran-ordered so that LAPACK solves in
+    place; A: a Fortran-ordered copy of Quu (f2py copies C-ordered arguments, which costs
+    more than the solve itself).
+    """
+
+    def __init__(self, T, ndx, nu):
+        nz = nu + ndx + 1
+        self.shape = (T, ndx, nu)
+        self.F = np.zeros((T, ndx + 1, nz))
+        self.F[:, ndx, nz - 1] = 1.0
+        self.L = np.zeros((T, nz, nz))
+        self.Q = np.zeros((T, nz, nz))
+        self.V = np.zeros((T + 1, ndx + 1, ndx + 1))
+        self.Xt = np.zeros((T, ndx + 1, nu))
+        self.A = np.zeros((nu, nu), order="F")
+        self.FtV = np.zeros((nz, ndx + 1))
+        self.S = np.zeros((ndx + 1, ndx + 1))
+        F, Q = self.F, self.Q
+        self.knots = [
+            (F[t], F[t].T, Q[t], Q[t, :nu, :nu], Q[t, :nu, nu:], Q[t, nu:, :nu], Q[t, nu:, nu:],
+             self.L[t], self.V[t], self.V[t + 1], self.Xt[t].T)
+            for t in range(T)
+        ]
 
 
 def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuffers,
@@ -73,47 +105,76 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
 
     Returns -1 on success, else the knot t at which Quu + reg I was not positive definite
     or a non-finite value appeared.
+
+    Speed: a numpy call costs ~1 us whatever its size, so each knot is a handful of calls
+    on augmented matrices and everything else is done on the stacks at once. In
+    z = (du, dx, 1) the knot's model is dx' = F z with F = [Fu Fx f'; 0 0 1], the cost is
+    z^T L z / 2 and the value (dx, 1)^T V (dx, 1) / 2 with V = [Vxx vx; vx^T .]. Then
+    Q = L + F^T V' F holds every Q block (the gap term Vxx' f' of Qx, Qu comes out of
+    the product) and the Schur complement V = Q_xx - Q_xu Quu^-1 Q_ux over the augmented
+    x block gives Vxx and vx in one matmul; reg on the Luu and Lxx diagonals of L puts it
+    on Quu and Vxx.
     """
     T, ndx = Fx.shape[0], Fx.shape[1]
     nu = Fu.shape[2]
-    Vx, Vxx, Qu_out, Quu_out, k, K = out.Vx, out.Vxx, out.Qu, out.Quu, out.k, out.K
-    diag_x = np.arange(ndx)
-    diag_u = np.arange(nu)
-    rhs = np.empty((nu, ndx + 1))  # [Qux | Qu]
-    Vxx[T] = Lxx[T]
-    Vxx[T][diag_x, diag_x] += reg
-    np.add(Lx[T], Vxx[T] @ fs[T], out=Vx[T])
+    x_ = slice(nu, nu + ndx)
+    ws = out.ws
+    if ws is None or ws.shape != (T, ndx, nu):
+        ws = out.ws = _Workspace(T, ndx, nu)
+    F, L, V, Xt = ws.F, ws.L, ws.V, ws.Xt
+    F[:, :ndx, :nu] = Fu
+    F[:, :ndx, x_] = Fx
+    F[:, :ndx, -1] = fs[1:]
+    L[:, :nu, :nu] = Luu
+    L[:, x_, x_] = Lxx[:T]
+    L[:, x_, :nu] = Lxu
+    L[:, :nu, x_] = Lxu.transpose(0, 2, 1)
+    L[:, :nu, -1] = L[:, -1, :nu] = Lu
+    L[:, x_, -1] = L[:, -1, x_] = Lx[:T]
+    diag = np.arange(nu + ndx)
+    L[:, diag, diag] += reg
+    VT = V[T]
+    VT[:ndx, :ndx] = Lxx[T]
+    VT[:ndx, ndx] = VT[ndx, :ndx] = Lx[T]
+    VT[diag[:ndx], diag[:ndx]] += reg
+    A, FtV, S = ws.A, ws.FtV, ws.S
+    matmul, subtract, add, multiply = np.matmul, np.subtract, np.add, np.multiply
     for t in range(T - 1, -1, -1):
-        A, B = Fx[t], Fu[t]
-        vxx, vx = Vxx[t + 1], Vx[t + 1]
-        AtV = A.T @ vxx
-        BtV = B.T @ vxx
-        Qx = Lx[t] + A.T @ vx
-        Qu = np.add(Lu[t], B.T @ vx, out=Qu_out[t])
-        Qxx = Lxx[t] + AtV @ A
-        Qxu = Lxu[t] + AtV @ B
-        Quu = np.add(Luu[t], BtV @ B, out=Quu_out[t])
+        Ft, FtT, Qt, Quu, Qup, Qlow, Qb, Lt, Vt, Vn, X = ws.knots[t]
+        matmul(FtT, Vn, out=FtV)
+        matmul(FtV, Ft, out=Qt)
+        add(Qt, Lt, out=Qt)
         if second_order is not None:
-            Hxx, Hxu, Huu = second_order(t, vx)
-            Qxx += Hxx
-            Qxu += Hxu
-            Quu += Huu
-        Quu[diag_u, diag_u] += reg
-        rhs[:, :ndx] = Qxu.T
-        rhs[:, ndx] = Qu
-        sol = cholesky_solve(Quu.copy(), rhs)
-        if sol is None or not np.isfinite(sol).all():
+            lam = Vn[:ndx, ndx] + Vn[:ndx, :ndx] @ fs[t + 1]
+            Hxx, Hxu, Huu = second_order(t, lam)
+            Qt[x_, x_] += Hxx
+            Qt[x_, :nu] += Hxu
+            Qt[:nu, x_] += Hxu.T
+            Qt[:nu, :nu] += Huu
+        A[:] = Quu
+        X[:] = Qup
+        if _dposv is not None:  # X <- Quu^-1 X in place
+            info = _dposv(A, X, lower=0, overwrite_a=1, overwrite_b=1)[2]
+        else:
+            sol = cholesky_solve(A, X.copy())
+            info = 1 if sol is None else 0
+            X[:] = 0.0 if sol is None else sol
+        if info != 0:
             return t
-        np.negative(sol[:, :ndx], out=K[t])
-        np.negative(sol[:, ndx], out=k[t])
-        # V = Q + Qxu [K | k]; symmetrize Vxx against round-off
-        vxx_t = Vxx[t]
-        np.add(Qxx, Qxu @ K[t], out=vxx_t)
-        vxx_t += vxx_t.T
-        vxx_t *= 0.5
-        vxx_t[diag_x, diag_x] += reg
-        np.add(Qx, Qxu @ k[t], out=Vx[t])
-        Vx[t] += vxx_t @ fs[t]
-    if not (np.isfinite(Vx[0]).all() and np.isfinite(Vxx[0]).all()):
+        matmul(Qlow, X, out=S)
+        subtract(Qb, S, out=S)
+        add(S, S.T, out=Vt)  # symmetrize against round-off (as Crocoddyl does)
+        multiply(Vt, 0.5, out=Vt)
+    bad = ~np.isfinite(Xt).all(axis=(1, 2))
+    if bad.any():
+        return int(np.flatnonzero(bad)[-1])
+    Q = ws.Q
+    np.negative(Xt[:, :ndx, :].transpose(0, 2, 1), out=out.K)
+    np.negative(Xt[:, ndx, :], out=out.k)
+    out.Quu[:] = Q[:, :nu, :nu]
+    out.Qu[:] = Q[:, :nu, -1]
+    out.Vxx[:] = V[:, :ndx, :ndx]
+    np.add(V[:, :ndx, ndx], np.einsum("tij,tj->ti", out.Vxx, fs), out=out.Vx)  # gap-aware
+    if not (np.isfinite(out.Vx[0]).all() and np.isfinite(out.Vxx[0]).all()):
         return 0
     return -1
