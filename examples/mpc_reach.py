@@ -1,7 +1,8 @@
 """Receding-horizon reaching on the Panda: re-solve at every control step, track a moving target.
 
     python examples/mpc_reach.py [--steps 200] [--horizon 40] [--solver fddp] [--max-iter 3]
-                                 [--th-stop 1e-6] [--json OUT.json] [--html OUT.html] [--quiet]
+                                 [--th-stop 1e-6] [--crocoddyl] [--json OUT.json] [--html OUT.html]
+                                 [--quiet]
 
 The plant is the Panda arm (fingers locked) simulated with Pinocchio's ABA and
 semi-implicit Euler at 1 ms, torques clipped at the URDF effort limits. Every 10 ms
@@ -12,7 +13,9 @@ solution shifted one knot, and between solves applies the feedback law
 u = us[0] + K[0] (x (-) xs[0]) at the 1 ms simulation rate. Halfway through, the target
 jumps (the goal residuals' reference is changed in place, nothing is rebuilt).
 Simulated time stands still while the solver runs: the printed solve times say how far
-this Python solver is from running this loop in real time on this machine.
+this Python solver is from running this loop in real time on this machine; with
+--crocoddyl the same OCP is also solved natively by Crocoddyl from the same warm starts,
+which gives the time ratio (robust to the machine's load) and checks the first control.
 """
 from __future__ import annotations
 
@@ -82,7 +85,58 @@ def build_problem(robot, s: Settings):
     return pinddp.ShootingProblem(x0, running, terminal, s.horizon), x0
 
 
-def run(s: Settings) -> dict:
+class CrocoddylTwin:
+    """The same OCP built natively in Crocoddyl 3.2.1 (`pinddp.oracle`), solved at every
+    control step from the same warm start and budget as pinddp, for a side-by-side time
+    (DESIGN section 6: speed is a ratio measured in one run) and a check of the control."""
+
+    GOAL = "0_frame_translation"  # oracle's cost naming: index_kind
+
+    def __init__(self, robot, s: Settings, x0):
+        from pinddp import oracle
+
+        if not oracle.available():
+            raise pinddp.InputError("--crocoddyl needs crocoddyl 3.2.1 and mim_solvers (the 'bench' extra)")
+        import crocoddyl
+
+        costs = [dict(kind="frame_translation", frame=FRAME, translation=list(s.target_a), weight=s.w_goal,
+                      terminal_weight=s.w_goal_terminal),
+                 dict(kind="state", weight=s.w_state, terminal_weight=s.w_state_terminal),
+                 dict(kind="control_gravity", weight=s.w_control)]
+        self.problem = oracle.build_crocoddyl_problem(robot.model, x0, s.horizon, s.control_dt, costs)
+        cls = {"fddp": crocoddyl.SolverFDDP, "ddp": crocoddyl.SolverDDP}[s.solver]
+        self.solver = cls(self.problem)
+        self.solver.th_stop = s.th_stop
+        counter = self.counter = _counter(crocoddyl)
+        self.solver.setCallbacks([counter])
+
+    def set_target(self, p):
+        for m in (self.problem.runningModels[0], self.problem.terminalModel):  # the running knots share one model
+            m.differential.costs.costs[self.GOAL].cost.residual.reference = np.asarray(p, float)
+
+    def solve(self, x, xs, us, max_iter):
+        """(wall time [s], iterations, us[0]) of one warm-started solve from x."""
+        self.problem.x0 = x
+        self.counter.n = 0
+        t0 = time.perf_counter()
+        self.solver.solve(list(xs), list(us), int(max_iter), False)
+        elapsed = time.perf_counter() - t0
+        return elapsed, self.counter.n, np.array(self.solver.us)[0]
+
+
+def _counter(croc):
+    class Counter(croc.CallbackAbstract):
+        def __init__(self):
+            croc.CallbackAbstract.__init__(self)
+            self.n = 0
+
+        def __call__(self, solver):
+            self.n += 1
+
+    return Counter()
+
+
+def run(s: Settings, crocoddyl: bool = False) -> dict:
     """Simulate the closed loop; returns the measures and the trajectories."""
     sub = int(round(s.control_dt / s.sim_dt))
     if sub < 1 or abs(sub * s.sim_dt - s.control_dt) > 1e-12:
@@ -92,6 +146,8 @@ def run(s: Settings) -> dict:
     fid = robot.frame_id(FRAME)
     problem, x0 = build_problem(robot, s)
     mpc = MPC(problem, s.solver, max_iter=s.max_iter, first_max_iter=s.first_max_iter, th_stop=s.th_stop)
+    twin = CrocoddylTwin(robot, s, x0) if crocoddyl else None
+    croc_rows = []  # (time, iterations, |du0|) per warm-started solve
     nq = model.nq
     limit = np.asarray(model.effortLimit, float)
     switch = s.steps // 2
@@ -103,7 +159,14 @@ def run(s: Settings) -> dict:
         target = np.array(s.target_a if step < switch else s.target_b)
         if step == switch:
             mpc.set_reference("goal", "translation", target)
+            if twin is not None:
+                twin.set_target(target)
+        if twin is not None and mpc.result is not None:
+            xs_w, us_w = mpc.warm_start(x)
         policy = mpc.solve(x)
+        if twin is not None and mpc.steps[-1].warm:
+            ct, cit, cu0 = twin.solve(x, xs_w, us_w, s.max_iter)
+            croc_rows.append((ct, cit, float(np.abs(cu0 - policy.u0).max())))
         for _ in range(sub):  # zero-order hold of the feedback law at the simulation rate
             q, v = x[:nq], x[nq:]
             u = policy(x)
@@ -133,6 +196,9 @@ def run(s: Settings) -> dict:
         "solve_time_mean_s": st["solve_time_mean_s"],
         "solve_time_max_s": st["solve_time_max_s"],
         "solver_time_mean_s": float(np.mean([m.result.solve_time_s for m in warm])),
+        "time_per_iteration_mean_s": float(sum(m.result.solve_time_s for m in warm)
+                                           / max(1, sum(m.result.iterations for m in warm))),
+        "within_period_fraction": float(np.mean([m.wall_time_s <= s.control_dt for m in warm])),
         "converged_fraction": st["converged_fraction"],
         "error_before_switch_m": float(errors_arr[switch - 1]),
         "final_error_m": float(errors_arr[-1]),
@@ -142,8 +208,21 @@ def run(s: Settings) -> dict:
         "max_abs_tau": float(np.abs(np.array(taus)).max()),
         "wall_time_s": wall,
         "iterations": iters,
+        "solve_times_s": [m.wall_time_s for m in mpc.steps],
         "errors_m": errors,
     }
+    if croc_rows:
+        ct = np.array(croc_rows)
+        ours = np.array([m.result.solve_time_s for m in warm])
+        out["crocoddyl"] = {
+            "solve_time_mean_s": float(ct[:, 0].mean()),
+            "iterations_mean": float(ct[:, 1].mean()),
+            "same_iterations_fraction": float(np.mean(ct[:, 1] == np.array([m.result.iterations for m in warm]))),
+            "max_abs_u0_difference": float(ct[:, 2].max()),
+            "time_ratio_pinddp_over_crocoddyl": float(ours.sum() / ct[:, 0].sum()),
+            "iterations": [int(i) for i in ct[:, 1]],
+            "u0_differences": [float(d) for d in ct[:, 2]],
+        }
     return {"measures": out, "qs": np.array(qs), "taus": np.array(taus), "robot": robot,
             "limit": limit}
 
@@ -159,12 +238,20 @@ def report_text(m: dict) -> str:
         f"  warm solves: iterations mean {m['iterations_mean']:.2f}, max {m['iterations_max']}; "
         f"converged {100 * m['converged_fraction']:.1f} %",
         f"  per-solve time mean {m['solve_time_mean_s'] * 1e3:.1f} ms, max {m['solve_time_max_s'] * 1e3:.1f} ms "
-        f"vs control period {dt * 1e3:.0f} ms (mean / period = {m['solve_time_mean_s'] / dt:.2f})",
+        f"vs control period {dt * 1e3:.0f} ms (mean / period = {m['solve_time_mean_s'] / dt:.2f}; "
+        f"{100 * m['within_period_fraction']:.0f} % of solves within the period; "
+        f"{m['time_per_iteration_mean_s'] * 1e3:.1f} ms per iteration)",
         f"  tcp error before the target jump {m['error_before_switch_m'] * 1e3:.2f} mm, "
         f"final {m['final_error_m'] * 1e3:.2f} mm; final joint speed {m['final_speed']:.3f} rad/s",
         f"  max |tau| {m['max_abs_tau']:.1f} N m, saturated sim steps {m['saturated_sim_steps']} / {m['sim_steps']}; "
         f"wall time {m['wall_time_s']:.1f} s",
     ]
+    c = m.get("crocoddyl")
+    if c:
+        lines.append(f"  Crocoddyl {m['settings']['solver'].upper()} on the same warm starts: {c['solve_time_mean_s'] * 1e3:.2f} ms "
+                     f"per solve, iterations mean {c['iterations_mean']:.2f} (same count {100 * c['same_iterations_fraction']:.0f} %), "
+                     f"max |u0 - u0_croc| {c['max_abs_u0_difference']:.1e} N m; pinddp / Crocoddyl solver time "
+                     f"{c['time_ratio_pinddp_over_crocoddyl']:.1f}x")
     return "\n".join(lines)
 
 
@@ -176,6 +263,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--solver", choices=sorted(pinddp.SOLVERS), default=d.solver)
     p.add_argument("--max-iter", type=int, default=d.max_iter, help="iterations per warm-started solve")
     p.add_argument("--th-stop", type=float, default=d.th_stop, help="stop on expected improvement below this")
+    p.add_argument("--crocoddyl", action="store_true",
+                   help="also solve each step with Crocoddyl (same warm start and budget) and compare times")
     p.add_argument("--json", metavar="PATH", help="write the measures to this JSON file")
     p.add_argument("--html", metavar="PATH", help="write the simulated motion to this HTML file")
     p.add_argument("--quiet", action="store_true", help="do not print the summary")
@@ -190,7 +279,7 @@ def main(argv=None) -> int:
     s = Settings(steps=args.steps, horizon=args.horizon, solver=args.solver, max_iter=args.max_iter,
                  th_stop=args.th_stop)
     try:
-        res = run(s)
+        res = run(s, crocoddyl=args.crocoddyl)
     except pinddp.PinddpError as exc:
         print(f"mpc_reach: {exc}", file=sys.stderr)
         return 2

@@ -156,3 +156,26 @@ def test_example_html_and_bad_input(ex, tmp_path, capsys):
     assert "pinddp MPC reach" in text and len(text) > 100_000
     assert ex.main(["--quiet", "--steps", "1"]) == 2
     assert "--steps must be >= 2" in capsys.readouterr().err
+
+
+def test_example_solves_match_crocoddyl_from_the_same_warm_starts(ex, tmp_path):
+    """Every warm-started solve is repeated by Crocoddyl's native FDDP on the same OCP
+    (pinddp.oracle) from the same warm start and budget: where both ran the same number of
+    iterations the first controls agree to round-off."""
+    from pinddp import oracle
+
+    if not oracle.available():
+        pytest.skip("crocoddyl / mim_solvers not installed (bench extra)")
+    out = tmp_path / "mpc.json"
+    assert ex.main(["--quiet", "--crocoddyl", "--steps", "30", "--json", str(out)]) == 0
+    m = json.loads(out.read_text())
+    c = m["crocoddyl"]
+    ours = m["iterations"][1:]  # the warm-started solves
+    assert len(c["iterations"]) == len(ours) == 29
+    same = [d for a, b, d in zip(ours, c["iterations"], c["u0_differences"]) if a == b]
+    assert len(same) >= 20
+    assert max(same) < 1e-8
+    # Crocoddyl needs a feasible iterate *before* the step to stop; pinddp stops after the
+    # step that closed the gaps: at most one extra iteration, a tiny change of u0
+    assert all(0 <= b - a <= 1 for a, b in zip(ours, c["iterations"]))
+    assert c["max_abs_u0_difference"] < 1e-3
