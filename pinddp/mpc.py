@@ -30,6 +30,8 @@ class Policy:
     """The affine feedback of one solve around knot `knot` of its trajectory.
 
     u(x) = us[knot] + K[knot] (x (-) xs[knot]); xs (T+1, nx), us (T, nu), K (T, nu, ndx).
+    K is the gain of the solve's last backward pass, taken before its last step; after a
+    full step the affine law it defines is the same around the new (xs, us).
     """
 
     xs: np.ndarray
