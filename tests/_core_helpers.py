@@ -158,3 +158,28 @@ def random_torques(state: StateMultibody, X, rng, ascale: float = 1.0) -> np.nda
     m, d = state.model, state.model.createData()
     return np.stack([pin.rnea(m, d, x[: state.nq], x[state.nq:], ascale * rng.standard_normal(state.nv))
                      for x in X])
+
+
+def direct_next(model, x, u, dt, integrator, inverse=False):
+    """x+ with Pinocchio only: v+ = v + dt a, q+ = q (+) dt v+ (Euler), or classic RK4
+    with every stage increment applied at x."""
+    data = model.createData()
+    nq = model.nq
+
+    def k(y):
+        q, v = y[:nq], y[nq:]
+        a = u if inverse else pin.aba(model, data, q, v, u)
+        return np.concatenate([v, a])
+
+    def plus(y, d):
+        return np.concatenate([pin.integrate(model, y[:nq], d[: model.nv]), y[nq:] + d[model.nv:]])
+
+    if integrator == "euler":
+        a = k(x)[model.nv:]
+        vn = x[nq:] + dt * a
+        return np.concatenate([pin.integrate(model, x[:nq], dt * vn), vn])
+    k1 = k(x)
+    k2 = k(plus(x, 0.5 * dt * k1))
+    k3 = k(plus(x, 0.5 * dt * k2))
+    k4 = k(plus(x, dt * k3))
+    return plus(x, dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4))

@@ -1,39 +1,13 @@
 """Euler (symplectic) and RK4 on the Lie group: next states against a direct Pinocchio
 computation (DESIGN section 1), Fx / Fu against manifold finite differences."""
 import numpy as np
-import pinocchio as pin
 import pytest
 
-from _core_helpers import ROBOTS, assert_jacobian, fd_jacobian, random_states, random_torques, robot
+from _core_helpers import ROBOTS, assert_jacobian, direct_next, fd_jacobian, random_states, random_torques, robot
 from pinddp import ForwardDynamics, InverseDynamics, StateMultibody
 from pinddp.integrators import INTEGRATORS
 
 N, DT = 4, 0.05
-
-
-def _direct_next(model, x, u, dt, integrator, inverse=False):
-    """x+ with Pinocchio only: v+ = v + dt a, q+ = q (+) dt v+ (Euler), or classic RK4
-    with every stage increment applied at x."""
-    data = model.createData()
-    nq = model.nq
-
-    def k(y):
-        q, v = y[:nq], y[nq:]
-        a = u if inverse else pin.aba(model, data, q, v, u)
-        return np.concatenate([v, a])
-
-    def plus(y, d):
-        return np.concatenate([pin.integrate(model, y[:nq], d[: model.nv]), y[nq:] + d[model.nv:]])
-
-    if integrator == "euler":
-        a = k(x)[model.nv:]
-        vn = x[nq:] + dt * a
-        return np.concatenate([pin.integrate(model, x[:nq], dt * vn), vn])
-    k1 = k(x)
-    k2 = k(plus(x, 0.5 * dt * k1))
-    k3 = k(plus(x, 0.5 * dt * k2))
-    k4 = k(plus(x, dt * k3))
-    return plus(x, dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4))
 
 
 def _next(integ, st, dyn, X, U):
@@ -53,7 +27,7 @@ def test_forward_dynamics_integrator(name, integrator):
     d = integ.create_data(st, dyn, N)
     integ.calc_diff(d, st, dyn, X, U, DT)
     for t in range(N):
-        np.testing.assert_allclose(st.diff(_direct_next(st.model, X[t], U[t], DT, integrator), d.xnext[t]), 0,
+        np.testing.assert_allclose(st.diff(direct_next(st.model, X[t], U[t], DT, integrator), d.xnext[t]), 0,
                                    atol=1e-9)
     np.testing.assert_allclose(_next(integ, st, dyn, X, U), d.xnext, atol=1e-12)
     f = lambda x, u: _next(integ, st, dyn, x, u)  # noqa: E731
@@ -73,7 +47,7 @@ def test_inverse_dynamics_integrator(name, integrator):
     integ.calc_diff(d, st, dyn, X, U, DT)
     for t in range(N):
         np.testing.assert_allclose(
-            st.diff(_direct_next(st.model, X[t], U[t], DT, integrator, inverse=True), d.xnext[t]), 0, atol=1e-9)
+            st.diff(direct_next(st.model, X[t], U[t], DT, integrator, inverse=True), d.xnext[t]), 0, atol=1e-9)
     f = lambda x, u: _next(integ, st, dyn, x, u)  # noqa: E731
     assert_jacobian(d.Fx, fd_jacobian(f, st, X, U=U, out_state=st), what=f"{name} {integrator} Fx")
     assert_jacobian(d.Fu, fd_jacobian(f, st, X, U=U, wrt="u", out_state=st), what=f"{name} {integrator} Fu")
