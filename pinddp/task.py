@@ -258,12 +258,12 @@ class Task:
         running, terminal = CostSum(state, dyn.nu), CostSum(state, dyn.nu)
         for spec in self.costs:
             self._add_cost(spec, robot, state, dyn.nu, x0, running, terminal)
-        c_run, c_term = self._constraints(robot, state, dyn)
+        c_run, c_term = self._constraints(robot, state, dyn, x0)
         run = ActionModel(dyn, running, self.dt, self.integrator, constraints=c_run)
         term = ActionModel(dyn, terminal, terminal=True, constraints=c_term)
         return ShootingProblem(x0, run, term, self.T)
 
-    def _constraints(self, robot, state, dyn):
+    def _constraints(self, robot, state, dyn, x0):
         if not self.constraints:
             return [], []
         try:
@@ -272,7 +272,7 @@ class Task:
             raise TaskError(f"{self.source}: [[constraint]] tables need pinddp.constraints and pinddp.al, "
                             f"which this installation lacks ({exc})") from None
         try:
-            running, terminal = build_constraints(robot, state, dyn, [dict(c) for c in self.constraints])
+            running, terminal = build_constraints(robot, state, dyn, [dict(c) for c in self.constraints], x0=x0)
         except TaskError as exc:
             raise TaskError(f"{self.source}: {exc}") from None
         except InputError as exc:
