@@ -14,6 +14,8 @@ zero for a rollout), and the cost expanded to second order with the problem's
   *linear* forward rollout du[t] = k[t] + K[t] dx[t], dx[t+1] = Fx dx + Fu du + fs[t+1].
 
 At reg = 0 the two minimize the same strictly convex quadratic, so they agree to round-off.
+With the exact Hessian of J(U) (`newton_step(..., hessian="exact")`) the dense step is
+Newton's, which `ddp_step(..., second_order=True)` reproduces.
 
 Used by tests/test_backward.py and examples/ddp_is_newton.py: keep the API stable.
 """
@@ -26,7 +28,7 @@ import numpy as np
 from .backward import RiccatiBuffers, backward_pass
 from .errors import InputError, SolverError
 
-__all__ = ["DenseLQ", "single_shooting_lq", "newton_step", "ddp_step"]
+__all__ = ["DenseLQ", "single_shooting_lq", "exact_hessian", "newton_step", "ddp_step"]
 
 
 @dataclasses.dataclass
@@ -91,10 +93,38 @@ def single_shooting_lq(problem, xs, us) -> DenseLQ:
     return DenseLQ(H, g, G, c, float(cost), T, nu, ndx)
 
 
-def newton_step(problem, xs, us, reg: float = 0.0) -> np.ndarray:
-    """dU (T, nu) minimizing the Gauss-Newton LQ model: (H + reg I) dU = -g, dense."""
+def exact_hessian(problem, us, eps: float = 1e-4) -> np.ndarray:
+    """(T nu, T nu) Hessian of J(U) = cost(rollout(U), U), by central differences of its
+    exact gradient (the `g` of `single_shooting_lq` at a rollout)."""
+    us = np.asarray(us, dtype=float)
+    T, nu = us.shape
+    H = np.zeros((T * nu, T * nu))
+    for j in range(T * nu):
+        dU = np.zeros(T * nu)
+        dU[j] = eps
+        up, um = us + dU.reshape(T, nu), us - dU.reshape(T, nu)
+        gp = single_shooting_lq(problem, problem.rollout(up), up).g
+        gm = single_shooting_lq(problem, problem.rollout(um), um).g
+        H[:, j] = (gp - gm) / (2 * eps)
+    return 0.5 * (H + H.T)
+
+
+def newton_step(problem, xs, us, reg: float = 0.0, hessian: str = "gauss-newton") -> np.ndarray:
+    """dU (T, nu) solving (H + reg I) dU = -g densely.
+
+    hessian="gauss-newton": the problem's (Gauss-Newton) LQ model, any xs (gaps allowed);
+    hessian="exact": the true Hessian of J(U) (`exact_hessian`, O(T nu) rollouts; xs must be
+    the rollout of us) -- the step second-order DDP takes. The Gauss-Newton H must be
+    positive definite (SolverError otherwise); the exact one is solved as it is.
+    """
     lq = single_shooting_lq(problem, xs, us)
-    H = lq.H + float(reg) * np.eye(lq.H.shape[0])
+    n = lq.H.shape[0]
+    if hessian == "exact":
+        H = exact_hessian(problem, us) + float(reg) * np.eye(n)
+        return np.linalg.solve(H, -lq.g).reshape(lq.T, lq.nu)
+    if hessian != "gauss-newton":
+        raise InputError(f"hessian must be 'gauss-newton' or 'exact', got {hessian!r}")
+    H = lq.H + float(reg) * np.eye(n)
     try:
         L = np.linalg.cholesky(H)
     except np.linalg.LinAlgError:
@@ -103,9 +133,16 @@ def newton_step(problem, xs, us, reg: float = 0.0) -> np.ndarray:
     return dU.reshape(lq.T, lq.nu)
 
 
-def ddp_step(problem, xs, us, reg: float = 0.0, return_states: bool = False):
+def ddp_step(problem, xs, us, reg: float = 0.0, return_states: bool = False, second_order: bool = False,
+             costates: bool = False):
     """dU (T, nu) of one Riccati backward pass at `reg` and the linear forward rollout.
 
+    second_order=True: the backward pass of second-order DDP (exact dynamics and cost
+    Hessians, `pinddp.solvers.ddp.SecondOrderModel`; xs should be the rollout of us), the
+    dynamics' curvature weighted by the value gradient Vx[t+1] as DDP does. costates=True
+    weights it by the adjoint p[t+1] (p[T] = Lx[T], p[t] = Lx[t] + Fx[t]^T p[t+1]) instead:
+    that backward pass factors the exact Hessian of J(U), so the step is Newton's
+    (`newton_step(..., hessian="exact")`); DDP's differs from it by O(|dU|) terms.
     With return_states=True returns (dX (T+1, ndx), dU (T, nu)).
     """
     if not (np.isfinite(reg) and reg >= 0):
@@ -113,8 +150,20 @@ def ddp_step(problem, xs, us, reg: float = 0.0, return_states: bool = False):
     data, _ = _derivatives(problem, xs, us)
     T, ndx, nu = problem.T, problem.state.ndx, problem.nu
     R = RiccatiBuffers.allocate(T, ndx, nu)
-    fail = backward_pass(data.Fx, data.Fu, data.Lx, data.Lu, data.Lxx, data.Lxu, data.Luu,
-                         data.fs, float(reg), R)
+    Lxx, Lxu, Luu, contraction = data.Lxx, data.Lxu, data.Luu, None
+    if second_order:
+        from .solvers.ddp import SecondOrderModel
+
+        so = SecondOrderModel(problem)
+        so.compute(np.asarray(xs, dtype=float), np.asarray(us, dtype=float))
+        Lxx, Lxu, Luu, contraction = so.Lxx, so.Lxu, so.Luu, so.contraction
+        if costates:
+            p = np.zeros((T + 1, ndx))
+            p[T] = data.Lx[T]
+            for t in range(T - 1, -1, -1):
+                p[t] = data.Lx[t] + data.Fx[t].T @ p[t + 1]
+            contraction = lambda t, _vx: so.contraction(t, p[t + 1])  # noqa: E731
+    fail = backward_pass(data.Fx, data.Fu, data.Lx, data.Lu, Lxx, Lxu, Luu, data.fs, float(reg), R, contraction)
     if fail >= 0:
         raise SolverError(f"backward pass failed at knot {fail} (Quu + reg = {reg} not positive definite)")
     dX = np.zeros((T + 1, ndx))

@@ -1,0 +1,115 @@
+"""The Riccati backward pass against dense linear algebra on the stacked controls
+(pinddp.dense): the DDP step is the Gauss-Newton step, with or without gaps; the dense
+gradient is the gradient of J(U); with exact Hessians and costates it is Newton's step."""
+import numpy as np
+import pytest
+
+from _core_helpers import arm_problem, fd_jacobian
+from pinddp import FDDP, SolverError
+from pinddp.backward import RiccatiBuffers, backward_pass
+from pinddp.dense import ddp_step, exact_hessian, newton_step, single_shooting_lq
+
+
+@pytest.fixture(scope="module")
+def arm10():
+    return arm_problem(T=10)
+
+
+def _random_controls(problem, rng, scale=1.0):
+    return problem.quasi_static() + scale * rng.standard_normal((problem.T, problem.nu))
+
+
+def test_ddp_step_equals_dense_newton_step_feasible(arm10):
+    rng = np.random.default_rng(60)
+    us = _random_controls(arm10, rng)
+    xs = arm10.rollout(us)
+    dU_dense = newton_step(arm10, xs, us)
+    dU_ddp = ddp_step(arm10, xs, us)
+    assert np.abs(dU_dense).max() > 1e-2  # a real step
+    np.testing.assert_allclose(dU_ddp, dU_dense, rtol=0, atol=1e-8 * np.abs(dU_dense).max())
+
+
+def test_ddp_step_equals_dense_newton_step_with_gaps(arm10):
+    rng = np.random.default_rng(61)
+    us = _random_controls(arm10, rng)
+    xs = arm10.state.integrate(arm10.rollout(us), 0.1 * rng.standard_normal((11, 14)))
+    dX_ddp, dU_ddp = ddp_step(arm10, xs, us, return_states=True)
+    dU_dense = newton_step(arm10, xs, us)
+    np.testing.assert_allclose(dU_ddp, dU_dense, rtol=0, atol=1e-8 * np.abs(dU_dense).max())
+    lq = single_shooting_lq(arm10, xs, us)
+    np.testing.assert_allclose(dX_ddp.reshape(-1), lq.G @ dU_dense.reshape(-1) + lq.c, atol=1e-8)
+    # the step closes the gaps of the linearized dynamics: dX[0] = fs[0]
+    d = arm10.create_data()
+    arm10.calc(d, xs, us)
+    np.testing.assert_allclose(dX_ddp[0], d.fs[0], atol=1e-14)
+
+
+def test_dense_gradient_is_the_gradient_of_J(arm10):
+    """At a rollout, g (sensitivities through Fx, Fu) = dJ/dU by finite differences of
+    J(U) = cost(rollout(U), U)."""
+    rng = np.random.default_rng(62)
+    us = _random_controls(arm10, rng)
+    lq = single_shooting_lq(arm10, arm10.rollout(us), us)
+    data = arm10.create_data()
+
+    def J(U):
+        return arm10.calc(data, arm10.rollout(U), U)
+
+    eps = 1e-6
+    g_fd = np.zeros(us.size)
+    for j in range(us.size):
+        e = np.zeros(us.size)
+        e[j] = eps
+        g_fd[j] = (J(us + e.reshape(us.shape)) - J(us - e.reshape(us.shape))) / (2 * eps)
+    assert np.linalg.norm(lq.g - g_fd) <= 1e-6 * np.linalg.norm(lq.g)
+    # the Riccati expected improvement equals the dense model's decrease
+    dU = newton_step(arm10, arm10.rollout(us), us).reshape(-1)
+    R = RiccatiBuffers.allocate(10, 14, 7)
+    arm10.calc_diff(data, arm10.rollout(us), us)
+    assert backward_pass(data.Fx, data.Fu, data.Lx, data.Lu, data.Lxx, data.Lxu, data.Luu, data.fs, 0.0, R) == -1
+    ric = float(np.einsum("ti,tij,tj->", R.k, R.Quu, R.k)) / 2
+    dense = -(lq.g @ dU + 0.5 * dU @ lq.H @ dU)
+    assert ric == pytest.approx(dense, rel=1e-8)
+
+
+def test_second_order_ddp_with_costates_is_newton():
+    """SecondOrderModel's dynamics and cost Hessians, contracted with the costates, make
+    the Riccati step solve the exact Newton system of J(U) (dense FD Hessian)."""
+    problem = arm_problem(T=4)
+    base = FDDP(problem, max_iter=50).solve()
+    rng = np.random.default_rng(63)
+    us = base.us + 0.3 * rng.standard_normal(base.us.shape)
+    xs = problem.rollout(us)
+    g = single_shooting_lq(problem, xs, us).g
+    H = exact_hessian(problem, us)
+    assert np.linalg.eigvalsh(H).min() > 0  # a convex Newton model here
+    dU = ddp_step(problem, xs, us, second_order=True, costates=True).reshape(-1)
+    assert np.linalg.norm(H @ dU + g) <= 1e-6 * np.linalg.norm(g)
+    # the Gauss-Newton step does not solve it: the curvature terms matter
+    dU_gn = ddp_step(problem, xs, us).reshape(-1)
+    assert np.linalg.norm(H @ dU_gn + g) > 1e-3 * np.linalg.norm(g)
+
+
+def test_backward_pass_reports_the_failing_knot(arm10):
+    rng = np.random.default_rng(64)
+    us = _random_controls(arm10, rng)
+    data = arm10.create_data()
+    arm10.calc_diff(data, arm10.rollout(us), us)
+    Luu = data.Luu.copy()
+    Luu[6] -= 1e3 * np.eye(7)  # make knot 6 indefinite
+    R = RiccatiBuffers.allocate(10, 14, 7)
+    fail = backward_pass(data.Fx, data.Fu, data.Lx, data.Lu, data.Lxx, data.Lxu, Luu, data.fs, 0.0, R)
+    assert fail == 6
+    assert backward_pass(data.Fx, data.Fu, data.Lx, data.Lu, data.Lxx, data.Lxu, Luu, data.fs, 1e4, R) == -1
+    with pytest.raises(SolverError, match="not positive definite"):
+        newton_step(arm10, arm10.rollout(us), us, reg=-1e6)
+
+
+def test_fd_helper_sanity():
+    """The FD helper differentiates a known linear map exactly (guards the other tests)."""
+    problem = arm_problem(T=2)
+    st = problem.state
+    A = np.random.default_rng(65).standard_normal((3, st.ndx))
+    X = np.tile(problem.x0, (2, 1))
+    J = fd_jacobian(lambda x, u: st.diff(X, x) @ A.T, st, X)
+    np.testing.assert_allclose(J, np.broadcast_to(A, J.shape), atol=1e-8)
