@@ -21,7 +21,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["Obstacle", "SHAPES"]
+__all__ = ["Obstacle", "SHAPES", "closest_segments"]
 
 SHAPES = ("sphere", "box", "capsule")
 
@@ -101,6 +101,16 @@ class Obstacle:
             d, n = _sd_box(local, 0.5 * self.size)
         return d, n @ self.rotation.T
 
+    def segment(self):
+        """(a, b, radius) of the obstacle as a swept sphere (sphere: a = b; capsule: its
+        segment); None for a box."""
+        if self.shape == "sphere":
+            return self.center, self.center, self.radius
+        if self.shape == "capsule":
+            h = 0.5 * self.length * self.rotation[:, 2]
+            return self.center - h, self.center + h, self.radius
+        return None
+
     # -- coal ----------------------------------------------------------------------------
     def coal_object(self):
         """(coal geometry, coal.Transform3s) of the obstacle (built once)."""
@@ -129,6 +139,32 @@ class Obstacle:
         res.clear()
         d = coal.distance(geometry, coal.Transform3s(H[:3, :3], H[:3, 3]), g, tf, req, res)
         return float(d), np.array(res.getNearestPoint1()), np.array(res.normal)
+
+
+def closest_segments(p1, q1, p2, q2):
+    """Closest points of segments [p1, q1] (N, 3) and [p2, q2] ((N, 3) or (3,)), after
+    Ericson, Real-Time Collision Detection, 5.1.9: returns (c1, c2), each (N, 3)."""
+    p2 = np.broadcast_to(p2, p1.shape)
+    q2 = np.broadcast_to(q2, p1.shape)
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a = np.einsum("ni,ni->n", d1, d1)
+    e = np.einsum("ni,ni->n", d2, d2)
+    f = np.einsum("ni,ni->n", d2, r)
+    c = np.einsum("ni,ni->n", d1, r)
+    b = np.einsum("ni,ni->n", d1, d2)
+    tiny = 1e-14
+    a_ok, e_ok = a > tiny, e > tiny
+    safe_a, safe_e = np.where(a_ok, a, 1.0), np.where(e_ok, e, 1.0)
+    denom = a * e - b * b
+    s = np.where(denom > tiny * np.maximum(a * e, tiny), np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0, 1), 0.0)
+    t = (b * s + f) / safe_e
+    low, high = t < 0, t > 1
+    t = np.clip(t, 0, 1)
+    s = np.where(low, np.clip(-c / safe_a, 0, 1), np.where(high, np.clip((b - c) / safe_a, 0, 1), s))
+    # degenerate segments (points)
+    s = np.where(~a_ok, 0.0, np.where(~e_ok, np.clip(-c / safe_a, 0, 1), s))
+    t = np.where(~e_ok, 0.0, np.where(~a_ok, np.clip(f / safe_e, 0, 1), t))
+    return p1 + s[:, None] * d1, p2 + t[:, None] * d2
 
 
 def _sd_ball(local, r):

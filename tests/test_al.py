@@ -197,3 +197,85 @@ def test_inconsistent_limits_are_infeasible(panda):
     assert not res.converged and res.status in ("infeasible", "max_iter")
     assert abs(res.max_violation - 0.3) < 1e-6  # the best trajectory keeps only the unavoidable violation
     assert np.isfinite(res.xs).all() and np.isfinite(res.cost)
+
+
+# -- obstacles --------------------------------------------------------------------------------
+DATA = __import__("pathlib").Path(__file__).resolve().parent / "data"
+
+
+def signed_distances(robot, xs, obstacle):
+    """(T+1, n_geometries) signed distances robot primitive <-> obstacle, recomputed with
+    Pinocchio's collision pairs (pin.computeDistances -> coal), independent of pinddp."""
+    import coal
+
+    m = robot.model
+    gm = robot.collision_model.copy()
+    shape = obstacle["shape"]
+    geom = {"sphere": lambda: coal.Sphere(obstacle["radius"]),
+            "box": lambda: coal.Box(*obstacle["size"]),
+            "capsule": lambda: coal.Capsule(obstacle["radius"], obstacle["length"])}[shape]()
+    R = np.asarray(obstacle.get("rotation", np.eye(3)), float)
+    ob = pin.GeometryObject("obstacle", 0, 0, pin.SE3(R, np.asarray(obstacle["center"], float)), geom)
+    oid = gm.addGeometryObject(ob)
+    n = oid
+    for k in range(n):
+        gm.addCollisionPair(pin.CollisionPair(k, oid))
+    d, gd = m.createData(), pin.GeometryData(gm)
+    out = np.zeros((xs.shape[0], n))
+    for t, q in enumerate(xs[:, : m.nq]):
+        pin.computeDistances(m, d, gm, gd, q)
+        out[t] = [gd.distanceResults[k].min_distance for k in range(n)]
+    return out
+
+
+def tcp_error(robot, x, target):
+    d = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, d, x[: robot.model.nq])
+    return float(np.linalg.norm(d.oMf[robot.frame_id("panda_hand_tcp")].translation - target))
+
+
+def test_sphere_obstacle_is_avoided_and_target_reached():
+    import tomllib
+
+    from pinddp.task import load_task, solve_task
+
+    doc = tomllib.loads((DATA / "constrained_obstacle.toml").read_text())
+    obstacle = doc["constraint"][0]
+    free_doc = {k: v for k, v in doc.items() if k != "constraint"}
+    free = solve_task(free_doc)
+    task = load_task(DATA / "constrained_obstacle.toml")
+    res = solve_task(task)
+    robot = task.robot
+    target = np.array(doc["cost"][0]["translation"])
+    d_free = signed_distances(robot, free.xs, obstacle)
+    assert d_free.min() < -0.05  # the unconstrained optimum passes through the sphere
+    assert d_free[0].min() > 0.05 and d_free[-1].min() > 0.05  # start and goal are clear
+    assert res.converged, res.message
+    d = signed_distances(robot, res.xs, obstacle)
+    assert d.min() >= -1e-6, d.min()
+    assert res.max_violation <= 1e-6 and res.max_gap <= 1e-9
+    # still reaches its target, as closely as the unconstrained optimum does (within 1 mm)
+    assert tcp_error(robot, res.xs[-1], target) <= tcp_error(robot, free.xs[-1], target) + 1e-3
+    assert tcp_error(robot, res.xs[-1], target) < 5e-3
+    lam = res.multipliers["obstacle"]
+    assert lam.shape == (101, len(robot.collision_model.geometryObjects)) and lam.max() > 0 and lam.min() >= 0
+
+
+def test_example_constrained_html(tmp_path):
+    import importlib.util
+    import json
+
+    path = __import__("pathlib").Path(__file__).resolve().parents[1] / "examples" / "constrained_html.py"
+    spec = importlib.util.spec_from_file_location("constrained_html", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    html, js = tmp_path / "c.html", tmp_path / "c.json"
+    assert mod.main(["--html", str(html), "--json", str(js), "--quiet"]) == 0
+    doc = json.loads(js.read_text())
+    assert doc["converged"] and doc["max_violation"] <= 1e-6
+    robot = load_robot("panda_collision", locked_joints=LOCK)
+    xs = np.array(doc["xs"])
+    assert xs.shape == (101, 14)
+    assert signed_distances(robot, xs, mod.OBSTACLE).min() >= -1e-6  # recomputed from the saved trajectory
+    assert position_violation(robot.model, xs) <= 1e-6
+    assert html.stat().st_size > 10_000 and b"<html" in html.read_bytes()[:2000].lower()
