@@ -1,0 +1,156 @@
+"""Solvers on Crocoddyl's arm-manipulation problem (talos_arm, T = 100): FDDP,
+Gauss-Newton DDP and second-order DDP reach Crocoddyl SolverFDDP's optimum from the same
+guess; the solution is stationary (dense gradient); plus gapped warm starts, statuses,
+iteration budgets, shifted warm starts, callbacks and history records."""
+import numpy as np
+import pytest
+
+from _core_helpers import ARM_COSTS_SPEC, arm_problem, robot
+from pinddp import DDP, FDDP, InputError, SolverOptions
+from pinddp.dense import single_shooting_lq
+from pinddp.solvers import STATUSES
+
+HISTORY_KEYS = {"iter", "cost", "stop", "step", "reg", "max_gap", "dV", "dV_exp", "time_s"}
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return arm_problem(T=100)
+
+
+@pytest.fixture(scope="module")
+def solved(arm):
+    """pinddp's three solvers from DESIGN's default guess (solved once for the module)."""
+    return {
+        "fddp": FDDP(arm).solve(),
+        "ddp": DDP(arm).solve(),
+        "ddp2": (lambda s: (s.solve(), s))(DDP(arm, second_order=True)),
+    }
+
+
+@pytest.fixture(scope="module")
+def crocoddyl_optimum(arm):
+    pytest.importorskip("crocoddyl")
+    from pinddp import oracle
+
+    xs0, us0 = arm.initial_guess()
+    problem = oracle.build_crocoddyl_problem(robot("talos_arm").model, arm.x0, arm.T, 0.01, ARM_COSTS_SPEC)
+    res = oracle.solve_fddp(problem, max_iter=200, init_xs=list(xs0), init_us=list(us0))
+    assert res["converged"]
+    return res
+
+
+@pytest.mark.parametrize("solver", ["fddp", "ddp", "ddp2"])
+def test_arm_reaches_crocoddyl_optimum(solved, crocoddyl_optimum, solver):
+    r = solved[solver] if solver != "ddp2" else solved[solver][0]
+    assert r.converged and r.status == "converged"
+    assert abs(r.cost - crocoddyl_optimum["cost"]) <= 1e-6 * crocoddyl_optimum["cost"]
+    np.testing.assert_allclose(r.us, crocoddyl_optimum["us"], atol=1e-3 * np.abs(crocoddyl_optimum["us"]).max())
+
+
+@pytest.mark.parametrize("solver", ["fddp", "ddp", "ddp2"])
+def test_arm_solution_is_stationary(arm, solved, solver):
+    """Without Crocoddyl: the three agree and the gradient of J(U) vanishes at the solution
+    (relative to the gradient at the initial guess)."""
+    r = solved[solver] if solver != "ddp2" else solved[solver][0]
+    ref = solved["fddp"]
+    assert abs(r.cost - ref.cost) <= 1e-6 * ref.cost
+    assert r.max_gap <= 1e-9
+    xs0, us0 = arm.initial_guess()
+    g0 = single_shooting_lq(arm, arm.rollout(us0), us0).g
+    g = single_shooting_lq(arm, arm.rollout(r.us), r.us).g
+    assert np.linalg.norm(g) <= 1e-5 * np.linalg.norm(g0)
+    np.testing.assert_allclose(r.xs, arm.rollout(r.us), atol=1e-9)
+
+
+def test_second_order_ddp_falls_back_then_converges_quadratically(solved):
+    """Far from the optimum the exact-Hessian model is indefinite and the Gauss-Newton step
+    is taken; the last iterations are Newton steps of full length."""
+    r, solver = solved["ddp2"]
+    assert len(solver.models) == r.iterations
+    assert solver.models[0] == "gauss-newton" and solver.models[-1] == "newton"
+    tail = r.history[-3:]
+    assert all(h["step"] == 1.0 for h in tail)
+    assert r.iterations < solved["ddp"].iterations  # Newton's local rate pays off
+
+
+def test_history_and_callbacks(arm):
+    records = []
+    r = FDDP(arm, callbacks=[lambda solver, rec: records.append(dict(rec))]).solve()
+    assert len(r.history) == r.iterations == len(records)
+    assert records == r.history
+    assert [h["iter"] for h in r.history] == list(range(1, r.iterations + 1))
+    for h in r.history:
+        assert HISTORY_KEYS <= set(h)
+        assert 0.0 <= h["step"] <= 1.0 and h["reg"] > 0 and h["time_s"] >= 0
+    assert r.history[-1]["cost"] == pytest.approx(r.cost, rel=1e-14)
+    assert r.history[-1]["stop"] < 1e-9 <= r.history[0]["stop"]
+    assert r.status in STATUSES and r.summary()["status"] == "converged"
+    assert r.solve_time_s > 0 and r.solver == "fddp"
+
+
+def test_ddp_cost_never_increases(solved):
+    r = solved["ddp"]
+    costs = [h["cost"] for h in r.history]
+    assert all(b <= a for a, b in zip(costs, costs[1:]))
+
+
+def test_fddp_closes_gaps_from_a_gapped_warm_start():
+    problem = arm_problem(T=30)
+    rng = np.random.default_rng(70)
+    xs0, us0 = problem.initial_guess()
+    us = us0 + 0.5 * rng.standard_normal(us0.shape)
+    xs = problem.state.integrate(problem.rollout(us), 0.2 * rng.standard_normal((31, problem.state.ndx)))
+    data = problem.create_data()
+    problem.calc(data, xs, us)
+    assert np.abs(data.fs).max() > 0.05  # really gapped
+    r = FDDP(problem, max_iter=200).solve(xs, us)
+    assert r.converged and r.max_gap <= 1e-9
+    problem.calc(data, r.xs, r.us)
+    assert np.abs(data.fs).max() <= 1e-9  # recomputed outside the solver
+    cold = FDDP(problem, max_iter=200).solve()
+    assert r.cost == pytest.approx(cold.cost, rel=1e-6)
+    # DDP rolls a gapped warm start out first: its iterates have no gaps
+    d = DDP(problem, max_iter=1).solve(xs, us)
+    np.testing.assert_allclose(d.xs, problem.rollout(d.us), atol=1e-12)
+
+
+def test_iteration_budgets_and_statuses():
+    problem = arm_problem(T=20)
+    xs0, us0 = problem.initial_guess()
+    r0 = FDDP(problem, max_iter=0).solve()
+    assert r0.iterations == 0 and r0.history == [] and not r0.converged and r0.status == "max_iter"
+    np.testing.assert_array_equal(r0.xs, xs0)
+    np.testing.assert_array_equal(r0.us, us0)
+    assert r0.cost == pytest.approx(problem.calc(problem.create_data(), xs0, us0), rel=1e-14)
+    r1 = FDDP(problem).solve(max_iter=1)
+    assert r1.iterations == 1 and len(r1.history) == 1 and r1.status == "max_iter" and not r1.converged
+    assert r1.cost < r0.cost
+    assert "max_iter = 1" in r1.message
+    # max_iter=1 twice, warm-started, is the same path as max_iter=2
+    r2 = FDDP(problem, max_iter=2).solve()
+    again = FDDP(problem, max_iter=1).solve(r1.xs, r1.us)
+    assert again.cost == pytest.approx(r2.cost, rel=1e-9)
+    with pytest.raises(InputError, match="max_iter"):
+        FDDP(problem, max_iter=-1)
+    with pytest.raises(InputError, match="max_iter"):
+        FDDP(problem).solve(max_iter=True)
+    with pytest.raises(InputError, match="reg_min <= reg_init"):
+        FDDP(problem, options=SolverOptions(reg_init=1e-12))
+    with pytest.raises(InputError, match=r"\(T\+1, nx\)"):
+        FDDP(problem).solve(xs0[:5], us0)
+
+
+def test_shifted_warm_start():
+    problem = arm_problem(T=40)
+    cold = FDDP(problem, max_iter=200).solve()
+    xs, us = cold.shifted()
+    np.testing.assert_array_equal(xs[:-1], cold.xs[1:])
+    np.testing.assert_array_equal(xs[-1], cold.xs[-1])
+    np.testing.assert_array_equal(us[:-1], cold.us[1:])
+    # MPC: the robot moved one knot ahead; the problem restarts there
+    problem.x0[:] = cold.xs[1]
+    warm = FDDP(problem, max_iter=200).solve(xs, us)
+    fresh = FDDP(problem, max_iter=200).solve()
+    assert warm.converged and warm.iterations < fresh.iterations
+    assert warm.cost == pytest.approx(fresh.cost, rel=1e-6)
