@@ -1,0 +1,105 @@
+"""Every example script runs headless to completion, from another working directory,
+writing its outputs to the paths given on its command line.
+
+Scripts are discovered (examples/*.py); each must define `main(argv=None) -> int` with
+argparse options. QUICK gives the settings that keep a script's run short (scripts not
+listed run with their defaults); `--json` / `--html` are added when the script has them
+(see HTML for which scripts also write HTML here: the export is slow for mesh-heavy robots).
+"""
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import io
+import json
+import pathlib
+import sys
+
+import pytest
+
+EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
+SCRIPTS = sorted(p for p in EXAMPLES.glob("*.py") if not p.name.startswith("_"))
+
+QUICK = {
+    "reach_forward.py": ["--T", "60", "--dt", "0.02"],
+    "reach_inverse.py": ["--T", "60", "--dt", "0.02"],
+    "one_step_lookahead.py": ["--starts", "2", "--duration", "1.0", "--no-variants"],
+    "mpc_reach.py": ["--steps", "20"],
+}
+HTML = {"reach_forward.py"}
+
+
+def load(path: pathlib.Path):
+    spec = importlib.util.spec_from_file_location(f"example_{path.stem}", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses in a script look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def options(module) -> str:
+    """The script's --help text."""
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), pytest.raises(SystemExit) as info:
+        module.main(["--help"])
+    assert info.value.code == 0
+    return out.getvalue()
+
+
+def test_examples_exist():
+    names = {p.name for p in SCRIPTS}
+    assert {"reach_forward.py", "reach_inverse.py"} <= names
+    stale = set(QUICK) - names
+    assert not stale, f"QUICK lists scripts that are gone: {stale}"
+
+
+@pytest.mark.parametrize("path", SCRIPTS, ids=[p.name for p in SCRIPTS])
+def test_example_runs_headless(path, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # runnable from any directory
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    module = load(path)
+    assert callable(getattr(module, "main", None)), f"{path.name} has no main(argv)"
+    helptext = options(module)
+    argv = list(QUICK.get(path.name, []))
+    out_json, out_html = tmp_path / "out" / "result.json", tmp_path / "out" / "result.html"
+    out_json.parent.mkdir()
+    if "--json" in helptext:
+        argv += ["--json", str(out_json)]
+    if "--html" in helptext and path.name in HTML:
+        argv += ["--html", str(out_html)]
+    if "--quiet" in helptext:
+        argv += ["--quiet"]
+    rc = module.main(argv)
+    assert rc in (0, None), f"{path.name} {' '.join(argv)} returned {rc}"
+    if "--json" in argv:
+        assert isinstance(json.loads(out_json.read_text()), dict)
+    if "--html" in argv:
+        assert out_html.read_text().lower().startswith("<!doctype html")
+    assert set(p.name for p in tmp_path.iterdir()) == {"out"}, "the script wrote outside its output paths"
+
+
+@pytest.mark.parametrize("name,dynamics", [("reach_forward.py", "forward"), ("reach_inverse.py", "inverse")])
+def test_reaching_examples_reach_the_target(name, dynamics, tmp_path):
+    out = tmp_path / "r.json"
+    assert load(EXAMPLES / name).main(["--quiet", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["dynamics"] == dynamics and doc["converged"] and doc["status"] == "converged"
+    assert doc["final_position_error_m"] < 5e-3
+    assert not doc["torque_limit_exceeded"]
+
+
+def test_inverse_dynamics_torques_are_rnea_of_the_solution():
+    """reach_inverse's torques, recomputed here with pin.rnea, drive ABA to the same accelerations."""
+    import numpy as np
+    import pinocchio as pin
+
+    import pinddp
+
+    ex = load(EXAMPLES / "reach_forward.py")
+    robot, problem = ex.build_problem("inverse", T=20, dt=0.02)
+    res = pinddp.FDDP(problem, max_iter=50).solve()
+    tau = ex.joint_torques(robot, problem, res.xs, res.us)
+    model, data, nq = robot.model, robot.model.createData(), robot.model.nq
+    for t in (0, 7, 19):
+        a = pin.aba(model, data, res.xs[t, :nq], res.xs[t, nq:], tau[t])
+        np.testing.assert_allclose(a, res.us[t], atol=1e-8)
