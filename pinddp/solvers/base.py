@@ -91,6 +91,9 @@ class SolverResult:
     solve_time_s: float
     reg: float = 0.0
     message: str = ""
+    # [s] spent in calc_diff, backward passes, forward passes (line search) and the rest
+    # of the loop, with the counts n_backward, n_forward (cheap perf_counter sums)
+    timings: dict = dataclasses.field(default_factory=dict)
 
     def shifted(self):
         """(xs, us) moved one knot ahead, the last knot repeated: a warm start for MPC."""
@@ -195,7 +198,12 @@ class ShootingSolver:
         stop = np.inf
         alpha = 0.0
         it = 0
+        clock = time.perf_counter
+        t_diff = t_bw = t_fw = 0.0
+        n_bw = n_fw = 0
+        t0 = clock()
         cost = problem.calc_diff(data, xs, us)
+        t_diff += clock() - t0
         for it in range(1, max_iter + 1):
             fs = data.fs if self.gaps else self.fs_zero
             max_gap = float(np.abs(data.fs).max())
@@ -206,7 +214,10 @@ class ShootingSolver:
                 break
             hess = self.second_order(xs, us)
             while True:
+                t0 = clock()
                 fail = self.backward(fs, hess)
+                t_bw += clock() - t0
+                n_bw += 1
                 if fail < 0:
                     break
                 if self.reg >= o.reg_max:
@@ -227,7 +238,10 @@ class ShootingSolver:
             accepted = False
             dV = dVexp = 0.0
             for alpha in o.alphas:
+                t0 = clock()
                 cost_try = self.forward_pass(xs, us, fs, alpha, feasible)
+                t_fw += clock() - t0
+                n_fw += 1
                 if not np.isfinite(cost_try):
                     continue
                 dv = 0.0
@@ -247,7 +261,9 @@ class ShootingSolver:
             if accepted:
                 closed = feasible or alpha == 1.0
                 xs[:], us[:] = self.xs_try, self.us_try
+                t0 = clock()
                 cost = problem.calc_diff(data, xs, us)
+                t_diff += clock() - t0
                 if closed:  # the rollout closed every gap: they are zero, not round-off
                     data.fs[:] = 0.0
             if accepted and alpha > o.th_stepdec:
@@ -287,6 +303,8 @@ class ShootingSolver:
             xs=xs, us=us, K=R.K.copy(), k=R.k.copy(), cost=float(cost), iterations=int(it),
             converged=converged, status=status, max_gap=max_gap, stop=float(stop), solver=self.name,
             history=history, solve_time_s=elapsed, reg=self.reg, message=message,
+            timings=dict(calc_diff=t_diff, backward=t_bw, forward=t_fw,
+                         other=elapsed - t_diff - t_bw - t_fw, n_backward=n_bw, n_forward=n_fw),
         )
 
 

@@ -1,0 +1,422 @@
+"""Side-by-side benchmark: pinddp FDDP against Crocoddyl's native C++ SolverFDDP.
+
+    python -m pinddp.bench [--reps N] [--quick] [--json FILE] [--only NAME ...]
+    pinddp bench ...                      (the same options)
+
+Every problem is built twice from one specification, once with pinddp and once with
+Crocoddyl (`pinddp.oracle`), and both solvers start from the SAME initial guess (DESIGN's
+default: xs = [x0] * (T+1), us = [g(q0)] * T; Crocoddyl's own default guess differs and
+leads elsewhere). Runs are interleaved (pinddp, Crocoddyl, pinddp, ...; the order flips
+every repetition) so that the load of a shared machine hits both alike, and the report
+gives medians over the repetitions and the ratio pinddp / Crocoddyl of the medians.
+Crocoddyl runs single-threaded (`problem.nthreads = 1`), like pinddp. Only `solve()` is
+timed, not the construction of the solvers.
+
+The suite (see docs/benchmarks.md for the choice of targets):
+
+- arm reaching, Crocoddyl's arm-manipulation setup (T = 100, dt = 0.01, symplectic Euler,
+  frame placement weight 1 running / 1e3 terminal, state 1e-1 (reference x0), control
+  1e-1) on talos_arm, panda (fingers locked) and kinova (nq = 9, nv = 6);
+- a horizon sweep T = 50, 100, 200, 400 on talos_arm (per-iteration time should grow
+  linearly in T);
+- when the AL loop (`pinddp.al`) and the task files tests/data/constrained_*.toml exist:
+  the constrained tasks with pinddp's AL, and the joint-limit one against mim_solvers'
+  SolverCSQP.
+
+pinddp's per-iteration time is split with the solver's own `result.timings`
+(derivatives `calc_diff`, backward pass, forward passes of the line search); for
+Crocoddyl the cost of one `problem.calc` / `problem.calcDiff` at the initial guess is
+measured separately.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import pathlib
+import platform
+import statistics
+import sys
+import time
+
+import numpy as np
+
+__all__ = ["ArmTask", "ARM_TASKS", "build_pinddp", "build_crocoddyl", "run", "main"]
+
+log = logging.getLogger("pinddp.bench")
+
+
+@dataclasses.dataclass(frozen=True)
+class ArmTask:
+    """A reaching task in Crocoddyl's arm-manipulation setup.
+
+    frame reaches (translation [m], rotation 3x3 or None = identity); q0: (nq,) or None
+    (the robot's default configuration)."""
+
+    name: str
+    robot: str
+    frame: str
+    translation: tuple
+    rotation: tuple | None = None
+    q0: tuple | None = None
+    locked_joints: tuple = ()
+    T: int = 100
+    dt: float = 0.01
+    w_frame: float = 1.0
+    w_frame_terminal: float = 1e3
+    w_state: float = 1e-1
+    w_control: float = 1e-1
+
+    def costs(self) -> list[dict]:
+        """The cost terms in the task-file format (DESIGN section 2), for both builders."""
+        rot = None if self.rotation is None else [list(r) for r in self.rotation]
+        return [
+            dict(kind="frame_placement", frame=self.frame, translation=list(self.translation),
+                 rotation=rot, weight=self.w_frame, terminal_weight=self.w_frame_terminal),
+            dict(kind="state", weight=self.w_state),
+            dict(kind="control", weight=self.w_control),
+        ]
+
+    def with_horizon(self, T: int) -> "ArmTask":
+        return dataclasses.replace(self, name=f"{self.robot} T={T}", T=int(T))
+
+
+ARM_TASKS = {
+    # Crocoddyl's examples/arm_manipulation.py: q0 and target SE3(I, (0, 0, 0.4)).
+    "talos_arm": ArmTask("talos_arm", "talos_arm", "gripper_left_joint", (0.0, 0.0, 0.4),
+                         q0=(0.173046, 1.0, -0.52366, 0.0, 0.0, 0.1, -0.005)),
+    # robots/panda.toml's target: the hand frame moved from the SRDF default posture.
+    "panda": ArmTask("panda", "panda", "panda_hand_tcp", (0.316668, 0.133885, 0.547722),
+                     rotation=((0.902684194, 0.38941849, -0.183069619),
+                               (0.381648933, -0.921060932, -0.077400593),
+                               (-0.198759496, -0.000000032, -0.980048296)),
+                     locked_joints=("panda_finger_joint1", "panda_finger_joint2")),
+    # robots/kinova.toml's posture and target (three continuous joints: nq = 9, nv = 6).
+    "kinova": ArmTask("kinova", "kinova", "j2s6s200_end_effector", (0.243422, 0.55058, 0.546052),
+                      rotation=((0.381655904, -0.921060994, -0.077365474),
+                                (0.9027011, 0.389418342, -0.182986554),
+                                (0.198669312, 0.0, 0.980066582)),
+                      q0=(1.0, 0.0, 2.617994, 4.712389, -1.0, 0.0, 2.617994, 1.0, 0.0)),
+}
+HORIZONS = (50, 100, 200, 400)
+
+
+# -- building ------------------------------------------------------------------------------
+def _robot_and_x0(task: ArmTask):
+    from .robots import load_robot
+
+    robot = load_robot(task.robot, locked_joints=task.locked_joints)
+    q0 = robot.q0 if task.q0 is None else np.asarray(task.q0, float)
+    return robot, np.concatenate([q0, np.zeros(robot.model.nv)])
+
+
+def build_pinddp(task: ArmTask, robot=None, x0=None):
+    """The pinddp ShootingProblem of `task`."""
+    from .action import ActionModel
+    from .costs import CostSum
+    from .dynamics import ForwardDynamics
+    from .problem import ShootingProblem
+    from .residuals import ControlResidual, FramePlacementResidual, StateResidual
+    from .state import StateMultibody
+
+    if robot is None:
+        robot, x0 = _robot_and_x0(task)
+    state = StateMultibody(robot.model)
+    dyn = ForwardDynamics(state)
+    nu = dyn.nu
+    fid = robot.frame_id(task.frame)
+    running, terminal = CostSum(state, nu), CostSum(state, nu)
+    goal = dict(translation=task.translation, rotation=task.rotation)
+    running.add("goal", FramePlacementResidual(state, nu, fid, **goal), task.w_frame)
+    running.add("state", StateResidual(state, nu, x0), task.w_state)
+    running.add("control", ControlResidual(state, nu), task.w_control)
+    terminal.add("goal", FramePlacementResidual(state, nu, fid, **goal), task.w_frame_terminal)
+    return ShootingProblem(x0, ActionModel(dyn, running, task.dt),
+                           ActionModel(dyn, terminal, terminal=True), task.T)
+
+
+def build_crocoddyl(task: ArmTask, robot=None, x0=None):
+    """The same problem as a Crocoddyl ShootingProblem (single-threaded)."""
+    from . import oracle
+
+    if robot is None:
+        robot, x0 = _robot_and_x0(task)
+    problem = oracle.build_crocoddyl_problem(robot.model, x0, task.T, task.dt, task.costs())
+    problem.nthreads = 1
+    return problem
+
+
+def crocoddyl_available() -> bool:
+    try:
+        import pinocchio  # noqa: F401  (before crocoddyl)
+        import crocoddyl  # noqa: F401
+    except Exception:
+        return False
+    return True
+
+
+# -- timing --------------------------------------------------------------------------------
+def _time_pinddp(problem, xs0, us0, max_iter):
+    from .solvers import FDDP
+
+    solver = FDDP(problem, max_iter=max_iter)
+    t0 = time.perf_counter()
+    res = solver.solve(xs0, us0)
+    return time.perf_counter() - t0, res
+
+
+def _time_crocoddyl(problem, xs0, us0, max_iter):
+    import crocoddyl
+
+    solver = crocoddyl.SolverFDDP(problem)
+    xs, us = [x.copy() for x in xs0], [u.copy() for u in us0]
+    t0 = time.perf_counter()
+    converged = solver.solve(xs, us, max_iter, False)
+    elapsed = time.perf_counter() - t0
+    # solver.iter is the index of the iteration that converged (Crocoddyl 3 checks the
+    # stop measure after the line search, as pinddp does) or maxiter: counted like
+    # pinddp's `iterations` (iterations run, each a backward pass and a line search).
+    n = int(solver.iter) + (1 if converged else 0)
+    return elapsed, dict(cost=float(solver.cost), iterations=n, converged=bool(converged),
+                         us=np.array(solver.us), xs=np.array(solver.xs))
+
+
+def _crocoddyl_calls(problem, xs0, us0, reps=20):
+    """Median time of one problem.calc and one problem.calcDiff at (xs0, us0)."""
+    xs, us = list(xs0), list(us0)
+    tc, td = [], []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        problem.calc(xs, us)
+        t1 = time.perf_counter()
+        problem.calcDiff(xs, us)
+        t2 = time.perf_counter()
+        tc.append(t1 - t0)
+        td.append(t2 - t1)
+    return statistics.median(tc), statistics.median(td)
+
+
+def _median(v):
+    return float(statistics.median(v)) if v else float("nan")
+
+
+def _bench_arm(task: ArmTask, reps: int, with_croc: bool, max_iter: int = 200) -> dict:
+    robot, x0 = _robot_and_x0(task)
+    problem = build_pinddp(task, robot, x0)
+    xs0, us0 = problem.initial_guess()
+    cproblem = build_crocoddyl(task, robot, x0) if with_croc else None
+    tp, tc, results, cres = [], [], [], []
+    for rep in range(reps):
+        order = ("p", "c") if rep % 2 == 0 else ("c", "p")
+        for who in order:
+            if who == "p":
+                dt, res = _time_pinddp(problem, xs0, us0, max_iter)
+                tp.append(dt)
+                results.append(res)
+            elif cproblem is not None:
+                dt, r = _time_crocoddyl(cproblem, list(xs0), list(us0), max_iter)
+                tc.append(dt)
+                cres.append(r)
+    res = results[-1]
+    n = max(res.iterations, 1)
+    tim = res.timings
+    out = dict(
+        name=task.name, robot=task.robot, T=task.T, nq=robot.model.nq, nv=robot.model.nv,
+        pinddp=dict(
+            time_s=_median(tp), times_s=tp, iterations=res.iterations, converged=res.converged,
+            cost=res.cost, per_iter_s=_median(tp) / n,
+            split_per_iter_s={k: tim[k] / n for k in ("calc_diff", "backward", "forward", "other")},
+            forward_passes_per_iter=tim["n_forward"] / n,
+        ),
+    )
+    if cproblem is not None:
+        c = cres[-1]
+        calc_s, calcdiff_s = _crocoddyl_calls(cproblem, list(xs0), list(us0))
+        out["crocoddyl"] = dict(
+            time_s=_median(tc), times_s=tc, iterations=c["iterations"], converged=c["converged"],
+            cost=c["cost"], per_iter_s=_median(tc) / max(c["iterations"], 1),
+            calc_s=calc_s, calcDiff_s=calcdiff_s, nthreads=1,
+        )
+        out["ratio"] = out["pinddp"]["time_s"] / out["crocoddyl"]["time_s"]
+        out["ratio_per_iter"] = out["pinddp"]["per_iter_s"] / out["crocoddyl"]["per_iter_s"]
+        out["rel_cost_diff"] = abs(res.cost - c["cost"]) / max(abs(c["cost"]), 1e-300)
+        out["max_du"] = float(np.abs(res.us - c["us"]).max())
+    return out
+
+
+# -- constrained tasks (optional) ----------------------------------------------------------
+def _constrained_files() -> list[pathlib.Path]:
+    here = pathlib.Path(__file__).resolve().parent.parent / "tests" / "data"
+    return sorted(here.glob("constrained_*.toml")) if here.is_dir() else []
+
+
+def _bench_constrained(path: pathlib.Path, reps: int, with_croc: bool) -> dict | None:
+    """pinddp's AL on a constrained task file; for joint limits only, mim_solvers CSQP."""
+    try:
+        from . import al  # noqa: F401
+        from .task import load_task
+    except ImportError:
+        return None
+    task = load_task(str(path))
+    times, res = [], None
+    ctimes, cr = [], None
+    kinds = [c.get("kind") if isinstance(c, dict) else getattr(c, "kind", None)
+             for c in getattr(task, "constraints", [])]
+    csqp = with_croc and kinds and all(k == "joint_position_limits" for k in kinds)
+    for rep in range(reps):
+        problem, solver = task.build()
+        t0 = time.perf_counter()
+        res = solver.solve()
+        times.append(time.perf_counter() - t0)
+        if csqp:
+            cr = _csqp(task, problem)
+            ctimes.append(cr["time_s"])
+    out = dict(name=path.stem, robot=task.robot.name, T=problem.T, constraints=kinds,
+               pinddp=dict(time_s=_median(times), times_s=times, iterations=int(res.iterations),
+                           converged=bool(res.converged), cost=float(res.cost),
+                           max_violation=float(getattr(res, "max_violation", 0.0)),
+                           solver=getattr(res, "solver", "")))
+    if cr is not None:
+        out["csqp"] = dict(time_s=_median(ctimes), times_s=ctimes, iterations=cr["iterations"],
+                           converged=cr["converged"], cost=cr["cost"], max_violation=cr["max_violation"])
+        out["ratio"] = out["pinddp"]["time_s"] / out["csqp"]["time_s"]
+        out["rel_cost_diff"] = abs(res.cost - cr["cost"]) / max(abs(cr["cost"]), 1e-300)
+    return out
+
+
+def _csqp(task, problem):
+    from . import oracle
+
+    robot = task.robot
+    costs = [dataclasses.asdict(c) if dataclasses.is_dataclass(c) else dict(c) for c in task.costs]
+    xs0, us0 = problem.initial_guess()
+    return oracle.solve_csqp_joint_limits(robot.model, problem.x0, problem.T, task.dt, costs,
+                                          task.integrator, task.dynamics, init_xs=list(xs0),
+                                          init_us=list(us0))
+
+
+# -- the run -------------------------------------------------------------------------------
+def run(reps: int = 5, quick: bool = False, only=None, with_croc: bool | None = None) -> dict:
+    """Run the suite; returns the report (the --json content)."""
+    with_croc = crocoddyl_available() if with_croc is None else with_croc
+    arms = ["talos_arm"] if quick else list(ARM_TASKS)
+    horizons = (50,) if quick else HORIZONS
+    if only:
+        arms = [a for a in arms if a in only]
+    report = dict(
+        reps=reps, quick=quick, crocoddyl=with_croc, crocoddyl_nthreads=1 if with_croc else None,
+        python=platform.python_version(), machine=platform.machine(),
+        problems=[], horizon_sweep=[], constrained=[],
+    )
+    for name in arms:
+        report["problems"].append(_bench_arm(ARM_TASKS[name], reps, with_croc))
+    if not only or "sweep" in only:
+        for T in horizons:
+            if T == 100 and not quick and "talos_arm" in arms:
+                r = report["problems"][arms.index("talos_arm")]
+            else:
+                r = _bench_arm(ARM_TASKS["talos_arm"].with_horizon(T), reps, with_croc)
+            report["horizon_sweep"].append(r)
+    if not quick and (not only or "constrained" in only):
+        for path in _constrained_files():
+            try:
+                r = _bench_constrained(path, reps, with_croc)
+            except Exception as exc:  # another part's work in progress: report, go on
+                log.warning("constrained task %s skipped: %s", path.name, exc)
+                r = dict(name=path.stem, error=str(exc))
+            if r is not None:
+                report["constrained"].append(r)
+    return report
+
+
+def _ms(s):
+    return f"{1e3 * s:8.1f}"
+
+
+def format_report(rep: dict) -> str:
+    lines = []
+    croc = rep["crocoddyl"]
+    lines.append(f"pinddp FDDP vs Crocoddyl 3 SolverFDDP (C++, problem.nthreads = 1); same problems, "
+                 f"same initial guess, interleaved, median of {rep['reps']} runs")
+    if not croc:
+        lines.append("crocoddyl is not importable: pinddp times only")
+
+    def table(rows, title):
+        lines.append("")
+        lines.append(title)
+        lines.append(f"{'problem':<16}{'pinddp ms':>10}{'croc ms':>9}{'ratio':>7}{'iters':>10}"
+                     f"{'cost':>14}{'rel.diff':>10} | per iteration ms: {'total':>6}{'calcdiff':>9}"
+                     f"{'backward':>9}{'fwd/ls':>8}{'other':>7}{'trials':>7}{'croc':>7}{'ratio':>6}")
+        for r in rows:
+            p, c = r["pinddp"], r.get("crocoddyl")
+            sp = p["split_per_iter_s"]
+            it = f"{p['iterations']}/{c['iterations']}" if c else f"{p['iterations']}"
+            lines.append(
+                f"{r['name']:<16}{_ms(p['time_s']):>10}{_ms(c['time_s']) if c else '':>9}"
+                f"{r['ratio'] if c else float('nan'):7.2f}{it:>10}{p['cost']:14.8g}"
+                f"{r.get('rel_cost_diff', float('nan')):10.1e} | {'':>17}{1e3 * p['per_iter_s']:6.2f}"
+                f"{1e3 * sp['calc_diff']:9.2f}{1e3 * sp['backward']:9.2f}{1e3 * sp['forward']:8.2f}"
+                f"{1e3 * sp['other']:7.2f}{p['forward_passes_per_iter']:7.2f}"
+                f"{1e3 * c['per_iter_s'] if c else float('nan'):7.2f}{r.get('ratio_per_iter', float('nan')):6.2f}")
+        if croc and rows:
+            lines.append("  Crocoddyl, one call at the initial guess: " + ", ".join(
+                f"{r['name']}: calc {1e3 * r['crocoddyl']['calc_s']:.2f} ms, calcDiff "
+                f"{1e3 * r['crocoddyl']['calcDiff_s']:.2f} ms" for r in rows))
+
+    table(rep["problems"], "Arm reaching (T = 100, dt = 0.01)")
+    if rep["horizon_sweep"]:
+        table(rep["horizon_sweep"], "Horizon sweep, talos_arm")
+        base = rep["horizon_sweep"][0]
+        lines.append("  per-iteration time / T [us]: pinddp " + ", ".join(
+            f"T={r['T']}: {1e6 * r['pinddp']['per_iter_s'] / r['T']:.1f}" for r in rep["horizon_sweep"])
+            + ("; crocoddyl " + ", ".join(
+                f"T={r['T']}: {1e6 * r['crocoddyl']['per_iter_s'] / r['T']:.1f}"
+                for r in rep["horizon_sweep"]) if "crocoddyl" in base else ""))
+    if rep["constrained"]:
+        lines.append("")
+        lines.append("Constrained tasks (pinddp Augmented Lagrangian; mim_solvers SolverCSQP for joint limits)")
+        for r in rep["constrained"]:
+            if "error" in r:
+                lines.append(f"{r['name']:<28} skipped: {r['error']}")
+                continue
+            p, c = r["pinddp"], r.get("csqp")
+            s = (f"{r['name']:<28} pinddp {_ms(p['time_s'])} ms, {p['iterations']} it, cost {p['cost']:.8g}, "
+                 f"max violation {p['max_violation']:.1e}, converged {p['converged']}")
+            if c:
+                s += (f" | CSQP {_ms(c['time_s'])} ms, {c['iterations']} it, cost {c['cost']:.8g}, "
+                      f"max violation {c['max_violation']:.1e} | ratio {r['ratio']:.2f}, "
+                      f"rel. cost diff {r['rel_cost_diff']:.1e}")
+            lines.append(s)
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="pinddp bench", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--reps", type=int, default=None, help="repetitions per solver and problem (default 5, quick 1)")
+    ap.add_argument("--quick", action="store_true", help="small suite, one repetition (for tests)")
+    ap.add_argument("--json", metavar="FILE", help="write the report as JSON ('-' for stdout)")
+    ap.add_argument("--only", nargs="+", metavar="NAME",
+                    help=f"a subset: {', '.join(ARM_TASKS)}, sweep, constrained")
+    ap.add_argument("--no-crocoddyl", action="store_true", help="pinddp only")
+    args = ap.parse_args(argv)
+    reps = args.reps if args.reps is not None else (1 if args.quick else 5)
+    if reps < 1:
+        ap.error(f"--reps must be >= 1, got {reps}")
+    valid = {*ARM_TASKS, "sweep", "constrained"}
+    if args.only and not set(args.only) <= valid:
+        ap.error(f"--only: unknown {sorted(set(args.only) - valid)}; valid: {', '.join(sorted(valid))}")
+    rep = run(reps, args.quick, args.only, False if args.no_crocoddyl else None)
+    if args.json != "-":
+        print(format_report(rep))
+    if args.json:
+        text = json.dumps(rep, indent=1, default=float)
+        if args.json == "-":
+            print(text)
+        else:
+            pathlib.Path(args.json).write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

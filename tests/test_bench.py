@@ -1,0 +1,70 @@
+"""pinddp.bench in quick mode: it runs, reports the same optimum as Crocoddyl, and the
+solver's timing split adds up."""
+import json
+
+import numpy as np
+import pytest
+
+from pinddp import bench
+from pinddp.solvers import FDDP
+
+
+def test_quick_bench_json(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert bench.main(["--quick", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "talos_arm" in text and "ratio" in text
+    rep = json.loads(out.read_text())
+    assert rep["reps"] == 1 and rep["quick"]
+    (arm,) = rep["problems"]
+    p = arm["pinddp"]
+    assert arm["name"] == "talos_arm" and arm["T"] == 100
+    assert p["converged"] and p["iterations"] > 5
+    split = p["split_per_iter_s"]
+    assert all(v >= 0 for v in split.values())
+    assert sum(split.values()) == pytest.approx(p["per_iter_s"], rel=0.05)
+    assert p["forward_passes_per_iter"] >= 1.0
+    assert [r["T"] for r in rep["horizon_sweep"]] == [50]
+    if rep["crocoddyl"]:  # the bench extra is installed: same problem, same optimum
+        c = arm["crocoddyl"]
+        assert c["nthreads"] == 1 and c["converged"]
+        assert arm["rel_cost_diff"] < 1e-6
+        assert abs(p["iterations"] - c["iterations"]) <= 2
+        assert arm["ratio"] == pytest.approx(p["time_s"] / c["time_s"])
+
+
+def test_timings_split_the_solve_time():
+    task = bench.ARM_TASKS["talos_arm"].with_horizon(30)
+    problem = bench.build_pinddp(task)
+    res = FDDP(problem, max_iter=5).solve()
+    tim = res.timings
+    assert tim["n_backward"] >= res.iterations == 5
+    assert tim["n_forward"] >= res.iterations
+    parts = tim["calc_diff"] + tim["backward"] + tim["forward"] + tim["other"]
+    assert parts == pytest.approx(res.solve_time_s, rel=1e-6)
+    assert min(tim["calc_diff"], tim["backward"], tim["forward"]) > 0
+
+
+def test_bench_problem_is_the_crocoddyl_problem():
+    """The two builders make the same problem: same cost of the same trajectory."""
+    oracle = pytest.importorskip("pinddp.oracle")
+    if not oracle.available():
+        pytest.skip("crocoddyl not importable")
+    for name in ("panda", "kinova"):
+        task = bench.ARM_TASKS[name].with_horizon(10)
+        robot, x0 = bench._robot_and_x0(task)
+        p = bench.build_pinddp(task, robot, x0)
+        c = bench.build_crocoddyl(task, robot, x0)
+        xs, us = p.initial_guess()
+        rng = np.random.default_rng(1)
+        us = us + rng.standard_normal(us.shape)
+        xs = p.rollout(us)
+        cost_c, _ = oracle.problem_calc(c, xs, us)
+        assert p.calc(p.create_data(), xs, us) == pytest.approx(cost_c, rel=1e-12)
+
+
+def test_bad_arguments():
+    with pytest.raises(SystemExit):
+        bench.main(["--only", "nosuchrobot"])
+    with pytest.raises(SystemExit):
+        bench.main(["--reps", "0"])
