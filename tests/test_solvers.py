@@ -154,3 +154,41 @@ def test_shifted_warm_start():
     fresh = FDDP(problem, max_iter=200).solve()
     assert warm.converged and warm.iterations < fresh.iterations
     assert warm.cost == pytest.approx(fresh.cost, rel=1e-6)
+
+
+@pytest.mark.parametrize("name", ["kinova", "panda"])
+def test_reaching_other_robots_matches_crocoddyl(name):
+    """A short reach (T = 30) on kinova (nq != nv: the Lie-group paths of the forward pass
+    and of the second-order model) and the finger-locked panda."""
+    pytest.importorskip("crocoddyl")
+    import pinocchio as pin
+
+    from _core_helpers import ee_frame
+    from pinddp import (ActionModel, ControlResidual, CostSum, ForwardDynamics, FramePlacementResidual,
+                        ShootingProblem, StateMultibody, StateResidual, oracle)
+
+    r = robot(name)
+    model, st = r.model, StateMultibody(r.model)
+    x0 = np.concatenate([r.q0, np.zeros(model.nv)])
+    fid = ee_frame(name)
+    d = model.createData()
+    pin.framesForwardKinematics(model, d, r.q0)
+    target, R = d.oMf[fid].translation + [0.1, -0.1, 0.1], d.oMf[fid].rotation.copy()
+    spec = [{"kind": "frame_placement", "frame": model.frames[fid].name, "translation": list(target),
+             "rotation": R.tolist(), "weight": 1.0, "terminal_weight": 1e3},
+            {"kind": "state", "weight": 1e-1}, {"kind": "control", "weight": 1e-1}]
+    rc, tc = CostSum(st, st.nv), CostSum(st, st.nv)
+    rc.add("goal", FramePlacementResidual(st, st.nv, fid, target, R), 1.0)
+    rc.add("x", StateResidual(st, st.nv, x0), 0.1)
+    rc.add("u", ControlResidual(st, st.nv), 0.1)
+    tc.add("goal", FramePlacementResidual(st, st.nv, fid, target, R), 1e3)
+    dyn = ForwardDynamics(st)
+    problem = ShootingProblem(x0, ActionModel(dyn, rc, 0.01), ActionModel(dyn, tc, terminal=True), 30)
+    xs0, us0 = problem.initial_guess()
+    croc = oracle.solve_fddp(oracle.build_crocoddyl_problem(model, x0, 30, 0.01, spec), max_iter=200,
+                             init_xs=list(xs0), init_us=list(us0))
+    assert croc["converged"]
+    for solver in (FDDP(problem), DDP(problem), DDP(problem, second_order=True)):
+        res = solver.solve()
+        assert res.converged, solver.name
+        assert abs(res.cost - croc["cost"]) <= 1e-6 * croc["cost"], solver.name
