@@ -71,18 +71,21 @@ def _non_negative_int(text: str) -> int:
 
 # -- progress ----------------------------------------------------------------------------------
 def _progress(stream):
-    """A solver callback printing one line per iteration."""
-    state = {"header": False}
+    """A solver callback printing one line per iteration: the iteration (counted over all
+    AL rounds), cost, stop measure, step, regularization, largest gap, largest violation,
+    and the AL round when there is one."""
+    state = {"n": 0}
 
     def cb(solver, rec):
-        if not state["header"]:
-            print(f"{'iter':>5} {'cost':>15} {'stop':>10} {'step':>7} {'reg':>8} {'gap':>9} {'violation':>10}",
-                  file=stream)
-            state["header"] = True
-        viol = rec.get("max_violation", 0.0)
-        print(f"{rec.get('iter', 0):5d} {rec.get('cost', float('nan')):15.8e} {rec.get('stop', float('nan')):10.3e} "
-              f"{rec.get('step', 0.0):7.4f} {rec.get('reg', 0.0):8.1e} {rec.get('max_gap', 0.0):9.2e} {viol:10.3e}",
-              file=stream, flush=True)
+        al = "al_round" in rec
+        if state["n"] == 0:
+            print(f"{'iter':>5} {'cost':>15} {'stop':>10} {'step':>7} {'reg':>8} {'gap':>9} {'violation':>10}"
+                  + ("  round" if al else ""), file=stream)
+        state["n"] += 1
+        line = (f"{state['n']:5d} {rec.get('cost', float('nan')):15.8e} {rec.get('stop', float('nan')):10.3e} "
+                f"{rec.get('step', 0.0):7.4f} {rec.get('reg', 0.0):8.1e} {rec.get('max_gap', 0.0):9.2e} "
+                f"{rec.get('max_violation', 0.0):10.3e}")
+        print(line + (f" {rec['al_round']:6d}" if al else ""), file=stream, flush=True)
 
     return cb
 

@@ -56,7 +56,7 @@ _COMMON_COST_KEYS = ("kind", "name", "weight", "terminal_weight")
 _TOP_KEYS = ("name", "description", "robot", "problem", "cost", "constraint", "solver")
 _ROBOT_KEYS = ("model", "urdf", "package_dirs", "locked_joints", "q0")
 _PROBLEM_KEYS = ("T", "dt", "integrator", "dynamics")
-_SOLVER_KEYS = ("name", "max_iter", "second_order", "th_stop")
+_SOLVER_KEYS = ("name", "max_iter", "second_order", "th_stop", "al")
 
 
 # -- small validators: every message starts with the location --------------------------------
@@ -221,6 +221,7 @@ class Task:
     max_iter: int = 100
     second_order: bool = False
     th_stop: float | None = None
+    al_options: dict = dataclasses.field(default_factory=dict)
     description: str = ""
     _robot: Robot | None = dataclasses.field(default=None, repr=False, compare=False)
 
@@ -348,7 +349,7 @@ class Task:
                 raise TaskError(f"{self.source}: [[constraint]] tables need pinddp.al, which this "
                                 f"installation lacks ({exc})") from None
             return AugmentedLagrangian(problem, name, options=SolverOptions(**opts),
-                                       callbacks=list(callbacks), **extra)
+                                       callbacks=list(callbacks), **extra, **self.al_options)
         return SOLVERS[name](problem, SolverOptions(**opts), list(callbacks), **extra)
 
     def build(self, solver: str | None = None, max_iter: int | None = None,
@@ -473,13 +474,39 @@ def _parse(doc: dict, src: str, name: str, base: pathlib.Path | None) -> Task:
         raise TaskError(f"{s.key('second_order')}: only the ddp solver has second-order terms "
                         f"(name = {solver!r}); set name = \"ddp\" or remove second_order")
     th_stop = s.number("th_stop", None, positive=True)
+    al_options = _parse_al(s.raw("al"), s.key("al"), bool(cons_raw)) if s.has("al") else {}
     return Task(
         name=top.string("name", name), source=src, model=model, urdf=urdf,
         package_dirs=package_dirs, locked_joints=locked, q0=q0, T=T, dt=dt,
         integrator=integrator, dynamics=dynamics, costs=costs, constraints=[dict(c) for c in cons_raw],
         solver=solver, max_iter=max_iter, second_order=second_order, th_stop=th_stop,
-        description=top.string("description", ""),
+        al_options=al_options, description=top.string("description", ""),
     )
+
+
+def _parse_al(value, where: str, constrained: bool) -> dict:
+    """[solver.al]: options of the Augmented Lagrangian loop (pinddp.al.ALOptions fields)."""
+    if not constrained:
+        raise TaskError(f"{where}: Augmented Lagrangian options need [[constraint]] tables, and the task has none")
+    try:
+        from .al import ALOptions
+    except ImportError as exc:
+        raise TaskError(f"{where}: needs pinddp.al, which this installation lacks ({exc})") from None
+    fields = {f.name: f.default for f in dataclasses.fields(ALOptions)}
+    t = _Table(value, where, tuple(fields))
+    out = {}
+    for key, default in fields.items():
+        if not t.has(key):
+            continue
+        if isinstance(default, int) and not isinstance(default, bool):
+            out[key] = t.integer(key, minimum=1)
+        else:
+            out[key] = t.number(key, positive=True)
+    try:
+        ALOptions(**out).validate()
+    except InputError as exc:
+        raise TaskError(f"{where}: {exc}") from None
+    return out
 
 
 def _read_toml(path: pathlib.Path) -> dict:
