@@ -192,3 +192,20 @@ def test_reaching_other_robots_matches_crocoddyl(name):
         res = solver.solve()
         assert res.converged, solver.name
         assert abs(res.cost - croc["cost"]) <= 1e-6 * croc["cost"], solver.name
+
+
+def test_failure_statuses():
+    problem = arm_problem(T=10)
+    xs, us = problem.initial_guess()
+    bad = us.copy()
+    bad[3] = 1e300  # overflows the dynamics: nothing to iterate on
+    for solver in (FDDP(problem), DDP(problem)):
+        r = solver.solve(xs, bad)
+        assert r.status == "non_finite" and not r.converged and r.iterations == 0
+        assert "non-finite" in r.message
+    # no step length can pass the acceptance test and the regularization cannot grow
+    far = us.copy()
+    far[0] += 1e3
+    r = FDDP(problem, alphas=(1e-300,), reg_max=1e-9).solve(xs, far)
+    assert r.status == "line_search_failed" and not r.converged and r.iterations == 1
+    assert set(STATUSES) >= {"converged", "max_iter", "non_finite", "line_search_failed"}
