@@ -112,6 +112,25 @@ def test_not_converged_exits_3_and_still_writes_outputs(tmp_path):
         assert z["xs"].shape == (41, 4) and z["us"].shape == (40, 2)
 
 
+def test_constrained_task_reports_violation_and_saves_multipliers(tmp_path):
+    task = tmp_path / "limited.toml"
+    task.write_text(PENDULUM + '\n[[constraint]]\nkind = "torque_limits"\nlower = [-1.5, -1.5]\nupper = [1.5, 1.5]\n')
+    out, npz = tmp_path / "o.json", tmp_path / "o.npz"
+    r = pinddp("solve", task, "--json", out, "--save", npz)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(out.read_text())
+    assert doc["converged"] and doc["solver"].startswith("al-") and 0.0 <= doc["max_violation"] <= 1e-6
+    assert len(doc["history"]) == doc["iterations"] and all("max_violation" in h for h in doc["history"])
+    with np.load(npz) as z:
+        us, lam = z["us"], z["multipliers_torque_limits"]
+    # the limit binds (the unconstrained optimum uses about 2.35 N m) and holds on the saved controls
+    assert np.abs(us).max() <= 1.5 + 1e-6 and np.abs(us).max() > 1.5 - 1e-3
+    assert lam.shape[0] == 41 and (lam >= 0).all() and lam.max() > 0
+    # progress lines carry the AL round
+    rows = [ln.split() for ln in r.stdout.splitlines() if ln.split() and ln.split()[0].isdigit()]
+    assert len(rows) == doc["iterations"] and all(len(row) == 8 for row in rows)
+
+
 def test_html_export(tmp_path):
     task = tmp_path / "pendulum.toml"
     task.write_text(PENDULUM)

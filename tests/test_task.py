@@ -425,3 +425,25 @@ def test_constraint_tables_reach_the_action_models(doc):
     d = copy.deepcopy(doc)
     d["constraint"][1]["frame"] = "nope"
     assert "no frame 'nope'" in error(d, FrameNotFound)
+
+
+def test_al_options_table(doc):
+    if not HAVE_AL:
+        pytest.skip("pinddp.al is not in this tree")
+    from pinddp.al import AugmentedLagrangian
+
+    doc["constraint"] = [{"kind": "joint_position_limits"}]
+    doc["solver"]["al"] = {"tol_violation": 1e-5, "max_rounds": 20, "mu_init": 100}
+    problem, solver = load_task(doc).build()
+    assert isinstance(solver, AugmentedLagrangian) and solver.inner_name == "fddp"
+    assert (solver.al.tol_violation, solver.al.max_rounds, solver.al.mu_init) == (1e-5, 20, 100.0)
+    assert solver.options.max_iter == 200
+    for bad, expected in (({"tol_violaton": 1e-5}, "did you mean 'tol_violation'"),
+                          ({"max_rounds": 0}, "[solver].al.max_rounds must be >= 1"),
+                          ({"mu_init": "big"}, "[solver].al.mu_init must be a number"),
+                          ({"mu_factor": 0.5}, "mu_factor > 1")):
+        d = copy.deepcopy(doc)
+        d["solver"]["al"] = bad
+        assert expected in error(d)
+    del doc["constraint"]
+    assert "need [[constraint]] tables" in error(doc)
