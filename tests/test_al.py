@@ -132,20 +132,21 @@ def test_joint_limits_vs_csqp(panda, joint_limit_solution):
 
     csqp.setCallbacks([Trace()])
     t = time.perf_counter()
-    csqp.solve(list(xs0), list(us0), 60, False)
+    csqp.solve(list(xs0), list(us0), 80, False)
     t_csqp = time.perf_counter() - t
     xs_c, us_c = np.array(csqp.xs), np.array(csqp.us)
     cost_c, _ = oracle.problem_calc(built["problem"], xs_c, us_c)
     viol_c = position_violation(model, xs_c)
     assert res.converged and position_violation(model, res.xs) <= 1e-6
     assert res.cost <= cost_c * (1 + 1e-3), (res.cost, cost_c)
-    # the two optima agree (CSQP stops near, not at, its optimum within 60 iterations)
+    # the two optima agree (CSQP's KKT measure stalls near 3e-6, above its 1e-6 tolerance)
     assert abs(res.cost - cost_c) <= 1e-3 * cost_c
+    # time to solution: CSQP's first iterate as feasible (1e-6 rad) and as good (1e-6 relative) as ours
     match = [tt - t for tt, c, v in trace if v <= 1e-6 and c <= res.cost * (1 + 1e-6)]
-    print(f"\npinddp AL: cost {res.cost:.10f}, {res.iterations} inner its, {res.al_rounds} rounds, {t_pinddp:.3f} s; "
-          f"CSQP: cost {cost_c:.10f}, violation {viol_c:.1e}, converged {csqp.isFeasible and csqp.KKT < csqp.termination_tolerance}, "
-          f"60 its {t_csqp:.3f} s, first within 1e-6 of our cost at "
-          f"{(match[0] if match else float('nan')):.3f} s; time ratio pinddp/CSQP(60 its) = {t_pinddp / t_csqp:.2f}")
+    t_match = match[0] if match else float("nan")
+    print(f"\npinddp AL+FDDP: cost {res.cost:.10f}, {res.iterations} inner its, {res.al_rounds} rounds, {t_pinddp:.3f} s; "
+          f"CSQP: cost {cost_c:.10f}, violation {viol_c:.1e}, KKT {csqp.KKT:.1e}, 80 its {t_csqp:.3f} s, "
+          f"matches our solution after {t_match:.3f} s; time-to-solution ratio pinddp/CSQP = {t_pinddp / t_match:.2f}")
 
 
 def test_terminal_equality(panda):
@@ -279,3 +280,88 @@ def test_example_constrained_html(tmp_path):
     assert signed_distances(robot, xs, mod.OBSTACLE).min() >= -1e-6  # recomputed from the saved trajectory
     assert position_violation(robot.model, xs) <= 1e-6
     assert html.stat().st_size > 10_000 and b"<html" in html.read_bytes()[:2000].lower()
+
+
+# -- torque and velocity limits ---------------------------------------------------------------
+def _generic_problem(robot, dynamics, running=(), terminal=(), T=50, target=(0.5, 0.3, 0.4)):
+    from pinddp import InverseDynamics
+
+    state = StateMultibody(robot.model)
+    dyn = ForwardDynamics(state) if dynamics == "forward" else InverseDynamics(state)
+    x0 = np.concatenate([robot.q0, np.zeros(robot.model.nv)])
+    fid = robot.frame_id("panda_hand_tcp")
+    run, term = CostSum(state, dyn.nu), CostSum(state, dyn.nu)
+    run.add("goal", FrameTranslationResidual(state, dyn.nu, fid, target), 1.0)
+    term.add("goal", FrameTranslationResidual(state, dyn.nu, fid, target), 1000.0)
+    run.add("state", StateResidual(state, dyn.nu, x0), 0.1)
+    term.add("state", StateResidual(state, dyn.nu, x0), 0.1)
+    run.add("control", ControlResidual(state, dyn.nu), 0.1 if dynamics == "forward" else 0.01)
+    rm = ActionModel(dyn, run, 0.01, constraints=[c(state, dyn) for c in running])
+    tm = ActionModel(dyn, term, terminal=True, constraints=[c(state, dyn) for c in terminal])
+    return ShootingProblem(x0, rm, tm, T)
+
+
+def _rnea(model, xs, us):
+    d = model.createData()
+    return np.array([pin.rnea(model, d, x[: model.nq], x[model.nq :], u) for x, u in zip(xs[:-1], us)])
+
+
+@pytest.mark.parametrize("dynamics", ["forward", "inverse"])
+def test_torque_limits(panda, dynamics):
+    """Limits at 70 % of the unconstrained peak torques (above gravity): the constrained
+    torques (u, or RNEA recomputed from the trajectory for inverse dynamics) stay inside."""
+    from pinddp.constraints import TorqueLimits
+
+    m = panda.model
+    free = FDDP(_generic_problem(panda, dynamics), max_iter=200).solve()
+    tau_free = free.us if dynamics == "forward" else _rnea(m, free.xs, free.us)
+    g = pin.computeGeneralizedGravity(m, m.createData(), panda.q0)
+    lim = np.maximum(0.7 * np.abs(tau_free).max(0), np.abs(g) + 1.0)
+    assert np.any(np.abs(tau_free) > lim + 0.1)  # not vacuous
+    problem = _generic_problem(panda, dynamics, [lambda s, d: TorqueLimits(s, d, -lim, lim)])
+    # mu is in 1 / (N m)^2 here: a softer start than the default suits torques (fewer inner iterations)
+    res = AugmentedLagrangian(problem, "fddp", max_iter=400, mu_init=1.0).solve()
+    assert res.converged, res.message
+    tau = res.us if dynamics == "forward" else _rnea(m, res.xs, res.us)
+    assert (np.abs(tau) - lim).max() <= 1e-6
+    assert res.max_violation <= 1e-6
+
+
+def test_velocity_limits(panda):
+    from pinddp.constraints import JointVelocityLimits
+
+    free = FDDP(_generic_problem(panda, "forward"), max_iter=200).solve()
+    vl = 0.6 * np.abs(free.xs[:, 7:]).max(0)
+    make = lambda s, d: JointVelocityLimits(s, d.nu, -vl, vl)
+    problem = _generic_problem(panda, "forward", [make], [make])
+    res = AugmentedLagrangian(problem, "fddp", max_iter=400).solve()
+    assert res.converged, res.message
+    assert (np.abs(res.xs[:, 7:]) - vl).max() <= 1e-6
+
+
+def test_target_inside_obstacle_is_infeasible():
+    """A terminal equality that puts the hand at an obstacle's centre cannot hold with the
+    hand's collision spheres kept outside: the solve ends non-converged, finite, in budget."""
+    from pinddp.collision import Obstacle
+    from pinddp.constraints import FrameSpheresObstacle
+
+    robot = load_robot("panda_collision", locked_joints=LOCK)
+    robot.q0 = np.array([0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398])
+    centre = np.array([0.45, 0.1, 0.45])
+    ob = Obstacle("sphere", centre, radius=0.05)
+    hand = robot.frame_id("panda_hand_tcp")
+
+    def eq(state, dyn):
+        return ResidualEquality(FrameTranslationResidual(state, dyn.nu, hand, centre), name="reach")
+
+    def avoid(state, dyn):
+        return FrameSpheresObstacle(state, dyn.nu, [(hand, 0.02, np.zeros(3))], ob)
+
+    problem = reach_problem(robot, centre, [avoid], [avoid, eq], T=30)
+    t = time.perf_counter()
+    res = AugmentedLagrangian(problem, "fddp", max_iter=200, mu_max=1e6).solve()
+    assert time.perf_counter() - t < 60
+    assert not res.converged and res.status in ("infeasible", "max_iter"), res.status
+    assert res.iterations <= 200 and np.isfinite(res.xs).all() and np.isfinite(res.cost)
+    assert res.max_violation > 1e-3
+    assert all(np.isfinite(h["cost"]) and np.isfinite(h["max_violation"]) for h in res.history)

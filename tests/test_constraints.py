@@ -49,12 +49,21 @@ def _derivatives(am, X, U):
     return ad.constraints[0]
 
 
+def rand_states(state, n, seed=0):
+    """Deterministic states: q = neutral (+) dq with dq ~ U(-1.5, 1.5), v ~ N(0, 1)
+    (pin.randomConfiguration draws from its own unseeded generator)."""
+    rng = np.random.default_rng(seed)
+    q0 = pin.neutral(state.model)
+    return np.stack([np.concatenate([pin.integrate(state.model, q0, rng.uniform(-1.5, 1.5, state.nv)),
+                                     rng.standard_normal(state.nv)]) for _ in range(n)])
+
+
 def check_fd(state, dyn, constraint, terminal=False, n=3, seed=0, eps=1e-6, rtol=1e-4, atol=1e-6, X=None):
     """Gx, Gu (calc_diff) against central differences of g (calc) through state.integrate."""
     rng = np.random.default_rng(seed)
     am = _model(state, dyn, constraint, terminal)
     if X is None:
-        X = np.stack([state.rand(rng) for _ in range(n)])
+        X = rand_states(state, n, seed)
     n = X.shape[0]
     U = None if terminal else rng.standard_normal((n, dyn.nu))
     cd = _derivatives(am, X, U)
@@ -94,7 +103,7 @@ def test_joint_position_limits_values_and_jacobian(panda):
     check_fd(state, dyn, JointPositionLimits(state, dyn.nu), terminal=True)
     # independent values: q - lower, upper - q
     rng = np.random.default_rng(3)
-    X = np.stack([state.rand(rng) for _ in range(2)])
+    X = rand_states(state, 2, 3)
     g = _values(_model(state, dyn, c, False), X, np.zeros((2, 7)))
     q = X[:, :7]
     np.testing.assert_allclose(np.sort(g, axis=1), np.sort(np.hstack([q - m.lowerPositionLimit, m.upperPositionLimit - q]), axis=1))
@@ -157,7 +166,7 @@ def test_torque_limits_forward_and_inverse(panda):
     cdi = check_fd(state, inv, ci, rtol=1e-5, atol=1e-5)
     # independent value: the RNEA torque against the effort limits
     rng = np.random.default_rng(1)
-    x = state.rand(rng)
+    x = rand_states(state, 1, 1)[0]
     u = rng.standard_normal(7)
     am = _model(state, inv, ci, False)
     g = _values(am, x[None], u[None])[0]
@@ -230,15 +239,14 @@ def test_obstacle_collision_geometry(panda, shape):
     c = ObstacleAvoidance(state, dyn.nu, panda.collision_model, ob, margin=0.01)
     assert c.nc == len(panda.collision_model.geometryObjects)
     rng = np.random.default_rng(7)
-    X = np.stack([state.rand(rng) for _ in range(3)])
+    X = rand_states(state, 10, 7)
     X[0, :7] = [0.1, 0.3, 0.0, -1.6, 0.0, 1.9, 0.8]  # the hand near / inside the obstacle
     am = _model(state, dyn, c, False)
-    g = _values(am, X, np.zeros((3, 7)))
-    for t in range(3):
+    g = _values(am, X, np.zeros((10, 7)))
+    for t in range(10):  # closed forms (and coal for the other pairs) = coal on every pair
         np.testing.assert_allclose(g[t], _coal_distance(panda, X[t, :7], ob) - 0.01, atol=1e-9)
-    # the geometry attached to the fixed base does not move: skip it in the FD comparison
-    cd = check_fd(state, dyn, c, X=X, eps=1e-6, rtol=1e-3, atol=2e-4)
-    assert np.any(cd.g < 0) or shape != "sphere"  # the first state penetrates
+    cd = check_fd(state, dyn, c, X=X, eps=1e-6, rtol=1e-5, atol=1e-7)
+    assert (cd.g < 0).sum() >= 3  # penetrating pairs are part of the check
 
 
 def test_obstacle_gradient_matches_closed_form_for_spheres(panda):
@@ -255,7 +263,7 @@ def test_obstacle_gradient_matches_closed_form_for_spheres(panda):
            for g in spheres]
     cs = FrameSpheresObstacle(state, dyn.nu, sph, ob)
     rng = np.random.default_rng(2)
-    X = np.stack([state.rand(rng) for _ in range(4)])
+    X = rand_states(state, 4, 2)
     a1, a2 = _model(state, dyn, c, False), _model(state, dyn, cs, False)
     U = np.zeros((4, 7))
     c1, c2 = _derivatives(a1, X, U), _derivatives(a2, X, U)
@@ -341,3 +349,22 @@ def test_build_constraints_errors(panda, spec, match):
             if not isinstance(exc, TaskError) and "frame 'hand'" not in match:
                 raise TaskError(str(exc)) from None
             raise
+
+
+def test_frame_constraints_and_mesh_obstacle_on_kinova(kinova):
+    """nq != nv (continuous joints): frame box, terminal placement, and the obstacle
+    distance to kinova's mesh collision geometry (coal, separated configurations)."""
+    state = StateMultibody(kinova.model)
+    dyn = ForwardDynamics(state)
+    fid = kinova.model.nframes - 1
+    check_fd(state, dyn, FrameBox(state, dyn.nu, fid, [-0.3, -0.3, -0.1], [0.3, 0.3, 0.8]))
+    check_fd(state, dyn, ResidualEquality(FramePlacementResidual(state, dyn.nu, fid, [0.3, 0.1, 0.4], np.eye(3))),
+             terminal=True, rtol=1e-4, atol=1e-5)
+    ob = Obstacle("sphere", center=[0.0, 0.0, 2.0], radius=0.1)  # above the arm: every mesh is clear of it
+    c = ObstacleAvoidance(state, dyn.nu, kinova.collision_model, ob)
+    cd = check_fd(state, dyn, c, rtol=1e-4, atol=1e-5)
+    assert np.all(cd.g > 0)
+    rng = np.random.default_rng(0)
+    x = rand_states(state, 1, 1)[0]
+    np.testing.assert_allclose(_values(_model(state, dyn, c, False), x[None], np.zeros((1, dyn.nu)))[0],
+                               _coal_distance(kinova, x[: kinova.model.nq], ob), atol=1e-9)
