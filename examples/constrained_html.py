@@ -107,7 +107,7 @@ def main(argv=None) -> int:
         m = robot.model
         report = {"history": res.history, "q": res.xs[:, : m.nq], "q_lower": m.lowerPositionLimit,
                   "q_upper": m.upperPositionLimit, "tau": res.us, "tau_limit": m.effortLimit,
-                  "summary": {k: (round(v, 6) if isinstance(v, float) else v) for k, v in summary.items()}}
+                  "summary": {k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in summary.items()}}
         export_html(args.html, m, robot.visual_model, res.xs[:, : m.nq], task.dt,
                     target=task.target()[1], obstacles=task.obstacles(), path_frame="panda_hand_tcp",
                     report=report, title="pinddp: panda_collision around a sphere (AL + FDDP)")

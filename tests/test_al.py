@@ -365,3 +365,129 @@ def test_target_inside_obstacle_is_infeasible():
     assert res.iterations <= 200 and np.isfinite(res.xs).all() and np.isfinite(res.cost)
     assert res.max_violation > 1e-3
     assert all(np.isfinite(h["cost"]) and np.isfinite(h["max_violation"]) for h in res.history)
+
+
+# -- the penalty installed in the action models ----------------------------------------------
+def _penalised_problem():
+    from pinddp import InverseDynamics
+    from pinddp.al import ALPenalty
+    from pinddp.collision import Obstacle
+    from pinddp.constraints import FrameSpheresObstacle, TorqueLimits
+
+    robot = load_robot("panda", locked_joints=LOCK)
+    state = StateMultibody(robot.model)
+    dyn = InverseDynamics(state)
+    hand = robot.frame_id("panda_hand_tcp")
+    ob = Obstacle("sphere", [0.35, 0.0, 0.45], radius=0.1)
+    x0 = np.concatenate([robot.q0, np.zeros(7)])
+    run, term = CostSum(state, dyn.nu), CostSum(state, dyn.nu)
+    run.add("control", ControlResidual(state, dyn.nu), 0.01)
+    term.add("state", StateResidual(state, dyn.nu, x0), 0.1)
+    rc = [JointPositionLimits(state, dyn.nu, upper=robot.q0 + 0.01), TorqueLimits(state, dyn, -np.full(7, 5.0), np.full(7, 5.0)),
+          FrameSpheresObstacle(state, dyn.nu, [(hand, 0.05, np.zeros(3))], ob)]
+    tc = [ResidualEquality(FrameTranslationResidual(state, dyn.nu, hand, [0.4, 0.2, 0.4]))]
+    rm = ActionModel(dyn, run, 0.01, constraints=rc)
+    tm = ActionModel(dyn, term, terminal=True, constraints=tc)
+    problem = ShootingProblem(x0, rm, tm, 5)
+    rng = np.random.default_rng(0)
+    for m in (rm, tm):
+        m.penalties.append(ALPenalty(m, 3.0))
+        m.penalties[0].mu[:] = rng.uniform(1.0, 5.0, len(m.constraints))
+    data = problem.create_data()
+    for _, _, _, d in data.segments:
+        for lam in d.penalties[0].lam:
+            lam[:] = rng.uniform(0.0, 2.0, lam.shape)
+    for lam in data.terminal.penalties[0].lam:
+        lam[:] = rng.uniform(-1.0, 1.0, lam.shape)
+    us = 0.5 * rng.standard_normal((5, 7))
+    xs = problem.rollout(us)
+    return problem, data, xs, us
+
+
+def test_penalty_forward_pass_path_equals_calc():
+    """The forward pass evaluates knot by knot (step, then costs_after_steps): the penalty
+    must see the same torques/frames there as in calc (inverse-dynamics torque limits)."""
+    problem, data, xs, us = _penalised_problem()
+    c1 = problem.calc(data, xs, us)
+    parts = data.cost.copy()
+    data2 = problem.create_data()
+    for (_, _, _, d), (_, _, _, d2) in zip(data.segments, data2.segments):
+        d2.penalties[0].lam = d.penalties[0].lam
+    data2.terminal.penalties[0].lam = data.terminal.penalties[0].lam
+    for t in range(problem.T):
+        problem.step(data2, xs, us, t)
+    c2 = problem.costs_after_steps(data2, xs, us)
+    assert abs(c1 - c2) <= 1e-12 * abs(c1)
+    np.testing.assert_allclose(data2.cost, parts, rtol=1e-12)
+    assert data.segments[0][3].penalties[0].value.max() > 0  # the penalty is active somewhere
+
+
+def test_penalty_gradient_matches_finite_differences():
+    """Lx, Lu of cost + penalty against central differences of the knot costs (through
+    state.integrate); the Hessians are Gauss-Newton, checked for symmetry and PSD."""
+    problem, data, xs, us = _penalised_problem()
+    problem.calc_diff(data, xs, us)
+    st, eps = problem.state, 1e-6
+    Lx, Lu = data.Lx.copy(), data.Lu.copy()
+
+    def knot_costs(X, U):
+        problem.calc(data, X, U)
+        return data.cost.copy()
+
+    for i in range(st.ndx):
+        e = np.zeros(st.ndx)
+        e[i] = eps
+        fd = (knot_costs(st.integrate(xs, np.tile(e, (6, 1))), us) - knot_costs(st.integrate(xs, np.tile(-e, (6, 1))), us)) / (2 * eps)
+        np.testing.assert_allclose(Lx[:, i], fd, rtol=1e-5, atol=1e-6)
+    for i in range(problem.nu):
+        up, um = us.copy(), us.copy()
+        up[:, i] += eps
+        um[:, i] -= eps
+        fd = (knot_costs(xs, up) - knot_costs(xs, um))[:-1] / (2 * eps)
+        np.testing.assert_allclose(Lu[:, i], fd, rtol=1e-5, atol=1e-6)
+    H = np.concatenate([np.concatenate([data.Lxx[:-1], data.Lxu], 2),
+                        np.concatenate([data.Lxu.transpose(0, 2, 1), data.Luu], 2)], 1)
+    np.testing.assert_allclose(H, H.transpose(0, 2, 1), atol=1e-9)
+    assert np.linalg.eigvalsh(H).min() > -1e-8
+
+
+# -- task files, options ------------------------------------------------------------------------
+def test_task_file_terminal_equality_and_torque_limits():
+    """tests/data/constrained_terminal.toml through the task API (what `pinddp solve` runs)."""
+    from pinddp.task import load_task, solve_task
+
+    task = load_task(DATA / "constrained_terminal.toml")
+    res = solve_task(task)
+    assert res.converged and res.solver == "al-fddp", res.message
+    robot = task.robot
+    assert tcp_error(robot, res.xs[-1], np.array([0.45, 0.25, 0.35])) <= 1e-6
+    assert (np.abs(res.us) - robot.model.effortLimit).max() <= 1e-6
+    doc = res.to_json()
+    assert doc["max_violation"] <= 1e-6 and doc["iterations"] == len(doc["history"])
+    assert {"al_round", "max_violation"} <= set(doc["history"][-1])
+
+
+def test_without_constraints_it_is_the_inner_solver(panda):
+    p1, p2 = reach_problem(panda, TARGET), reach_problem(panda, TARGET)
+    ref = FDDP(p1, max_iter=100).solve()
+    res = AugmentedLagrangian(p2, "fddp", max_iter=100).solve()
+    assert res.converged and res.al_rounds == 1 and res.max_violation == 0.0 and res.multipliers == {}
+    assert res.iterations == ref.iterations
+    np.testing.assert_allclose(res.xs, ref.xs, atol=1e-12)
+    assert res.cost == pytest.approx(ref.cost, rel=1e-14)
+
+
+def test_options_are_checked(panda):
+    from pinddp.errors import InputError, SolverError
+
+    problem = reach_problem(panda, TARGET, [limits], [limits], T=5)
+    with pytest.raises(SolverError, match="unknown inner solver 'sqp'"):
+        AugmentedLagrangian(problem, "sqp")
+    with pytest.raises(InputError, match="unknown option 'mu'"):
+        AugmentedLagrangian(problem, "fddp", mu=3.0)
+    with pytest.raises(InputError, match="mu_max must be >= mu_init"):
+        AugmentedLagrangian(problem, "fddp", mu_init=10.0, mu_max=1.0)
+    with pytest.raises(SolverError, match="second_order"):
+        AugmentedLagrangian(problem, "fddp", second_order=True)
+    res = AugmentedLagrangian(problem, "fddp").solve(max_iter=0)
+    assert res.status == "max_iter" and res.iterations == 0 and not res.converged
