@@ -11,7 +11,7 @@ import pytest
 
 import pinddp
 from pinddp.cli import _parser
-from pinddp.task import load_task
+from pinddp.task import load_task, solve_task
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
@@ -49,11 +49,14 @@ def test_python_blocks_run(tmp_path, monkeypatch, capsys):
     assert "converged" in out and "final error [m]" in out
 
 
-def test_task_file_block_is_a_valid_task():
+def test_task_file_block_is_a_task_that_solves():
     (block,) = [b for b in blocks("toml") if "[robot]" in b]
     task = load_task(tomllib.loads(block))
     assert task.model == "panda" and task.T == 100 and [c.kind for c in task.costs] == [
         "frame_placement", "state", "control"]
+    assert [c["kind"] for c in task.constraints] == ["joint_position_limits"]
+    res = solve_task(task)
+    assert res.converged and res.max_violation <= 1e-6
 
 
 def test_setup_commands_are_exact_and_ci_runs_the_test_command():
