@@ -76,7 +76,21 @@ class SecondOrderModel:
         self.problem.terminal_model.calc_diff(self.terminal, x[None])
         return self.terminal.Lx[0].copy()
 
-    def compute(self, xs, us) -> None:
+    def _share_multipliers(self, data) -> None:
+        """Point the scratch penalty data at the multipliers of the solver's ProblemData
+        (the AL loop binds `lam` there; the Hessian must see the same penalty)."""
+        pairs = [(d2, d) for (_, _, _, d2), (_, _, _, d) in zip(self.scratch, data.segments)]
+        pairs.append((self.terminal, data.terminal))
+        for d2, d in pairs:
+            for pd2, pd in zip(d2.penalties, d.penalties):
+                if hasattr(pd, "lam"):
+                    pd2.lam = pd.lam
+
+    def compute(self, xs, us, data=None) -> None:
+        """Hessians at (xs, us); `data`: the solver's ProblemData, whose penalty
+        multipliers are shared (None: the scratch data's own)."""
+        if data is not None:
+            self._share_multipliers(data)
         st, eps, ndx = self.problem.state, self.eps, self.problem.state.ndx
         X, U, xT = xs[:-1], us, xs[-1]
         for j in range(self.nz):
@@ -134,7 +148,7 @@ class DDP(ShootingSolver):
     def second_order(self, xs, us):
         if self._hessian is None:
             return None
-        self._hessian.compute(xs, us)
+        self._hessian.compute(xs, us, self.data)
         return self._hessian
 
     def backward(self, fs, hess) -> int:
