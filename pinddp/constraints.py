@@ -31,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from .collision import SHAPES, Obstacle, closest_segments
-from .errors import FrameNotFound, InputError, TaskError, closest, names_list
+from .errors import FrameNotFound, InputError, JointNotFound, TaskError, closest, names_list
 from .kinematics import KinematicsRequest
 from .residuals import FramePlacementResidual, FrameTranslationResidual
 
@@ -234,7 +234,6 @@ def _joint_ids(model, joints):
     ids = []
     for j in joints:
         if not isinstance(j, str) or not model.existJointName(j):
-            from .errors import JointNotFound
             raise JointNotFound(f"no joint {j!r}{closest(j, valid)}; valid joints: {names_list(valid)}")
         ids.append(model.getJointId(j))
     return ids
@@ -586,10 +585,12 @@ def build_constraints(robot, state, dynamics, specs, x0=None) -> tuple[list, lis
             name = f"{name}_{used[name]}"
         try:
             make = _maker(kind, spec, robot, state, dynamics, nu, name, where, x0)
-        except TaskError:
+        except (TaskError, FrameNotFound):
             raise
-        except InputError as exc:
-            raise type(exc)(f"{where}: {exc}") from None
+        except JointNotFound as exc:
+            raise JointNotFound(f"{where}.joints: {exc}") from None
+        except InputError as exc:  # a value the constraint model rejected
+            raise TaskError(f"{where}: {exc}") from None
         if knots in ("all", "running"):
             running.append(make())
         if knots in ("all", "terminal"):

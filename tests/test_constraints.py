@@ -102,7 +102,6 @@ def test_joint_position_limits_values_and_jacobian(panda):
     cd = check_fd(state, dyn, c)
     check_fd(state, dyn, JointPositionLimits(state, dyn.nu), terminal=True)
     # independent values: q - lower, upper - q
-    rng = np.random.default_rng(3)
     X = rand_states(state, 2, 3)
     g = _values(_model(state, dyn, c, False), X, np.zeros((2, 7)))
     q = X[:, :7]
@@ -238,7 +237,6 @@ def test_obstacle_collision_geometry(panda, shape):
                   length=0.2 if shape == "capsule" else None, rotation=R)
     c = ObstacleAvoidance(state, dyn.nu, panda.collision_model, ob, margin=0.01)
     assert c.nc == len(panda.collision_model.geometryObjects)
-    rng = np.random.default_rng(7)
     X = rand_states(state, 10, 7)
     X[0, :7] = [0.1, 0.3, 0.0, -1.6, 0.0, 1.9, 0.8]  # the hand near / inside the obstacle
     am = _model(state, dyn, c, False)
@@ -262,7 +260,6 @@ def test_obstacle_gradient_matches_closed_form_for_spheres(panda):
     sph = [(g.parentFrame, g.geometry.radius, (m.frames[g.parentFrame].placement.inverse() * g.placement).translation)
            for g in spheres]
     cs = FrameSpheresObstacle(state, dyn.nu, sph, ob)
-    rng = np.random.default_rng(2)
     X = rand_states(state, 4, 2)
     a1, a2 = _model(state, dyn, c, False), _model(state, dyn, cs, False)
     U = np.zeros((4, 7))
@@ -342,13 +339,17 @@ def test_build_constraints_kinds(panda):
 ])
 def test_build_constraints_errors(panda, spec, match):
     state = StateMultibody(panda.model)
-    with pytest.raises(TaskError if "frame 'hand'" not in match else FrameNotFound, match=match):
-        try:
-            build_constraints(panda, state, ForwardDynamics(state), [spec])
-        except InputError as exc:  # every error is an InputError subclass; the message is the point
-            if not isinstance(exc, TaskError) and "frame 'hand'" not in match:
-                raise TaskError(str(exc)) from None
-            raise
+    expected = FrameNotFound if "frame 'hand'" in match else TaskError
+    with pytest.raises(expected, match=match):
+        build_constraints(panda, state, ForwardDynamics(state), [spec])
+
+
+def test_build_constraints_unknown_joint(panda):
+    from pinddp.errors import JointNotFound
+
+    state = StateMultibody(panda.model)
+    with pytest.raises(JointNotFound, match=r"joints.*no joint 'panda_joint9'.*valid joints: panda_joint1"):
+        build_constraints(panda, state, ForwardDynamics(state), [{"kind": "joint_velocity_limits", "joints": ["panda_joint9"]}])
 
 
 def test_frame_constraints_and_mesh_obstacle_on_kinova(kinova):
@@ -364,7 +365,6 @@ def test_frame_constraints_and_mesh_obstacle_on_kinova(kinova):
     c = ObstacleAvoidance(state, dyn.nu, kinova.collision_model, ob)
     cd = check_fd(state, dyn, c, rtol=1e-4, atol=1e-5)
     assert np.all(cd.g > 0)
-    rng = np.random.default_rng(0)
     x = rand_states(state, 1, 1)[0]
     np.testing.assert_allclose(_values(_model(state, dyn, c, False), x[None], np.zeros((1, dyn.nu)))[0],
                                _coal_distance(kinova, x[: kinova.model.nq], ob), atol=1e-9)
