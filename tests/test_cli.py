@@ -1,8 +1,8 @@
 """The `pinddp` command, run as a subprocess (`python -m pinddp`) exactly as a user would."""
 from __future__ import annotations
 
+import importlib.util
 import json
-import math
 import os
 import pathlib
 import subprocess
@@ -229,9 +229,15 @@ def test_unreadable_task_file_exits_2(tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1
 
 
-def test_help_and_version():
-    r = pinddp("solve", "--help")
+def test_help_version_and_bench_dispatch(tmp_path):
+    runs = pinddp_many({"help": ["solve", "--help"], "version": ["--version"], "bench": ["bench", "--help"]}, tmp_path)
+    r = runs["help"]
     assert r.returncode == 0 and "--max-iter" in r.stdout and "--html" in r.stdout
-    r = pinddp("--version")
-    assert r.returncode == 0 and r.stdout.startswith("pinddp ")
-    assert math.isfinite(float(r.stdout.split()[1].split(".")[0]))
+    r = runs["version"]
+    assert r.returncode == 0 and r.stdout.split()[0] == "pinddp"
+    assert r.stdout.split()[1] == __import__("pinddp").__version__
+    r = runs["bench"]
+    if importlib.util.find_spec("pinddp.bench") is None:
+        assert r.returncode == 2 and "needs the pinddp.bench module" in r.stderr
+    else:  # the options are pinddp.bench's own
+        assert r.returncode == 0 and "usage: pinddp bench" in r.stdout and "--quick" in r.stdout
