@@ -81,6 +81,13 @@ def example_robot_names() -> list[str]:
     return sorted(ROBOTS)
 
 
+def _reference_map(configurations) -> dict:
+    """Pinocchio's std::map binding as a dict (entries expose key()/data() in pin 4.0)."""
+    if hasattr(configurations, "items"):
+        return {k: np.array(v, dtype=float) for k, v in configurations.items()}
+    return {e.key(): np.array(e.data(), dtype=float) for e in configurations}
+
+
 def _load_example_robot(name: str):
     from example_robot_data.robots_loader import ROBOTS
 
@@ -98,7 +105,7 @@ def _load_example_robot(name: str):
         try:
             model_copy = wrapper.model.copy()
             pin.loadReferenceConfigurations(model_copy, srdf, False)
-            refs = {k: np.array(v) for k, v in model_copy.referenceConfigurations.items()}
+            refs = _reference_map(model_copy.referenceConfigurations)
         except Exception as exc:  # an SRDF without reference configurations
             log.debug("no reference configurations in %s: %s", srdf, exc)
     q0 = np.array(wrapper.q0, dtype=float) if wrapper.q0 is not None else pin.neutral(wrapper.model)
