@@ -18,6 +18,7 @@ from .costs import CostSum
 from .errors import InputError, names_list
 from .integrators import INTEGRATORS
 from .kinematics import KinematicsData
+from .validation import as_float
 
 __all__ = ["ActionModel", "ActionData"]
 
@@ -59,6 +60,10 @@ class ActionModel:
 
     def __init__(self, dynamics, costs: CostSum, dt: float = 0.0, integrator: str = "euler",
                  constraints=(), terminal: bool = False):
+        if not hasattr(dynamics, "evaluate") or not hasattr(dynamics, "state"):
+            raise InputError(f"dynamics must be a ForwardDynamics or InverseDynamics, got {type(dynamics).__name__}")
+        if not isinstance(costs, CostSum):
+            raise InputError(f"costs must be a CostSum, got {type(costs).__name__}")
         self.dynamics = dynamics
         self.state = dynamics.state
         self.nu = dynamics.nu
@@ -66,11 +71,12 @@ class ActionModel:
             raise InputError("the cost sum was built for another state or control dimension")
         self.costs = costs
         self.terminal = bool(terminal)
-        dt = float(dt)
-        if not terminal and not (np.isfinite(dt) and dt > 0):
-            raise InputError(f"dt must be a finite number > 0 [s], got {dt!r}")
+        if terminal:
+            dt = as_float(dt, "dt", low=0.0)
+        else:
+            dt = as_float(dt, "dt", low=0.0, low_open=True)
         self.dt = dt
-        if integrator not in INTEGRATORS:
+        if not isinstance(integrator, str) or integrator not in INTEGRATORS:
             raise InputError(f"unknown integrator {integrator!r}; valid: {names_list(INTEGRATORS)}")
         self.integrator = INTEGRATORS[integrator]()
         self.constraints = list(constraints)
@@ -109,6 +115,13 @@ class ActionModel:
         kin = data.kin
         gather = None if kin.empty else kin.gather
         return self.integrator.step(data.integ, self.state, self.dynamics, X, U, t, self.dt, gather)
+
+    def stepper(self, data: ActionData, X, U):
+        """step(t) -> data.xnext[t]: `step` for knot t of (X, U), set up once per rollout."""
+        make = getattr(self.integrator, "stepper", None)
+        if make is None:
+            return lambda t: self.step(data, X, U, t)
+        return make(data.integ, self.state, self.dynamics, X, U, self.dt, data.kin.gatherer())
 
     def calc_costs(self, data: ActionData, X, U=None) -> np.ndarray:
         """Costs of N knots whose dynamics/frames were computed by `step` or `_knots`."""

@@ -15,6 +15,7 @@ import numpy as np
 from .errors import InputError, closest, names_list
 from .kinematics import KinematicsRequest
 from .residuals import Residual
+from .validation import as_float
 
 __all__ = ["CostTerm", "CostSum", "CostData"]
 
@@ -25,6 +26,15 @@ class CostTerm:
     residual: Residual
     weight: float
     active: bool = True
+
+    def __setattr__(self, key, value):  # `term.weight = w` is checked like `set_weight`
+        if key == "weight":
+            value = _weight(value, self.name)
+        object.__setattr__(self, key, value)
+
+
+def _weight(value, name) -> float:
+    return as_float(value, f"cost {name!r}: weight", low=0.0)
 
 
 class CostData:
@@ -50,12 +60,16 @@ class CostSum:
         self.terms: dict[str, CostTerm] = {}
 
     def add(self, name: str, residual: Residual, weight: float = 1.0, active: bool = True) -> CostTerm:
+        if not isinstance(name, str) or not name:
+            raise InputError(f"a cost term name must be a non-empty string, got {name!r}")
         if name in self.terms:
-            raise InputError(f"a cost term named {name!r} exists already")
-        w = float(weight)
-        if not np.isfinite(w) or w < 0:
-            raise InputError(f"cost {name!r}: weight must be finite and >= 0, got {weight!r}")
-        term = CostTerm(name, residual, w, active)
+            raise InputError(f"a cost term named {name!r} exists already; terms: {names_list(self.terms)}")
+        if not isinstance(residual, Residual):
+            raise InputError(f"cost {name!r}: residual must be a Residual, got {type(residual).__name__}")
+        if residual.state.nx != self.state.nx or residual.nu != self.nu:
+            raise InputError(f"cost {name!r}: the residual was built for nx = {residual.state.nx}, "
+                             f"nu = {residual.nu}; the cost sum has nx = {self.state.nx}, nu = {self.nu}")
+        term = CostTerm(name, residual, _weight(weight, name), bool(active))
         self.terms[name] = term
         return term
 
@@ -71,10 +85,7 @@ class CostSum:
         self[name].active = bool(active)
 
     def set_weight(self, name: str, weight: float) -> None:
-        w = float(weight)
-        if not np.isfinite(w) or w < 0:
-            raise InputError(f"cost {name!r}: weight must be finite and >= 0, got {weight!r}")
-        self[name].weight = w
+        self[name].weight = weight  # checked by CostTerm
 
     def request(self) -> KinematicsRequest:
         req = KinematicsRequest()

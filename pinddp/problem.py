@@ -17,6 +17,7 @@ import numpy as np
 
 from .action import ActionModel
 from .errors import InputError
+from .validation import as_array, as_int
 
 __all__ = ["ShootingProblem", "ProblemData"]
 
@@ -66,16 +67,23 @@ class ShootingProblem:
     """x0: (nx,); running: ActionModel or list of T ActionModels; terminal: ActionModel."""
 
     def __init__(self, x0, running, terminal: ActionModel, T: int | None = None):
+        if T is not None:
+            T = as_int(T, "the horizon T (number of running knots)", low=1)
         if isinstance(running, ActionModel):
             if T is None:
                 raise InputError("give the horizon T with a single running model")
-            models = [running] * int(T)
-        else:
+            models = [running] * T
+        elif isinstance(running, (list, tuple)):
             models = list(running)
-            if T is not None and int(T) != len(models):
+            if T is not None and T != len(models):
                 raise InputError(f"T = {T} but {len(models)} running models were given")
+        else:
+            raise InputError(f"running must be an ActionModel or a list of T ActionModels, got {type(running).__name__}")
         if len(models) < 1:
-            raise InputError(f"the horizon T must be >= 1, got {len(models)}")
+            raise InputError(f"the horizon T must be >= 1, got {len(models)} running models")
+        bad = [type(m).__name__ for m in [*models, terminal] if not isinstance(m, ActionModel)]
+        if bad:
+            raise InputError(f"running and terminal models must be ActionModel instances, got {bad[0]}")
         if not terminal.terminal:
             raise InputError("the terminal model must be built with terminal=True")
         self.state = terminal.state
@@ -100,14 +108,8 @@ class ShootingProblem:
     # -- guesses ---------------------------------------------------------------------
     def check_trajectory(self, xs, us):
         T, nx, nu = self.T, self.state.nx, self.nu
-        xs = np.asarray(xs, dtype=float)
-        us = np.asarray(us, dtype=float)
-        if xs.shape != (T + 1, nx):
-            raise InputError(f"xs must have shape (T+1, nx) = ({T + 1}, {nx}), got {xs.shape}")
-        if us.shape != (T, nu):
-            raise InputError(f"us must have shape (T, nu) = ({T}, {nu}), got {us.shape}")
-        if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
-            raise InputError("the warm start xs/us has non-finite entries")
+        xs = as_array(xs, "warm start xs", (T + 1, nx), shape_text=f"(T+1, nx) = ({T + 1}, {nx})")
+        us = as_array(us, "warm start us", (T, nu), shape_text=f"(T, nu) = ({T}, {nu})")
         return xs, us
 
     def quasi_static(self, x=None) -> np.ndarray:

@@ -12,6 +12,7 @@ import pinocchio as pin
 
 from .errors import InputError
 from .kinematics import KinematicsRequest
+from .validation import as_array, as_int
 
 __all__ = [
     "Residual",
@@ -28,16 +29,16 @@ __all__ = [
 
 
 def _vector(value, n: int, name: str) -> np.ndarray:
-    a = np.asarray(value, dtype=float).reshape(-1)
+    a = as_array(value, name, None, finite=False).reshape(-1)
     if a.shape != (n,):
         raise InputError(f"{name} must have {n} entries, got {a.size}")
     if not np.all(np.isfinite(a)):
-        raise InputError(f"{name} has non-finite entries: {a.tolist()}")
-    return a
+        raise InputError(f"{name} has non-finite entries: {a.tolist()}; every entry must be finite")
+    return a.copy()
 
 
 def _rotation(value, name: str = "rotation") -> np.ndarray:
-    R = np.asarray(value, dtype=float)
+    R = as_array(value, name, None, finite=False)
     if R.shape != (3, 3):
         raise InputError(f"{name} must be a 3x3 matrix, got shape {R.shape}")
     if not np.all(np.isfinite(R)):
@@ -45,6 +46,30 @@ def _rotation(value, name: str = "rotation") -> np.ndarray:
     if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
         raise InputError(f"{name} is not a rotation matrix (R^T R = I, det R = 1)")
     return R
+
+
+class _Checked:
+    """A reference attribute (translation, rotation, ...) validated on every assignment,
+    so a reference changed between solves (MPC) is checked as at construction."""
+
+    def __init__(self, check):
+        self.check = check
+
+    def __set_name__(self, owner, name):
+        self.name, self.slot = name, "_" + name
+
+    def __get__(self, obj, owner=None):
+        return self if obj is None else obj.__dict__[self.slot]
+
+    def __set__(self, obj, value):
+        obj.__dict__[self.slot] = self.check(obj, value, self.name)
+
+
+def _frame_id(state, frame_id) -> int:
+    fid = as_int(frame_id, "frame id")
+    if not (0 <= fid < state.model.nframes):
+        raise InputError(f"frame id {frame_id} out of range [0, {state.model.nframes})")
+    return fid
 
 
 class ResidualData:
@@ -106,9 +131,7 @@ class _FrameResidual(Residual):
 
     def __init__(self, state, nu: int, nr: int, frame_id: int):
         super().__init__(state, nu, nr)
-        if not (0 <= int(frame_id) < state.model.nframes):
-            raise InputError(f"frame id {frame_id} out of range [0, {state.model.nframes})")
-        self.frame_id = int(frame_id)
+        self.frame_id = _frame_id(state, frame_id)
 
     def request(self):
         req = KinematicsRequest()
@@ -120,41 +143,48 @@ class FramePlacementResidual(_FrameResidual):
     """r = log6(M_ref^-1 oMf) (6: linear, angular; LOCAL); Rq = Jlog6(r) J_local."""
 
     kind = "frame_placement"
+    translation = _Checked(lambda self, v, name: _vector(v, 3, name))
+    rotation = _Checked(lambda self, v, name: np.eye(3) if v is None else _rotation(v, name))
 
     def __init__(self, state, nu: int, frame_id: int, translation=(0, 0, 0), rotation=None):
         super().__init__(state, nu, 6, frame_id)
-        self.translation = _vector(translation, 3, "translation")
-        self.rotation = np.eye(3) if rotation is None else _rotation(rotation)
+        self.translation = translation
+        self.rotation = rotation
 
     def _relative(self, kin):
-        H = kin.H[self.frame_id]
+        """M_ref^-1 oMf for the stack, (N, 4, 4): one batched product (per-knot numpy
+        calls, not flops, are the cost; pin.log6 reads the 4x4 matrix directly)."""
+        Minv = np.eye(4)
         Rt = self.rotation.T
-        Rrel = np.matmul(Rt, H[:, :3, :3])
-        prel = (H[:, :3, 3] - self.translation) @ self.rotation
-        return Rrel, prel
+        Minv[:3, :3] = Rt
+        Minv[:3, 3] = -(Rt @ self.translation)
+        return np.matmul(Minv, kin.H[self.frame_id])
 
     def calc(self, data, kin, X, U):
-        Rrel, prel = self._relative(kin)
-        for t in range(Rrel.shape[0]):
-            data.r[t] = pin.log6(pin.SE3(Rrel[t], prel[t])).vector
+        log6, r = pin.log6, data.r
+        for t, M in enumerate(self._relative(kin)):
+            r[t] = log6(M).vector
 
     def calc_diff(self, data, kin, X, U):
-        Rrel, prel = self._relative(kin)
-        J = kin.J[self.frame_id]
-        for t in range(Rrel.shape[0]):
-            M = pin.SE3(Rrel[t], prel[t])
-            data.r[t] = pin.log6(M).vector
-            data.Rq[t] = pin.Jlog6(M) @ J[t]
+        SE3, log6, Jlog6, r = pin.SE3, pin.log6, pin.Jlog6, data.r
+        Hrel = self._relative(kin)
+        Jl = np.empty((Hrel.shape[0], 6, 6))
+        for t, H in enumerate(Hrel):
+            M = SE3(H)
+            r[t] = log6(M).vector
+            Jl[t] = Jlog6(M)
+        np.matmul(Jl, kin.J[self.frame_id], out=data.Rq)
 
 
 class FrameTranslationResidual(_FrameResidual):
     """r = p_f - p_ref (world); Rq = R_f J_local[:3]."""
 
     kind = "frame_translation"
+    translation = _Checked(lambda self, v, name: _vector(v, 3, name))
 
     def __init__(self, state, nu: int, frame_id: int, translation=(0, 0, 0)):
         super().__init__(state, nu, 3, frame_id)
-        self.translation = _vector(translation, 3, "translation")
+        self.translation = translation
 
     def calc(self, data, kin, X, U):
         np.subtract(kin.H[self.frame_id][:, :3, 3], self.translation, out=data.r)
@@ -169,10 +199,11 @@ class FrameRotationResidual(_FrameResidual):
     """r = log3(R_ref^T R_f); Rq = Jlog3(r) J_local[3:]."""
 
     kind = "frame_rotation"
+    rotation = _Checked(lambda self, v, name: np.eye(3) if v is None else _rotation(v, name))
 
     def __init__(self, state, nu: int, frame_id: int, rotation=None):
         super().__init__(state, nu, 3, frame_id)
-        self.rotation = np.eye(3) if rotation is None else _rotation(rotation)
+        self.rotation = rotation
 
     def calc(self, data, kin, X, U):
         Rrel = np.matmul(self.rotation.T, kin.H[self.frame_id][:, :3, :3])
@@ -192,11 +223,12 @@ class FrameVelocityResidual(Residual):
 
     kind = "frame_velocity"
     uses_q = uses_v = True
+    velocity = _Checked(lambda self, v, name: _vector(v, 6, name))
 
     def __init__(self, state, nu: int, frame_id: int, velocity=(0, 0, 0, 0, 0, 0)):
         super().__init__(state, nu, 6)
-        self.frame_id = int(frame_id)
-        self.velocity = _vector(velocity, 6, "velocity")
+        self.frame_id = _frame_id(state, frame_id)
+        self.velocity = velocity
 
     def request(self):
         req = KinematicsRequest()
@@ -217,10 +249,12 @@ class StateResidual(Residual):
 
     kind = "state"
     uses_q = uses_v = True
+    reference = _Checked(lambda self, v, name: self.state.zero() if v is None
+                         else self.state.check(v, "state reference").copy())
 
     def __init__(self, state, nu: int, reference=None):
         super().__init__(state, nu, state.ndx)
-        self.reference = state.zero() if reference is None else state.check(reference, "state reference")
+        self.reference = reference
 
     def create_data(self, N):
         data = ResidualData(self, N)
@@ -255,10 +289,12 @@ class ControlResidual(Residual):
 
     kind = "control"
     uses_u = True
+    reference = _Checked(lambda self, v, name: np.zeros(self.nu) if v is None
+                         else _vector(v, self.nu, "control reference"))
 
     def __init__(self, state, nu: int, reference=None):
         super().__init__(state, nu, nu)
-        self.reference = np.zeros(nu) if reference is None else _vector(reference, nu, "control reference")
+        self.reference = reference
 
     def create_data(self, N):
         data = ResidualData(self, N)

@@ -51,12 +51,14 @@ class StateMultibody:
         return np.concatenate([q, rng.standard_normal(self.nv)])
 
     def check(self, x, name: str = "x") -> np.ndarray:
-        """x as a float array of shape (nx,), finite; InputError otherwise."""
-        x = np.asarray(x, dtype=float)
-        if x.shape != (self.nx,):
-            raise InputError(f"{name} must have shape ({self.nx},) = (nq + nv,), got {x.shape}")
-        if not np.all(np.isfinite(x)):
-            raise InputError(f"{name} has non-finite entries")
+        """x as a float array of shape (nx,), finite, q on the configuration manifold
+        (unit quaternions / unit complex numbers); InputError otherwise."""
+        from .validation import as_array
+
+        x = as_array(x, name, (self.nx,), shape_text=f"({self.nx},) = (nq + nv,)")
+        if not self.vector_space and not pin.isNormalized(self.model, x[: self.nq], 1e-4):
+            raise InputError(f"{name}: the configuration q = {np.round(x[: self.nq], 6).tolist()} is not on "
+                             "the manifold (quaternion / continuous-joint (cos, sin) entries must have unit norm)")
         return x
 
     # -- configuration-level operations (stacks (N, nq) / (N, nv)) ---------------------

@@ -21,7 +21,8 @@ from typing import Callable
 import numpy as np
 
 from ..backward import RiccatiBuffers, backward_pass
-from ..errors import InputError, SolverError
+from ..errors import InputError, SolverError, closest, names_list
+from ..validation import as_float, as_int
 
 __all__ = ["SolverOptions", "SolverResult", "ShootingSolver", "STATUSES"]
 
@@ -55,18 +56,30 @@ class SolverOptions:
     th_gaptol: float = 1e-16
 
     def validate(self) -> "SolverOptions":
-        if not (isinstance(self.max_iter, (int, np.integer)) and not isinstance(self.max_iter, bool)) or self.max_iter < 0:
-            raise InputError(f"max_iter must be an integer >= 0, got {self.max_iter!r}")
-        for name in ("th_stop", "reg_init", "reg_min", "reg_max", "th_acceptstep", "th_gaptol"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
-                raise InputError(f"{name} must be a finite number >= 0, got {v!r}")
+        """Check every option; InputError naming the option, its value and the range."""
+        self.max_iter = as_int(self.max_iter, "max_iter", low=0)
+        ranges = {  # name: (low, high, low_open, high_open)
+            "th_stop": (0.0, None, False, False), "reg_init": (0.0, None, False, False),
+            "reg_min": (0.0, None, False, False), "reg_max": (0.0, None, False, False),
+            "reg_incfactor": (1.0, None, True, False), "reg_decfactor": (1.0, None, True, False),
+            "th_stepdec": (0.0, 1.0, False, False), "th_stepinc": (0.0, 1.0, False, False),
+            "th_acceptstep": (0.0, 1.0, False, True), "th_acceptnegstep": (0.0, None, False, False),
+            "th_grad": (0.0, None, False, False), "th_gaptol": (0.0, None, False, False),
+        }
+        for name, (lo, hi, lo_open, hi_open) in ranges.items():
+            setattr(self, name, as_float(getattr(self, name), name, low=lo, high=hi,
+                                         low_open=lo_open, high_open=hi_open))
         if not (self.reg_min <= self.reg_init <= self.reg_max):
-            raise InputError("regularization must satisfy reg_min <= reg_init <= reg_max")
-        if self.reg_incfactor <= 1 or self.reg_decfactor <= 1:
-            raise InputError("reg_incfactor and reg_decfactor must be > 1")
-        if not self.alphas or any(not (0 < a <= 1) for a in self.alphas):
-            raise InputError("alphas must be step lengths in (0, 1]")
+            raise InputError("regularization must satisfy reg_min <= reg_init <= reg_max, got "
+                             f"reg_min = {self.reg_min:g}, reg_init = {self.reg_init:g}, reg_max = {self.reg_max:g}")
+        alphas = self.alphas
+        if isinstance(alphas, (str, bytes)) or not hasattr(alphas, "__iter__"):
+            raise InputError(f"alphas must be a sequence of step lengths in (0, 1], got {alphas!r}")
+        alphas = tuple(alphas)
+        if not alphas:
+            raise InputError("alphas must be a non-empty sequence of step lengths in (0, 1], got ()")
+        self.alphas = tuple(as_float(a, "each step length in alphas", low=0.0, high=1.0, low_open=True)
+                            for a in alphas)
         return self
 
 
@@ -116,6 +129,12 @@ class ShootingSolver:
     gaps = True
 
     def __init__(self, problem, options: SolverOptions | None = None, callbacks: list[Callable] = (), **kw):
+        if options is not None and not isinstance(options, SolverOptions):
+            raise InputError(f"options must be a SolverOptions, got {type(options).__name__}")
+        valid = [f.name for f in dataclasses.fields(SolverOptions)]
+        for key in kw:
+            if key not in valid:
+                raise InputError(f"unknown solver option {key!r}{closest(key, valid)}; valid options: {names_list(valid)}")
         self.problem = problem
         self.options = dataclasses.replace(options or SolverOptions(), **kw).validate()
         self.callbacks = list(callbacks)
@@ -145,7 +164,9 @@ class ShootingSolver:
     # -- regularization ------------------------------------------------------------------
     def _increase_reg(self):
         o = self.options
-        self.reg = min(max(self.reg * o.reg_incfactor, o.reg_min), o.reg_max)
+        # from reg = 0 (reg_min = 0 allowed) a product would stay 0 forever: start at 1e-9
+        raised = self.reg * o.reg_incfactor if self.reg > 0 else max(o.reg_min, 1e-9)
+        self.reg = min(max(raised, o.reg_min), o.reg_max)
 
     def _decrease_reg(self):
         o = self.options
@@ -161,16 +182,23 @@ class ShootingSolver:
         close = feasible or alpha == 1.0 or not self.gaps
         xt[0] = problem.x0 if close else st.integrate(xs[0], alpha * fs[0])
         vec = st.vector_space
-        for t in range(problem.T):
-            dx = xt[t] - xs[t] if vec else st.diff(xs[t], xt[t])
-            np.add(us[t], alpha * R.k[t] + R.K[t] @ dx, out=ut[t])
-            xnext = problem.step(data, xt, ut, t)
-            if close:
-                xt[t + 1] = xnext
-            elif vec:
-                np.add(xnext, (alpha - 1.0) * fs[t + 1], out=xt[t + 1])
-            else:
-                xt[t + 1] = st.integrate(xnext, (alpha - 1.0) * fs[t + 1])
+        # per knot only what depends on the knot before: numpy calls are the cost
+        ubar = us + alpha * R.k
+        K, Kdx = R.K, np.empty(problem.nu)
+        gap = None if close else (alpha - 1.0) * fs
+        matmul, add, subtract = np.matmul, np.add, np.subtract
+        for m, a, b, d in data.segments:
+            step = m.stepper(d, xt[a:b], ut[a:b])
+            for t in range(a, b):
+                dx = subtract(xt[t], xs[t]) if vec else st.diff(xs[t], xt[t])
+                add(ubar[t], matmul(K[t], dx, out=Kdx), out=ut[t])
+                xnext = step(t - a)
+                if close:
+                    xt[t + 1] = xnext
+                elif vec:
+                    add(xnext, gap[t + 1], out=xt[t + 1])
+                else:
+                    xt[t + 1] = st.integrate(xnext, gap[t + 1])
         if not (np.isfinite(xt).all() and np.isfinite(ut).all()):
             return np.inf
         cost = problem.costs_after_steps(data, xt, ut)
@@ -181,8 +209,7 @@ class ShootingSolver:
         """Solve from the warm start (xs, us) (default: DESIGN's initial guess)."""
         problem, o = self.problem, self.options
         max_iter = o.max_iter if max_iter is None else max_iter
-        if not isinstance(max_iter, (int, np.integer)) or isinstance(max_iter, bool) or max_iter < 0:
-            raise InputError(f"max_iter must be an integer >= 0, got {max_iter!r}")
+        max_iter = as_int(max_iter, "max_iter", low=0)
         if xs is None or us is None:
             gx, gu = problem.initial_guess()
             xs = gx if xs is None else xs
@@ -260,11 +287,21 @@ class ShootingSolver:
                     break
             if accepted:
                 closed = feasible or alpha == 1.0
+                xs_prev, us_prev, fs_prev = xs.copy(), us.copy(), data.fs.copy()
                 xs[:], us[:] = self.xs_try, self.us_try
                 t0 = clock()
                 cost = problem.calc_diff(data, xs, us)
                 t_diff += clock() - t0
-                if closed:  # the rollout closed every gap: they are zero, not round-off
+                if not (np.isfinite(cost) and _finite_derivatives(data)):
+                    # finite trial cost but non-finite derivatives there: reject the step
+                    # (back to the previous iterate) and raise the regularization
+                    accepted = False
+                    xs[:], us[:] = xs_prev, us_prev
+                    t0 = clock()
+                    cost = problem.calc_diff(data, xs, us)
+                    data.fs[:] = fs_prev
+                    t_diff += clock() - t0
+                elif closed:  # the rollout closed every gap: they are zero, not round-off
                     data.fs[:] = 0.0
             if accepted and alpha > o.th_stepdec:
                 self._decrease_reg()
