@@ -61,7 +61,7 @@ class ALOptions:
     mu_max: float = 1e8
     violation_ratio: float = 0.25
     th_stop_init: float = 1e-5
-    th_stop_factor: float = 0.01
+    th_stop_factor: float = 0.1
     max_rounds: int = 50
     stall_rounds: int = 3
 
@@ -145,7 +145,7 @@ class ALPenalty:
             pd.value += 0.5 * mu * np.einsum("nc,nc->n", r, r)
             if cd.g.size:
                 viol = max(viol, float(violation(c, cd.g).max()))
-            w = mu if c.equality else mu * (r < 0.0)  # (N, nc) or scalar: active rows
+            w = mu if c.equality else mu * (r < 0.0)  # Gauss-Newton on the active rows
             w = np.broadcast_to(w, r.shape)[..., None]
             Gx, Gu = cd.Gx, cd.Gu
             if Gx is not None:
