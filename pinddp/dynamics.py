@@ -21,6 +21,11 @@ import pinocchio as pin
 from .errors import InputError
 from .state import StateMultibody
 
+try:  # LAPACK directly (numpy.linalg costs more per call than the 7x7 solve itself)
+    from scipy.linalg.lapack import dposv as _dposv
+except ImportError:  # pragma: no cover - scipy is optional
+    _dposv = None
+
 __all__ = ["Actuation", "ForwardDynamics", "InverseDynamics", "DynamicsData"]
 
 
@@ -59,6 +64,23 @@ class DynamicsData:
         self.tau = np.zeros((N, nv))
         self.dtau_dx = np.zeros((N, nv, ndx))
         self.dtau_du = np.zeros((N, nv, nu))
+        self.M = np.zeros((nv, nv), order="F")  # mass-matrix scratch for LAPACK
+
+
+def _accelerations(model, pdata, q, v, tau, M, out):
+    """out <- M(q)^-1 (tau - nle(q, v)), the accelerations ABA computes (the CRBA mass
+    matrix includes the armature, as ABA does; they agree to round-off). From Python,
+    crba + nonLinearEffects + one LAPACK solve cost less than half of `pin.aba`
+    (3.4 vs 7.8 us on talos_arm), and the forward pass calls it for every knot and trial.
+    Leaves the LOCAL joint velocities in pdata, not the world placements."""
+    if _dposv is None:
+        out[:] = pin.aba(model, pdata, q, v, tau)
+        return out
+    M[:] = pin.crba(model, pdata, q)
+    np.subtract(tau, pin.nonLinearEffects(model, pdata, q, v), out=out)
+    if _dposv(M, out, 0, 1, 1)[2] != 0:  # not positive definite: let ABA say what it gives
+        out[:] = pin.aba(model, pdata, q, v, tau)
+    return out
 
 
 class ForwardDynamics:
@@ -90,10 +112,25 @@ class ForwardDynamics:
                 data.da_dx[t, :, nv:] = da_dv
                 data.da_du[t] = minv if act.full else minv @ act.S
             else:
-                data.a[t] = pin.aba(model, pdata, q, v, tau)
+                _accelerations(model, pdata, q, v, tau, data.M, data.a[t])
             if on_knot is not None:  # ABA: LOCAL velocities; its derivatives: placements + Jacobians
                 on_knot(t, q, v, pdata, derivatives, derivatives, not derivatives)
         return data
+
+    def one(self, data: DynamicsData, on_knot=None):
+        """a_of(t, q, v, u) -> data.a[t]: `evaluate` (values only) of one knot with the
+        lookups done once, for the forward pass (one call per knot and trial step)."""
+        model, pdata, a_out, M = self.state.model, data.pin, data.a, data.M
+        tau = None if self.actuation.full else self.actuation.tau
+        acc = _accelerations
+
+        def a_of(t, q, v, u):
+            a = acc(model, pdata, q, v, u if tau is None else tau(u), M, a_out[t])
+            if on_knot is not None:
+                on_knot(t, q, v, pdata, False, False, True)
+            return a
+
+        return a_of
 
 
 class InverseDynamics:

@@ -68,6 +68,30 @@ class Euler:
         xn[:nq] = state.integrate_q(X[t, :nq], dt * vnext)
         return xn
 
+    def stepper(self, data: IntegratorData, state, dynamics, X, U, dt: float, on_knot=None):
+        """step(t) -> data.xnext[t]: `step` with the per-call set-up done once (the forward
+        pass steps every knot for every trial step length; Python overhead is its cost)."""
+        one = getattr(dynamics, "one", None)
+        if one is None:
+            return lambda t: self.step(data, state, dynamics, X, U, t, dt, on_knot)
+        a_of = one(data.dyn, on_knot)
+        nq, xn, vector = state.nq, data.xnext, state.vector_space
+        integrate_q = state.integrate_q
+
+        def step(t):
+            x, xt = X[t], xn[t]
+            q, v = x[:nq], x[nq:]
+            vn = xt[nq:]
+            np.multiply(a_of(t, q, v, U[t]), dt, out=vn)
+            vn += v
+            if vector:
+                np.add(q, dt * vn, out=xt[:nq])
+            else:
+                xt[:nq] = integrate_q(q, dt * vn)
+            return xt
+
+        return step
+
     def calc_diff(self, data: IntegratorData, state, dynamics, X, U, dt: float, on_knot=None):
         dynamics.evaluate(data.dyn, X, U, True, on_knot)
         nq, nv = state.nq, state.nv

@@ -56,6 +56,23 @@ class KinematicsData:
         self._velocity = sorted(request.velocity)
         self.empty = not (self._placement or self._velocity or request.gravity)
 
+    def gatherer(self):
+        """`gather` for the forward pass (values only, world placements not yet computed),
+        with the branching done once: placements only is the common case."""
+        if self.empty:
+            return None
+        if self._velocity or self.g is not None:
+            return self.gather
+        model, fk, update = self.model, pin.forwardKinematics, pin.updateFramePlacement
+        frames = [(f, self.H[f]) for f in self._placement]
+
+        def gather(t, q, v, pdata, *_):
+            fk(model, pdata, q)
+            for f, H in frames:
+                H[t] = update(model, pdata, f).homogeneous
+
+        return gather
+
     def gather(self, t: int, q, v, pdata, derivatives: bool, positions: bool = False, velocities: bool = False):
         """Copy knot t's requested quantities out of Pinocchio's data.
 
