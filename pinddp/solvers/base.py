@@ -253,6 +253,7 @@ class ShootingSolver:
                     break
                 self._increase_reg()
             if status == "regularization_ceiling":
+                it -= 1  # this iteration did not complete: iterations == len(history)
                 break
             # expected improvement (Mastalli et al. 2020), gap terms vanish when feasible
             dg = -float(np.einsum("ti,ti->", R.Qu, R.k))
