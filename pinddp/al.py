@@ -22,7 +22,8 @@ tightened by `th_stop_factor` per round to the final `options.th_stop`.
 
 Statuses: "converged" (largest violation <= tol_violation and the last inner solve
 converged at the final tolerance), "max_iter" (the inner-iteration budget, shared by all
-rounds, ran out), "infeasible" (every penalty at its ceiling and the violation stalled),
+rounds, ran out), "infeasible" (the largest violation stalled for `stall_rounds` rounds
+while the penalties grew),
 "max_rounds", or the inner solver's failure status ("non_finite"). A non-converged solve
 returns the best trajectory found (smallest violation, then smallest cost).
 """
@@ -52,8 +53,10 @@ class ALOptions:
     violation_ratio: a round must shrink a constraint's violation below this fraction of
     the previous one, or its penalty is raised; th_stop_init / th_stop_factor: inner
     tolerance of the first round and its decrease per round (down to options.th_stop);
-    max_rounds: cap on AL rounds; stall_rounds: rounds without progress at mu_max after
-    which the problem is declared infeasible."""
+    max_rounds: cap on AL rounds; round_fraction: the share of the iteration budget one
+    round may use (so that multipliers keep being updated); stall_rounds: consecutive
+    rounds in which the largest violation does not fall by 1 % (while the penalties of the
+    violated constraints grow) after which the problem is declared infeasible."""
 
     tol_violation: float = 1e-6
     mu_init: float = 10.0
@@ -63,6 +66,7 @@ class ALOptions:
     th_stop_init: float = 1e-5
     th_stop_factor: float = 0.1
     max_rounds: int = 50
+    round_fraction: float = 0.5
     stall_rounds: int = 3
 
     def validate(self):
@@ -74,6 +78,8 @@ class ALOptions:
             raise InputError("need mu_factor > 1, 0 < violation_ratio < 1, 0 < th_stop_factor <= 1")
         if self.mu_max < self.mu_init:
             raise InputError("mu_max must be >= mu_init")
+        if not (0 < self.round_fraction <= 1):
+            raise InputError(f"round_fraction must be in (0, 1], got {self.round_fraction!r}")
         if int(self.max_rounds) < 1 or int(self.stall_rounds) < 1:
             raise InputError("max_rounds and stall_rounds must be >= 1")
         return self
@@ -359,7 +365,8 @@ class AugmentedLagrangian:
         best = None
         res = None
         prev_viol = {}
-        stall = 0
+        stall, prev_max = 0, np.inf
+        round_cap = max(10, int(np.ceil(al.round_fraction * budget)))
         ev, viol_c = self._evaluate(xs, us, update=False)
         state["cost"], state["viol"] = ev["cost"], ev["max_violation"]
         for rnd in range(1, al.max_rounds + 1):
@@ -369,8 +376,9 @@ class AugmentedLagrangian:
                 status = "max_iter"
                 message = f"the budget of {budget} inner iterations ran out after {rnd - 1} AL rounds"
                 break
-            inner.options = dataclasses.replace(inner.options, th_stop=th, max_iter=remaining)
-            res = inner.solve(xs, us, max_iter=remaining)
+            n_iter = min(remaining, round_cap)
+            inner.options = dataclasses.replace(inner.options, th_stop=th, max_iter=n_iter)
+            res = inner.solve(xs, us, max_iter=n_iter)
             used += res.iterations
             history.extend(res.history)
             if not (np.isfinite(res.xs).all() and np.isfinite(res.us).all()):
@@ -397,28 +405,22 @@ class AugmentedLagrangian:
                 status, message = "non_finite", res.message
                 break
             # penalty schedule: raise where the violation did not fall fast enough
-            at_cap = True
-            progress = False
             for p in self.penalties.values():
                 for i in range(len(p.constraints)):
                     v = viol_c[(id(p), i)]
                     pv = prev_viol.get((id(p), i), np.inf)
                     if v > al.tol_violation and v > al.violation_ratio * pv:
                         p.mu[i] = min(p.mu[i] * al.mu_factor, al.mu_max)
-                    if v > al.tol_violation and p.mu[i] < al.mu_max:
-                        at_cap = False
-                    if v < 0.99 * pv:
-                        progress = True
                     prev_viol[(id(p), i)] = v
-            if not feasible and at_cap and not progress:
-                stall += 1
-                if stall >= al.stall_rounds:
-                    status = "infeasible"
-                    message = (f"infeasible: violation {ev['max_violation']:.2e} stalled for {stall} rounds "
-                               f"with every penalty at mu_max = {al.mu_max:.1e}")
-                    break
-            else:
-                stall = 0
+            # infeasibility: the largest violation stalls although the penalties keep growing
+            stalled = not feasible and ev["max_violation"] > 0.99 * prev_max
+            stall = stall + 1 if stalled else 0
+            prev_max = ev["max_violation"]
+            if stall >= al.stall_rounds:
+                status = "infeasible"
+                message = (f"infeasible: the largest violation stayed at {ev['max_violation']:.2e} for {stall} AL rounds "
+                           f"while the penalties grew x{al.mu_factor:g} per round (largest mu {max(mus):.1e})")
+                break
             th = o.th_stop if feasible else max(o.th_stop, th * al.th_stop_factor)
         else:
             status, message = "max_rounds", f"reached max_rounds = {al.max_rounds} AL rounds"
