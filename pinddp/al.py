@@ -425,7 +425,7 @@ class AugmentedLagrangian:
         else:
             status, message = "max_rounds", f"reached max_rounds = {al.max_rounds} AL rounds"
         elapsed = time.perf_counter() - t0
-        if res is None:  # no inner solve at all (budget 0)
+        if best is None:  # no finite round (budget 0, or the first inner solve blew up): the start
             final = dict(ev, round=0)
             K = np.zeros((problem.T, problem.nu, problem.state.ndx))
             k = np.zeros((problem.T, problem.nu))
