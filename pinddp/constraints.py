@@ -15,9 +15,11 @@ Kinds (`build_constraints` parses DESIGN's [[constraint]] tables into them):
 - `JointVelocityLimits`: lower <= v <= upper (default -velocityLimit, velocityLimit).
 - `TorqueLimits`: on u (forward dynamics) or on tau = RNEA(q, v, u) (inverse dynamics);
   default +-effortLimit.
-- `ObstacleAvoidance`: signed distance (coal) between each robot collision geometry and
-  an obstacle >= margin; `FrameSpheresObstacle`: the cheaper closed form for spheres
-  attached to frames.
+- `ObstacleAvoidance` (kind "obstacle"): signed distance between each robot collision
+  geometry (robot.collision_model) and a sphere / box / capsule obstacle >= margin; closed
+  forms over all knots for sphere and capsule primitives, coal for the other pairs;
+  `FrameSpheresObstacle` (an obstacle table with `spheres = [{frame, radius, offset}]`):
+  the cheaper closed form for spheres attached to frames.
 - `FrameBox`: lower <= p_frame <= upper (world).
 - `ResidualEquality`: h = r(x, u) for any residual: terminal frame translation/placement.
 - `PythonConstraint`: user functions g(x, u) and their Jacobians, per knot.

@@ -491,3 +491,22 @@ def test_options_are_checked(panda):
         AugmentedLagrangian(problem, "fddp", second_order=True)
     res = AugmentedLagrangian(problem, "fddp").solve(max_iter=0)
     assert res.status == "max_iter" and res.iterations == 0 and not res.converged
+
+
+@pytest.mark.parametrize("obstacle", [
+    {"kind": "obstacle", "shape": "box", "center": [0.15, 0.02, 1.0], "size": [0.1, 0.1, 0.1]},
+    {"kind": "obstacle", "shape": "capsule", "center": [0.15, 0.02, 1.0], "radius": 0.04, "length": 0.15,
+     "rotation": [[1, 0, 0], [0, 0, -1], [0, 1, 0]]},
+], ids=["box", "capsule"])
+def test_box_and_capsule_obstacles(obstacle):
+    """The same task with a box (capsules against it go through coal in the loop) or a
+    horizontal capsule: clearance recomputed with Pinocchio's collision pairs."""
+    import tomllib
+
+    from pinddp.task import load_task, solve_task
+
+    doc = tomllib.loads((DATA / "constrained_obstacle.toml").read_text())
+    doc["constraint"] = [obstacle]
+    res = solve_task(doc)
+    assert res.converged, res.message
+    assert signed_distances(load_task(doc).robot, res.xs, obstacle).min() >= -1e-6
