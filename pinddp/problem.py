@@ -63,12 +63,28 @@ class ProblemData:
             self.Lxx[-1] = dT.Lxx[0]
 
 
+MAX_BYTES = 4 << 30  # the solver's per-knot buffers must fit in a few GiB
+
+
+def _check_size(T: int, ndx: int, nu: int) -> None:
+    """InputError when the stacked buffers of T knots (derivatives, Riccati) would need
+    more than MAX_BYTES: a typo such as T = 1e9 fails here, not in the allocator."""
+    per_knot = 8 * (6 * ndx * ndx + 4 * ndx * nu + 3 * nu * nu + 8 * (ndx + nu))
+    need = per_knot * (T + 1)
+    if need > MAX_BYTES:
+        raise InputError(f"the horizon T = {T} needs about {need / 2**30:.3g} GiB of solver buffers "
+                         f"(ndx = {ndx}, nu = {nu}); allowed: at most {MAX_BYTES / 2**30:.0f} GiB, "
+                         f"i.e. T <= {MAX_BYTES // per_knot - 1}")
+
+
 class ShootingProblem:
     """x0: (nx,); running: ActionModel or list of T ActionModels; terminal: ActionModel."""
 
     def __init__(self, x0, running, terminal: ActionModel, T: int | None = None):
         if T is not None:
             T = as_int(T, "the horizon T (number of running knots)", low=1)
+            if isinstance(terminal, ActionModel) and isinstance(running, ActionModel):
+                _check_size(T, terminal.state.ndx, running.nu)  # before a list of T models
         if isinstance(running, ActionModel):
             if T is None:
                 raise InputError("give the horizon T with a single running model")
@@ -84,6 +100,7 @@ class ShootingProblem:
         bad = [type(m).__name__ for m in [*models, terminal] if not isinstance(m, ActionModel)]
         if bad:
             raise InputError(f"running and terminal models must be ActionModel instances, got {bad[0]}")
+        _check_size(len(models), terminal.state.ndx, models[0].nu)
         if not terminal.terminal:
             raise InputError("the terminal model must be built with terminal=True")
         self.state = terminal.state

@@ -164,6 +164,8 @@ def load_robot(
                 raise JointNotFound(
                     f"robot {label!r} has no joint {j!r}{closest(j, valid)}; valid joints: {names_list(valid)}"
                 )
+            if model.getJointId(j) in ids:
+                raise InputError(f"locked_joints names joint {j!r} twice: {list(locked)!r}; list each joint once")
             ids.append(model.getJointId(j))
         q_lock = q0 if lock_configuration is None else np.asarray(lock_configuration, float)
         geoms = [collision, visual]

@@ -88,7 +88,7 @@ class _Table:
         return name in self.value
 
     def raw(self, name: str, default=None, required: bool = False):
-        if name not in self.value:
+        if self.value.get(name) is None:  # a dict task may hold None: read as absent
             if required:
                 raise TaskError(f"{self.where}: missing key {name!r}")
             return default

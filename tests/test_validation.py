@@ -78,6 +78,15 @@ def test_horizon(arm, T, shown):
             ShootingProblem(p.x0, p.running_models[0], p.terminal_model, T)
 
 
+def test_horizon_too_long_for_memory(arm):
+    """T = 1e9 would allocate terabytes: refused up front, with the largest allowed T."""
+    p = reach(arm)
+    with raises(InputError, "T = 1000000000", "GiB", "T <= "):
+        ShootingProblem(p.x0, p.running_models[0], p.terminal_model, 10 ** 9)
+    with raises(InputError, "T = ", "GiB"):
+        ShootingProblem(p.x0, p.running_models[0], p.terminal_model, 1e308)
+
+
 def test_horizon_integral_float_and_list(arm):
     p = reach(arm)
     assert ShootingProblem(p.x0, p.running_models[0], p.terminal_model, 4.0).T == 4
@@ -246,6 +255,8 @@ def test_unknown_names(arm):
         pinddp.load_robot("pandaa")
     with raises(JointNotFound, "no joint 'panda_finger_joint3'", "valid joints:", "panda_finger_joint1"):
         pinddp.load_robot("panda", locked_joints=["panda_finger_joint3"])
+    with raises(InputError, "'panda_finger_joint1' twice", "once"):  # was pinocchio's ValueError
+        pinddp.load_robot("panda", locked_joints=["panda_finger_joint1", "panda_finger_joint1"])
     with raises(InputError, "no reference configuration 'sitting'", "half_sitting"):
         robot.configuration("sitting")
     with raises(InputError, "q0 for robot 'talos_arm' must have nq = 6 entries, got 1"):
