@@ -99,8 +99,7 @@ class ActionModel:
             for t in range(X.shape[0]):
                 gather(t, X[t, :nq], X[t, nq:], pdata, derivatives)
             return
-        kin = data.kin
-        on_knot = None if kin.empty else kin.gather
+        on_knot = data.kin.gatherer(derivatives)
         step = self.integrator.calc_diff if derivatives else self.integrator.calc
         step(data.integ, self.state, self.dynamics, X, U, self.dt, on_knot)
 

@@ -158,12 +158,13 @@ def crocoddyl_available() -> bool:
 
 # -- timing --------------------------------------------------------------------------------
 def _time_pinddp(problem, xs0, us0, max_iter):
+    """(cpu_s, wall_s, result) of one pinddp FDDP solve."""
     from .solvers import FDDP
 
     solver = FDDP(problem, max_iter=max_iter)
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     res = solver.solve(xs0, us0)
-    return time.perf_counter() - t0, res
+    return time.process_time() - c0, time.perf_counter() - t0, res
 
 
 def _time_crocoddyl(problem, xs0, us0, max_iter):
@@ -171,27 +172,27 @@ def _time_crocoddyl(problem, xs0, us0, max_iter):
 
     solver = crocoddyl.SolverFDDP(problem)
     xs, us = [x.copy() for x in xs0], [u.copy() for u in us0]
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     converged = solver.solve(xs, us, max_iter, False)
-    elapsed = time.perf_counter() - t0
+    cpu, elapsed = time.process_time() - c0, time.perf_counter() - t0
     # solver.iter is the index of the iteration that converged (Crocoddyl 3 checks the
     # stop measure after the line search, as pinddp does) or maxiter: counted like
     # pinddp's `iterations` (iterations run, each a backward pass and a line search).
     n = int(solver.iter) + (1 if converged else 0)
-    return elapsed, dict(cost=float(solver.cost), iterations=n, converged=bool(converged),
-                         us=np.array(solver.us), xs=np.array(solver.xs))
+    return cpu, elapsed, dict(cost=float(solver.cost), iterations=n, converged=bool(converged),
+                              us=np.array(solver.us), xs=np.array(solver.xs))
 
 
 def _crocoddyl_calls(problem, xs0, us0, reps=20):
-    """Median time of one problem.calc and one problem.calcDiff at (xs0, us0)."""
+    """Median CPU time of one problem.calc and one problem.calcDiff at (xs0, us0)."""
     xs, us = list(xs0), list(us0)
     tc, td = [], []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         problem.calc(xs, us)
-        t1 = time.perf_counter()
+        t1 = time.process_time()
         problem.calcDiff(xs, us)
-        t2 = time.perf_counter()
+        t2 = time.process_time()
         tc.append(t1 - t0)
         td.append(t2 - t1)
     return statistics.median(tc), statistics.median(td)
@@ -206,27 +207,32 @@ def _bench_arm(task: ArmTask, reps: int, with_croc: bool, max_iter: int = 200) -
     problem = build_pinddp(task, robot, x0)
     xs0, us0 = problem.initial_guess()
     cproblem = build_crocoddyl(task, robot, x0) if with_croc else None
-    tp, tc, results, cres = [], [], [], []
+    tp, tc, wp, wc, results, cres = [], [], [], [], [], []
     for rep in range(reps):
         order = ("p", "c") if rep % 2 == 0 else ("c", "p")
         for who in order:
             if who == "p":
-                dt, res = _time_pinddp(problem, xs0, us0, max_iter)
-                tp.append(dt)
+                cpu, wall, res = _time_pinddp(problem, xs0, us0, max_iter)
+                tp.append(cpu)
+                wp.append(wall)
                 results.append(res)
             elif cproblem is not None:
-                dt, r = _time_crocoddyl(cproblem, list(xs0), list(us0), max_iter)
-                tc.append(dt)
+                cpu, wall, r = _time_crocoddyl(cproblem, list(xs0), list(us0), max_iter)
+                tc.append(cpu)
+                wc.append(wall)
                 cres.append(r)
     res = results[-1]
     n = max(res.iterations, 1)
     tim = res.timings
+    # the solver's split is wall-clock; as fractions it scales the CPU time per iteration
+    parts = {k: tim[k] for k in ("calc_diff", "backward", "forward", "other")}
+    total = sum(parts.values()) or 1.0
     out = dict(
         name=task.name, robot=task.robot, T=task.T, nq=robot.model.nq, nv=robot.model.nv,
         pinddp=dict(
-            time_s=_median(tp), times_s=tp, iterations=res.iterations, converged=res.converged,
-            cost=res.cost, per_iter_s=_median(tp) / n,
-            split_per_iter_s={k: tim[k] / n for k in ("calc_diff", "backward", "forward", "other")},
+            time_s=_median(tp), times_s=tp, wall_s=_median(wp), iterations=res.iterations,
+            converged=res.converged, cost=res.cost, per_iter_s=_median(tp) / n,
+            split_per_iter_s={k: v / total * _median(tp) / n for k, v in parts.items()},
             forward_passes_per_iter=tim["n_forward"] / n,
         ),
     )
@@ -234,11 +240,13 @@ def _bench_arm(task: ArmTask, reps: int, with_croc: bool, max_iter: int = 200) -
         c = cres[-1]
         calc_s, calcdiff_s = _crocoddyl_calls(cproblem, list(xs0), list(us0))
         out["crocoddyl"] = dict(
-            time_s=_median(tc), times_s=tc, iterations=c["iterations"], converged=c["converged"],
+            time_s=_median(tc), times_s=tc, wall_s=_median(wc), iterations=c["iterations"],
+            converged=c["converged"],
             cost=c["cost"], per_iter_s=_median(tc) / max(c["iterations"], 1),
             calc_s=calc_s, calcDiff_s=calcdiff_s, nthreads=1,
         )
         out["ratio"] = out["pinddp"]["time_s"] / out["crocoddyl"]["time_s"]
+        out["ratio_wall"] = out["pinddp"]["wall_s"] / out["crocoddyl"]["wall_s"]
         out["ratio_per_iter"] = out["pinddp"]["per_iter_s"] / out["crocoddyl"]["per_iter_s"]
         out["rel_cost_diff"] = abs(res.cost - c["cost"]) / max(abs(c["cost"]), 1e-300)
         out["max_du"] = float(np.abs(res.us - c["us"]).max())
@@ -260,7 +268,7 @@ def _bench_constrained(path: pathlib.Path, reps: int, with_croc: bool) -> dict |
         return None
     task = load_task(str(path))
     times, res = [], None
-    ctimes, cr = [], None
+    ctimes, cr = [], None  # wall seconds of solve() (oracle's CSQP reports wall time)
     kinds = [c.get("kind") if isinstance(c, dict) else getattr(c, "kind", None)
              for c in getattr(task, "constraints", [])]
     csqp = with_croc and kinds and all(k == "joint_position_limits" for k in kinds)
@@ -289,7 +297,8 @@ def _csqp(task, problem):
     from . import oracle
 
     robot = task.robot
-    costs = [dataclasses.asdict(c) if dataclasses.is_dataclass(c) else dict(c) for c in task.costs]
+    costs = [dict(kind=c.kind, weight=c.weight, terminal_weight=c.terminal_weight, **c.params)
+             for c in task.costs]
     xs0, us0 = problem.initial_guess()
     return oracle.solve_csqp_joint_limits(robot.model, problem.x0, problem.T, task.dt, costs,
                                           task.integrator, task.dynamics, init_xs=list(xs0),
@@ -338,7 +347,8 @@ def format_report(rep: dict) -> str:
     lines = []
     croc = rep["crocoddyl"]
     lines.append(f"pinddp FDDP vs Crocoddyl 3 SolverFDDP (C++, problem.nthreads = 1); same problems, "
-                 f"same initial guess, interleaved, median of {rep['reps']} runs")
+                 f"same initial guess, interleaved, median of {rep['reps']} runs; times are process CPU "
+                 f"time (both single-threaded; wall-clock ratios are in the JSON)")
     if not croc:
         lines.append("crocoddyl is not importable: pinddp times only")
 
@@ -375,7 +385,8 @@ def format_report(rep: dict) -> str:
                 for r in rep["horizon_sweep"]) if "crocoddyl" in base else ""))
     if rep["constrained"]:
         lines.append("")
-        lines.append("Constrained tasks (pinddp Augmented Lagrangian; mim_solvers SolverCSQP for joint limits)")
+        lines.append("Constrained tasks (pinddp Augmented Lagrangian; mim_solvers SolverCSQP for joint limits; "
+                     "wall-clock times)")
         for r in rep["constrained"]:
             if "error" in r:
                 lines.append(f"{r['name']:<28} skipped: {r['error']}")

@@ -102,6 +102,17 @@ class ForwardDynamics:
         model, pdata = self.state.model, data.pin
         nq, nv = self.state.nq, self.state.nv
         act = self.actuation
+        if derivatives and rows is None and act.full:  # the common case, lean: per-knot Python is its cost
+            abad, a, du = pin.computeABADerivatives, data.a, data.da_du
+            dq, dv = data.da_dx[:, :, :nv], data.da_dx[:, :, nv:]
+            for t in range(X.shape[0]):
+                x = X[t]
+                q, v = x[:nq], x[nq:]
+                dq[t], dv[t], du[t] = abad(model, pdata, q, v, U[t])
+                a[t] = pdata.ddq
+                if on_knot is not None:
+                    on_knot(t, q, v, pdata, True, True, False)
+            return data
         for t in rows or range(X.shape[0]):
             q, v = X[t, :nq], X[t, nq:]
             tau = act.tau(U[t])

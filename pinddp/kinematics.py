@@ -56,21 +56,26 @@ class KinematicsData:
         self._velocity = sorted(request.velocity)
         self.empty = not (self._placement or self._velocity or request.gravity)
 
-    def gatherer(self):
-        """`gather` for the forward pass (values only, world placements not yet computed),
-        with the branching done once: placements only is the common case."""
+    def gatherer(self, derivatives: bool = False):
+        """`gather` with the branching done once, for a dynamics pass that leaves (with
+        derivatives) or does not leave (values only) the world placements and joint
+        Jacobians in Pinocchio's data; placements only is the common case."""
         if self.empty:
             return None
         if self._velocity or self.g is not None:
             return self.gather
-        model, fk, update = self.model, pin.forwardKinematics, pin.updateFramePlacement
-        frames = [(f, self.H[f]) for f in self._placement]
-
-        def gather(t, q, v, pdata, *_):
-            fk(model, pdata, q)
-            for f, H in frames:
-                H[t] = update(model, pdata, f).homogeneous
-
+        model, fk, update, jac = self.model, pin.forwardKinematics, pin.updateFramePlacement, pin.getFrameJacobian
+        frames = [(f, self.H[f], self.J[f]) for f in self._placement]
+        if derivatives:
+            def gather(t, q, v, pdata, *_):
+                for f, H, J in frames:
+                    H[t] = update(model, pdata, f).homogeneous
+                    J[t] = jac(model, pdata, f, _LOCAL)
+        else:
+            def gather(t, q, v, pdata, *_):
+                fk(model, pdata, q)
+                for f, H, _J in frames:
+                    H[t] = update(model, pdata, f).homogeneous
         return gather
 
     def gather(self, t: int, q, v, pdata, derivatives: bool, positions: bool = False, velocities: bool = False):
