@@ -1,7 +1,8 @@
-"""Random-target sweep: reach frame placements drawn from random in-limit configurations.
+"""Random-target sweep: reach frame targets drawn from random in-limit configurations.
 
-For each robot, targets are the world placements (translation and rotation) of the
-end-effector frame at random configurations drawn uniformly inside the joint limits
+For each robot, targets are the world translations (`--kind placement`: placements,
+translation and rotation) of the end-effector frame at random configurations drawn
+uniformly inside the joint limits
 (fixed seed per robot), solved with FDDP from the robot's bundled default pose and the
 bundled task's weights (robots/NAME.toml: q0, state/control weights, T, dt). Success =
 converged and final frame position within 2 cm of the target.
@@ -60,6 +61,8 @@ def _task_settings(name: str) -> dict:
     s["T"] = task.get("problem", {}).get("T", s["T"])
     s["dt"] = task.get("problem", {}).get("dt", s["dt"])
     s["max_iter"] = task.get("solver", {}).get("max_iter", s["max_iter"])
+    if "th_stop" in task.get("solver", {}):
+        s["th_stop"] = task["solver"]["th_stop"]
     for c in task.get("cost", []):
         kind = c.get("kind")
         if kind in ("frame_placement", "frame_translation"):
@@ -75,7 +78,7 @@ def _task_settings(name: str) -> dict:
 class Reacher:
     """One robot's reaching problem; the target placement is changed in place per solve."""
 
-    def __init__(self, name: str, max_iter: int | None = None, kind: str = "placement",
+    def __init__(self, name: str, max_iter: int | None = None, kind: str = "translation",
                  overrides: dict | None = None):
         locked, frame = ROBOTS[name]
         self.name, self.kind = name, kind
@@ -107,8 +110,9 @@ class Reacher:
         self.running_costs, self.terminal_costs = costs(False), costs(True)
         running = pinddp.ActionModel(dyn, self.running_costs, s["dt"])
         terminal = pinddp.ActionModel(dyn, self.terminal_costs, terminal=True)
-        self.problem = pinddp.ShootingProblem(self.x0, running, terminal, s["T"])
-        self.solver = pinddp.FDDP(self.problem, max_iter=max_iter or s["max_iter"])
+        self.problem = pinddp.ShootingProblem(self.x0, running, terminal, int(s["T"]))
+        extra = {"th_stop": s["th_stop"]} if "th_stop" in s else {}
+        self.solver = pinddp.FDDP(self.problem, max_iter=int(max_iter or s["max_iter"]), **extra)
         self.data = robot.model.createData()
 
     def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
@@ -143,7 +147,7 @@ class Reacher:
 
 
 def sweep_robot(name: str, n: int, seed: int | None = None, max_iter: int | None = None,
-                kind: str = "placement", overrides: dict | None = None) -> dict:
+                kind: str = "translation", overrides: dict | None = None) -> dict:
     r = Reacher(name, max_iter, kind, overrides)
     rng = np.random.default_rng(SEEDS[name] if seed is None else seed)
     rows = []
@@ -174,8 +178,8 @@ def main(argv=None) -> int:
     ap.add_argument("--robots", nargs="+", default=list(ROBOTS), choices=list(ROBOTS))
     ap.add_argument("--seed", type=int, default=None, help="override the per-robot seeds")
     ap.add_argument("--max-iter", type=int, default=None, help="override the task's max_iter")
-    ap.add_argument("--kind", choices=("placement", "translation"), default="placement",
-                    help="target residual: full frame placement (default) or translation only")
+    ap.add_argument("--kind", choices=("placement", "translation"), default="translation",
+                    help="target residual: frame translation (default) or full placement")
     ap.add_argument("--json", default=None, help="write every target's result to this file")
     args = ap.parse_args(argv)
     out = []
