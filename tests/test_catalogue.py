@@ -61,7 +61,7 @@ def test_costs_match_crocoddyl(results):
         if not (ref and ref.get("converged") and r["converged"]):
             continue
         compared += 1
-        if abs(r["cost"] - ref["cost"]) > 1e-6 * max(1.0, abs(ref["cost"])):
+        if abs(r["cost"] - ref["cost"]) > 1e-9 * max(1.0, abs(ref["cost"])):  # measured: <= 1e-15
             off[n] = (r["cost"], ref["cost"])
     assert compared >= len(results) // 2, f"only {compared} tasks have a Crocoddyl reference"
     assert not off, f"pinddp vs Crocoddyl cost differs: {off}"
