@@ -57,6 +57,8 @@ def test_installed_package_is_not_the_source_tree(venv, tmp_path):
     assert pathlib.Path(catalogue) == pathlib.Path(module).parent / "robots"
     assert sorted(p.name for p in pathlib.Path(catalogue).glob("*.toml")) == sorted(
         p.name for p in (ROOT / "robots").glob("*.toml"))
+    # only the catalogue ships: not the generator script, its survey data or caches
+    assert not [p.name for p in pathlib.Path(catalogue).iterdir() if p.name.startswith(("_", "."))]
 
 
 def test_console_script_lists_robots_and_solves_panda(venv, tmp_path):
