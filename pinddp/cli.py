@@ -13,8 +13,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.util
-import os
 import json
+import os
 import pathlib
 import sys
 import tomllib
