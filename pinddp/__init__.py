@@ -17,6 +17,7 @@ from .residuals import (ControlGravityResidual, ControlResidual, FramePlacementR
 from .robots import Robot, bundled_tasks, load_robot
 from .solvers import DDP, FDDP, SOLVERS, SolverOptions, SolverResult
 from .state import StateMultibody
+from .task import Task, TaskResult, load_task, solve_task
 
 __version__ = "0.1.0"
 
@@ -27,5 +28,6 @@ __all__ = [
     "FrameVelocityResidual", "InputError", "InverseDynamics", "JointNotFound", "PinddpError",
     "ProblemData", "RK4", "Robot", "RobotNotFound", "SOLVERS", "ShootingProblem",
     "SolverError", "SolverOptions", "SolverResult", "StateMultibody", "StateResidual",
-    "TaskError", "bundled_tasks", "load_robot", "__version__",
+    "Task", "TaskError", "TaskResult", "bundled_tasks", "load_robot", "load_task", "solve_task",
+    "__version__",
 ]
