@@ -10,6 +10,7 @@ the action model scales the knot's cost by dt).
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
 __all__ = ["Euler", "RK4", "IntegratorData", "INTEGRATORS"]
 
@@ -75,8 +76,8 @@ class Euler:
         if one is None:
             return lambda t: self.step(data, state, dynamics, X, U, t, dt, on_knot)
         a_of = one(data.dyn, on_knot)
-        nq, xn, vector = state.nq, data.xnext, state.vector_space
-        integrate_q = state.integrate_q
+        nq, xn, vector, model = state.nq, data.xnext, state.vector_space, state.model
+        integrate = pin.integrate
 
         def step(t):
             x, xt = X[t], xn[t]
@@ -87,7 +88,7 @@ class Euler:
             if vector:
                 np.add(q, dt * vn, out=xt[:nq])
             else:
-                xt[:nq] = integrate_q(q, dt * vn)
+                xt[:nq] = integrate(model, q, dt * vn)
             return xt
 
         return step

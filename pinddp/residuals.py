@@ -271,9 +271,11 @@ class StateResidual(Residual):
 
     def calc_diff(self, data, kin, X, U):
         self.calc(data, kin, X, U)
-        if not self.state.vector_space:
-            _, J1 = self.state.Jdifference_q(self.reference[: self.state.nq], X[:, : self.state.nq])
-            data.Rq[:, : self.nv, :] = J1
+        if not self.state.vector_space:  # d(q (-) q_ref)/dq only (half of Jdifference_q's calls)
+            model, nq, Rq = self.state.model, self.state.nq, data.Rq
+            qref, dd, arg1 = self.reference[:nq], pin.dDifference, pin.ARG1
+            for t in range(X.shape[0]):
+                Rq[t, : self.nv, :] = dd(model, qref, X[t, :nq], arg1)
 
     def add_gauss_newton(self, data, w, L):
         nv = self.nv

@@ -19,6 +19,7 @@ import time
 from typing import Callable
 
 import numpy as np
+import pinocchio as pin
 
 from ..backward import RiccatiBuffers, backward_pass
 from ..errors import InputError, SolverError, closest, names_list
@@ -187,10 +188,17 @@ class ShootingSolver:
         K, Kdx = R.K, np.empty(problem.nu)
         gap = None if close else (alpha - 1.0) * fs
         matmul, add, subtract = np.matmul, np.add, np.subtract
+        model, nq, nv, difference = st.model, st.nq, st.nv, pin.difference
+        dx = np.empty(st.ndx)
         for m, a, b, d in data.segments:
             step = m.stepper(d, xt[a:b], ut[a:b])
             for t in range(a, b):
-                dx = subtract(xt[t], xs[t]) if vec else st.diff(xs[t], xt[t])
+                x, xr = xt[t], xs[t]
+                if vec:
+                    subtract(x, xr, out=dx)
+                else:  # x (-) xr, per knot (the stack helpers' set-up costs more than the call)
+                    dx[:nv] = difference(model, xr[:nq], x[:nq])
+                    subtract(x[nq:], xr[nq:], out=dx[nv:])
                 add(ubar[t], matmul(K[t], dx, out=Kdx), out=ut[t])
                 xnext = step(t - a)
                 if close:
