@@ -224,15 +224,14 @@ def _bench_arm(task: ArmTask, reps: int, with_croc: bool, max_iter: int = 200) -
     res = results[-1]
     n = max(res.iterations, 1)
     tim = res.timings
-    # the solver's split is wall-clock; as fractions it scales the CPU time per iteration
-    parts = {k: tim[k] for k in ("calc_diff", "backward", "forward", "other")}
-    total = sum(parts.values()) or 1.0
+    # the solver's own CPU-time split, median over the repetitions
+    parts = {k: _median([r.timings[k] for r in results]) for k in ("calc_diff", "backward", "forward", "other")}
     out = dict(
         name=task.name, robot=task.robot, T=task.T, nq=robot.model.nq, nv=robot.model.nv,
         pinddp=dict(
             time_s=_median(tp), times_s=tp, wall_s=_median(wp), iterations=res.iterations,
             converged=res.converged, cost=res.cost, per_iter_s=_median(tp) / n,
-            split_per_iter_s={k: v / total * _median(tp) / n for k, v in parts.items()},
+            split_per_iter_s={k: v / n for k, v in parts.items()},
             forward_passes_per_iter=tim["n_forward"] / n,
         ),
     )

@@ -1,6 +1,7 @@
 """pinddp.bench in quick mode: it runs, reports the same optimum as Crocoddyl, and the
 solver's timing split adds up."""
 import json
+import time
 
 import numpy as np
 import pytest
@@ -36,13 +37,16 @@ def test_quick_bench_json(tmp_path, capsys):
 def test_timings_split_the_solve_time():
     task = bench.ARM_TASKS["talos_arm"].with_horizon(30)
     problem = bench.build_pinddp(task)
-    res = FDDP(problem, max_iter=5).solve()
+    solver = FDDP(problem, max_iter=5)
+    c0 = time.process_time()
+    res = solver.solve()
+    cpu = time.process_time() - c0
     tim = res.timings
     assert tim["n_backward"] >= res.iterations == 5
     assert tim["n_forward"] >= res.iterations
     parts = tim["calc_diff"] + tim["backward"] + tim["forward"] + tim["other"]
-    assert parts == pytest.approx(res.solve_time_s, rel=1e-6)
-    assert min(tim["calc_diff"], tim["backward"], tim["forward"]) > 0
+    assert 0.8 * cpu <= parts <= cpu  # CPU seconds of the solve, the input checks aside
+    assert min(tim["calc_diff"], tim["backward"], tim["forward"], tim["other"]) > 0
 
 
 def test_bench_problem_is_the_crocoddyl_problem():

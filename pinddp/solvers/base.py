@@ -105,8 +105,9 @@ class SolverResult:
     solve_time_s: float
     reg: float = 0.0
     message: str = ""
-    # [s] spent in calc_diff, backward passes, forward passes (line search) and the rest
-    # of the loop, with the counts n_backward, n_forward (cheap perf_counter sums)
+    # process CPU time [s] spent in calc_diff, backward passes, forward passes (line
+    # search) and the rest of the solve, with the counts n_backward, n_forward (CPU time:
+    # on a loaded machine wall-clock sums also count the waits for a core)
     timings: dict = dataclasses.field(default_factory=dict)
 
     def shifted(self):
@@ -225,6 +226,8 @@ class ShootingSolver:
         xs, us = problem.check_trajectory(xs, us)
         xs, us = xs.copy(), us.copy()
         t_start = time.perf_counter()
+        clock = time.process_time
+        cpu_start = clock()
         xs, us = self.prepare(xs, us)
         data, R = self.data, self.riccati
         history = []
@@ -233,7 +236,6 @@ class ShootingSolver:
         stop = np.inf
         alpha = 0.0
         it = 0
-        clock = time.perf_counter
         t_diff = t_bw = t_fw = 0.0
         n_bw = n_fw = 0
         t0 = clock()
@@ -350,7 +352,8 @@ class ShootingSolver:
             converged=converged, status=status, max_gap=max_gap, stop=float(stop), solver=self.name,
             history=history, solve_time_s=elapsed, reg=self.reg, message=message,
             timings=dict(calc_diff=t_diff, backward=t_bw, forward=t_fw,
-                         other=elapsed - t_diff - t_bw - t_fw, n_backward=n_bw, n_forward=n_fw),
+                         other=clock() - cpu_start - t_diff - t_bw - t_fw, n_backward=n_bw,
+                         n_forward=n_fw),
         )
 
 
