@@ -12,6 +12,7 @@ converged and final frame position within 2 cm of the target.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import pathlib
 import sys
@@ -111,7 +112,8 @@ class Reacher:
         running = pinddp.ActionModel(dyn, self.running_costs, s["dt"])
         terminal = pinddp.ActionModel(dyn, self.terminal_costs, terminal=True)
         self.problem = pinddp.ShootingProblem(self.x0, running, terminal, int(s["T"]))
-        extra = {"th_stop": s["th_stop"]} if "th_stop" in s else {}
+        options = {f.name for f in dataclasses.fields(pinddp.SolverOptions)} - {"max_iter"}
+        extra = {k: v for k, v in s.items() if k in options}
         self.solver = pinddp.FDDP(self.problem, max_iter=int(max_iter or s["max_iter"]), **extra)
         self.data = robot.model.createData()
 
@@ -180,13 +182,27 @@ def main(argv=None) -> int:
     ap.add_argument("--max-iter", type=int, default=None, help="override the task's max_iter")
     ap.add_argument("--kind", choices=("placement", "translation"), default="translation",
                     help="target residual: frame translation (default) or full placement")
+    ap.add_argument("--set", action="append", default=[], metavar="ROBOT:KEY=VALUE",
+                    help="override a bundled setting (goal, goal_terminal, state, state_terminal, "
+                         "control, T, dt, max_iter or any SolverOptions field) for ROBOT or '*', "
+                         "e.g. --set talos_arm:goal_terminal=3000")
     ap.add_argument("--json", default=None, help="write every target's result to this file")
     args = ap.parse_args(argv)
     out = []
     total = ok = 0
+    overrides = {}
+    for item in args.set:
+        try:
+            who, rest = item.split(":", 1)
+            key, value = rest.split("=", 1)
+            overrides.setdefault(who, {})[key] = float(value)
+        except ValueError:
+            ap.error(f"--set expects ROBOT:KEY=VALUE, got {item!r}")
     for name in args.robots:
         t0 = time.perf_counter()
-        s = sweep_robot(name, args.n, args.seed, args.max_iter, args.kind)
+        ov = {**overrides.get("*", {}), **overrides.get(name, {})}
+        max_iter = args.max_iter or ov.pop("max_iter", None)
+        s = sweep_robot(name, args.n, args.seed, max_iter, args.kind, ov)
         out.append(s)
         total += s["n"]
         ok += s["ok"]
