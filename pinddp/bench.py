@@ -10,7 +10,9 @@ leads elsewhere). Runs are interleaved (pinddp, Crocoddyl, pinddp, ...; the orde
 every repetition) so that the load of a shared machine hits both alike, and the report
 gives medians over the repetitions and the ratio pinddp / Crocoddyl of the medians.
 Crocoddyl runs single-threaded (`problem.nthreads = 1`), like pinddp. Only `solve()` is
-timed, not the construction of the solvers.
+timed, not the construction of the solvers, in process CPU time (`time.process_time`:
+on a shared, loaded machine wall-clock time also counts the waits for a core; the wall
+times are in the JSON too). The constrained tasks are timed in wall-clock time.
 
 The suite (see docs/benchmarks.md for the choice of targets):
 
