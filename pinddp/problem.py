@@ -111,13 +111,22 @@ class ShootingProblem:
         self.T = len(models)
         self.running_models = models
         self.terminal_model = terminal
-        self.x0 = self.state.check(x0, "x0").copy()
+        self.x0 = x0  # checked by the property
         self.segments = []  # (model, start, end) runs of knots sharing one model object
         start = 0
         for t in range(1, self.T + 1):
             if t == self.T or models[t] is not models[start]:
                 self.segments.append((models[start], start, t))
                 start = t
+
+    @property
+    def x0(self) -> np.ndarray:
+        """The initial state (nx,); assigning it (MPC) runs the same checks as the constructor."""
+        return self._x0
+
+    @x0.setter
+    def x0(self, value) -> None:
+        self._x0 = self.state.check(value, "x0").copy()
 
     def create_data(self) -> ProblemData:
         return ProblemData(self)

@@ -142,6 +142,22 @@ def test_x0(arm):
         ShootingProblem([[1.0, 2.0], [3.0]], run, term, 5)
 
 
+def test_x0_assigned_between_solves(arm):
+    """MPC moves x0 between solves: the assignment is checked like the constructor's."""
+    p = reach(arm)
+    x = p.x0.copy()
+    x[1] += 0.01
+    p.x0 = x
+    assert p.x0[1] == x[1] and p.x0 is not x
+    bad = x.copy()
+    bad[0] = np.nan
+    with raises(InputError, "x0", "nan at index 0"):
+        p.x0 = bad
+    with raises(InputError, "x0 must have shape"):
+        p.x0 = x[:4]
+    assert p.x0[1] == x[1]
+
+
 def test_x0_off_the_manifold():
     """kinova has continuous joints, q holds (cos, sin) pairs that must have unit norm."""
     robot = pinddp.load_robot("kinova")
