@@ -40,6 +40,7 @@ from .constraints import violation
 from .errors import InputError, SolverError
 from .kinematics import KinematicsRequest
 from .solvers import SOLVERS, SolverOptions, SolverResult
+from .validation import as_int
 
 __all__ = ["AugmentedLagrangian", "ALResult", "ALPenalty", "ALOptions"]
 
@@ -321,15 +322,8 @@ class AugmentedLagrangian:
     # -- the loop --------------------------------------------------------------------------
     def solve(self, xs=None, us=None, max_iter: int | None = None) -> ALResult:
         problem, o, al = self.problem, self.options, self.al
-        budget = o.max_iter if max_iter is None else max_iter
-        if not isinstance(budget, (int, np.integer)) or isinstance(budget, bool) or budget < 0:
-            raise InputError(f"max_iter must be an integer >= 0, got {budget!r}")
-        if xs is None or us is None:
-            gx, gu = problem.initial_guess()
-            xs = gx if xs is None else xs
-            us = gu if us is None else us
-        xs, us = problem.check_trajectory(xs, us)
-        xs, us = xs.copy(), us.copy()
+        budget = as_int(o.max_iter if max_iter is None else max_iter, "max_iter", low=0)
+        xs, us = problem.warm_start(xs, us)
         t0 = time.perf_counter()
         self._install()
         try:

@@ -138,6 +138,15 @@ class ShootingProblem:
         us = as_array(us, "warm start us", (T, nu), shape_text=f"(T, nu) = ({T}, {nu})")
         return xs, us
 
+    def warm_start(self, xs=None, us=None):
+        """Checked copies of a warm start; a missing part comes from `initial_guess`."""
+        if xs is None or us is None:
+            gx, gu = self.initial_guess()
+            xs = gx if xs is None else xs
+            us = gu if us is None else us
+        xs, us = self.check_trajectory(xs, us)
+        return xs.copy(), us.copy()
+
     def quasi_static(self, x=None) -> np.ndarray:
         """Controls that keep x = (q, v) at zero acceleration: RNEA(q, v, 0) through the
         actuation (forward dynamics) or zero accelerations (inverse dynamics)."""

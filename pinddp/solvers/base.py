@@ -219,12 +219,7 @@ class ShootingSolver:
         problem, o = self.problem, self.options
         max_iter = o.max_iter if max_iter is None else max_iter
         max_iter = as_int(max_iter, "max_iter", low=0)
-        if xs is None or us is None:
-            gx, gu = problem.initial_guess()
-            xs = gx if xs is None else xs
-            us = gu if us is None else us
-        xs, us = problem.check_trajectory(xs, us)
-        xs, us = xs.copy(), us.copy()
+        xs, us = problem.warm_start(xs, us)
         t_start = time.perf_counter()
         clock = time.process_time
         cpu_start = clock()
