@@ -185,19 +185,26 @@ def _time_crocoddyl(problem, xs0, us0, max_iter):
                               us=np.array(solver.us), xs=np.array(solver.xs))
 
 
-def _crocoddyl_calls(problem, xs0, us0, reps=20):
-    """Median CPU time of one problem.calc and one problem.calcDiff at (xs0, us0)."""
-    xs, us = list(xs0), list(us0)
-    tc, td = [], []
+def _calls(problem, cproblem, xs0, us0, reps=20):
+    """Median CPU times of one calc and one calc_diff at (xs0, us0), pinddp's then
+    Crocoddyl's (problem.calc / problem.calcDiff), interleaved: (p_calc, p_diff, c_calc, c_diff)."""
+    data = problem.create_data()
+    xl, ul = list(xs0), list(us0)
+    t = [[], [], [], []]
+    clock = time.process_time
     for _ in range(reps):
-        t0 = time.process_time()
-        problem.calc(xs, us)
-        t1 = time.process_time()
-        problem.calcDiff(xs, us)
-        t2 = time.process_time()
-        tc.append(t1 - t0)
-        td.append(t2 - t1)
-    return statistics.median(tc), statistics.median(td)
+        t0 = clock()
+        problem.calc(data, xs0, us0)
+        t1 = clock()
+        problem.calc_diff(data, xs0, us0)
+        t2 = clock()
+        cproblem.calc(xl, ul)
+        t3 = clock()
+        cproblem.calcDiff(xl, ul)
+        t4 = clock()
+        for lst, dt in zip(t, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+            lst.append(dt)
+    return tuple(statistics.median(v) for v in t)
 
 
 def _median(v):
@@ -239,7 +246,8 @@ def _bench_arm(task: ArmTask, reps: int, with_croc: bool, max_iter: int = 200) -
     )
     if cproblem is not None:
         c = cres[-1]
-        calc_s, calcdiff_s = _crocoddyl_calls(cproblem, list(xs0), list(us0))
+        p_calc, p_diff, calc_s, calcdiff_s = _calls(problem, cproblem, xs0, us0)
+        out["pinddp"].update(calc_s=p_calc, calc_diff_s=p_diff)
         out["crocoddyl"] = dict(
             time_s=_median(tc), times_s=tc, wall_s=_median(wc), iterations=c["iterations"],
             converged=c["converged"],
@@ -371,9 +379,11 @@ def format_report(rep: dict) -> str:
                 f"{1e3 * sp['other']:7.2f}{p['forward_passes_per_iter']:7.2f}"
                 f"{1e3 * c['per_iter_s'] if c else float('nan'):7.2f}{r.get('ratio_per_iter', float('nan')):6.2f}")
         if croc and rows:
-            lines.append("  Crocoddyl, one call at the initial guess: " + ", ".join(
-                f"{r['name']}: calc {1e3 * r['crocoddyl']['calc_s']:.2f} ms, calcDiff "
-                f"{1e3 * r['crocoddyl']['calcDiff_s']:.2f} ms" for r in rows))
+            lines.append("  one call at the initial guess, pinddp / Crocoddyl (ratio): " + "; ".join(
+                f"{r['name']}: calc {1e3 * r['pinddp']['calc_s']:.2f} / {1e3 * r['crocoddyl']['calc_s']:.2f} ms "
+                f"({r['pinddp']['calc_s'] / r['crocoddyl']['calc_s']:.2f}), calc_diff "
+                f"{1e3 * r['pinddp']['calc_diff_s']:.2f} / {1e3 * r['crocoddyl']['calcDiff_s']:.2f} ms "
+                f"({r['pinddp']['calc_diff_s'] / r['crocoddyl']['calcDiff_s']:.2f})" for r in rows))
 
     table(rep["problems"], "Arm reaching (T = 100, dt = 0.01)")
     if rep["horizon_sweep"]:
