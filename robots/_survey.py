@@ -76,6 +76,9 @@ SPECS = {
                                  "q0 is the panda 'default' posture written out"),
     "talos_arm": dict(locked=["gripper_left_joint"], q0="half_sitting",
                       ee=[("gripper_left_base_link", "frame_placement")],
+                      # terminal 3e3: with 1e3 the state cost holds the optimum 2.2-2.6 cm off
+                      # some random targets of scripts/sweep.py (control weight kept at 1e-2)
+                      terminal_weight=3000.0, control_weights=(1e-2,),
                       dq={"arm_left_2_joint": 0.4, "arm_left_3_joint": 0.3, "arm_left_4_joint": -0.4,
                           "arm_left_5_joint": 0.3}),
     "kinova": dict(q0=[1.0, 0.0, 2.617994, 4.712389, -1.0, 0.0, 2.617994, 1.0, 0.0],
@@ -105,9 +108,11 @@ SPECS = {
                        note="planar arm in the horizontal plane (both joints about z): gravity does "
                             "no work; a 2-dof arm can only place the tip, hence frame_translation"),
     "allegro_right_hand": dict(q0=ALLEGRO_Q0, ee=ALLEGRO_TIPS, dq=ALLEGRO_DQ,
+                               control_weights=(1e-2,),  # 0.1 also converges, in 300 iterations
                                note="neutral has joint_12.0 = 0 below its lower limit 0.263: q0 is an "
                                     "in-limit relaxed open hand"),
     "allegro_left_hand": dict(q0=ALLEGRO_Q0, ee=ALLEGRO_TIPS, dq=ALLEGRO_DQ,
+                              control_weights=(1e-2,),  # 0.1 also converges, in 300 iterations
                               note="neutral has joint_12.0 = 0 below its lower limit 0.263: q0 is an "
                                    "in-limit relaxed open hand"),
     "alex_nub_hands": dict(locked=ALEX_NECK, q0=[0.0] * 17,
@@ -154,7 +159,7 @@ for _n, _q0, _up in (("double_pendulum", [math.pi, 0.0], [0.0] * 4),
     SPECS[_n] = dict(q0=_q0, swingup=_up, T=150, dt=0.01, control_weights=(1e-3, 1e-4))
 
 CONTROL_WEIGHTS = (0.1, 1e-2, 1e-3, 1e-4)  # tried in order; the largest that passes is kept
-MAX_ITER = 200
+MAX_ITER = 400  # slow finishes exist (kinova sweep targets need 200-560 iterations, Crocoddyl too)
 TOL_M = 0.01
 
 
@@ -370,7 +375,8 @@ def write_task(name, spec, info, w_u):
         coll = new_collisions(model, cmodel, q0, q_target)
         for frame, kind in spec["ee"]:
             M = d.oMf[model.getFrameId(frame)]
-            c = dict(kind=kind, frame=frame, translation=M.translation.tolist(), weight=1.0, terminal_weight=1000.0)
+            c = dict(kind=kind, frame=frame, translation=M.translation.tolist(), weight=1.0,
+                     terminal_weight=spec.get("terminal_weight", 1000.0))
             if kind == "frame_placement":
                 c["rotation"] = M.rotation.tolist()
             costs.append(c)
