@@ -156,6 +156,9 @@ def talos_task(T: int):
     path = pinddp.bundled_tasks()["talos_arm"]
     doc = tomllib.loads(path.read_text())
     doc["problem"]["T"] = int(T)
+    for cost in doc["cost"]:  # fixed here: the catalogue's tuning may change, this example's problem does not
+        if cost["kind"] == "frame_placement":
+            cost["terminal_weight"] = 1000.0
     doc["name"] = f"talos_arm_T{T}"
     return load_task(doc)
 

@@ -437,7 +437,7 @@ def test_al_options_table(doc):
     problem, solver = load_task(doc).build()
     assert isinstance(solver, AugmentedLagrangian) and solver.inner_name == "fddp"
     assert (solver.al.tol_violation, solver.al.max_rounds, solver.al.mu_init) == (1e-5, 20, 100.0)
-    assert solver.options.max_iter == 200
+    assert solver.options.max_iter == doc["solver"]["max_iter"]
     for bad, expected in (({"tol_violaton": 1e-5}, "did you mean 'tol_violation'"),
                           ({"max_rounds": 0}, "[solver].al.max_rounds must be >= 1"),
                           ({"mu_init": "big"}, "[solver].al.mu_init must be a number"),
