@@ -1,0 +1,206 @@
+"""The SVG report panel of the HTML export: convergence plots, joint position / torque
+small multiples with their limits, and the summary table, as escaped inline HTML/SVG.
+
+`report_html(report, model, dt, title)` turns the `report` dict `export_html` accepts into
+the panel's HTML; nothing here touches MeshCat.
+"""
+from __future__ import annotations
+
+import html
+import math
+
+import numpy as np
+
+from pinddp.errors import InputError
+
+__all__ = ["report_html"]
+
+_COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2"]
+
+
+def _num(value):
+    """float(value) if it is a finite real number, else None."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        return None
+    return value if math.isfinite(value) else None
+
+
+def _nice_ticks(lo, hi, n=5):
+    span = hi - lo
+    if not (math.isfinite(span) and span > 0):
+        return []
+    step = 10 ** math.floor(math.log10(span / n))
+    step *= next(m for m in (1, 2, 2.5, 5, 10) if span / (step * m) <= n)
+    return [round(k * step, 12) + 0.0 for k in range(math.ceil(lo / step), math.floor(hi / step) + 1)]
+
+
+def _fmt(x):
+    return f"{x:.3g}"
+
+
+def _svg_plot(title, series, *, log_y=False, x_label="", hlines=(), vlines=(), w=405, h=170):
+    """One line plot as inline SVG. series: [(label, x, y, color)]; hlines: [(y, color)];
+    vlines: [(x, label)]. Non-finite (and, on a log axis, non-positive) samples are skipped
+    and break the line."""
+    ml, mr, mt, mb = 50, 10, 22, 30
+    pw, ph = w - ml - mr, h - mt - mb
+
+    def ty(v):
+        v = _num(v)
+        if v is None or (log_y and v <= 0):
+            return None
+        return math.log10(v) if log_y else v
+
+    pts = [[(float(x), ty(y)) for x, y in zip(xs, ys) if _num(x) is not None] for _, xs, ys, _ in series]
+    skipped = sum(y is None for s in pts for _, y in s)
+    yv = [y for s in pts for _, y in s if y is not None] + [v for v in (ty(y) for y, _ in hlines) if v is not None]
+    xv = [x for s in pts for x, _ in s]
+    out = [f'<svg class="pinddp-plot" width="{w}" height="{h}" '
+           f'viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="10">',
+           f'<text x="{ml}" y="14" font-size="12" font-weight="bold">{html.escape(title)}</text>']
+    if not yv or not xv:
+        out.append(f'<text x="{ml}" y="{mt + ph / 2}" fill="#888">no finite values</text></svg>')
+        return "".join(out)
+    x0, x1 = min(xv), max(xv)
+    y0, y1 = min(yv), max(yv)
+    x1 = x1 if x1 > x0 else x0 + 1.0
+    if y1 - y0 < 1e-12 * max(1.0, abs(y0)):
+        y0, y1 = y0 - (0.5 if log_y else max(0.5, abs(y0) * 0.1)), y1 + (0.5 if log_y else max(0.5, abs(y0) * 0.1))
+    if log_y:
+        y0, y1 = math.floor(y0), math.ceil(y1)
+    px = lambda x: ml + (x - x0) / (x1 - x0) * pw  # noqa: E731
+    py = lambda y: mt + ph - (y - y0) / (y1 - y0) * ph  # noqa: E731
+    out.append(f'<rect x="{ml}" y="{mt}" width="{pw}" height="{ph}" fill="#fff" stroke="#999"/>')
+    yt = (list(range(int(y0), int(y1) + 1, max(1, math.ceil((y1 - y0) / 6)))) if log_y
+          else _nice_ticks(y0, y1))
+    for t in yt:
+        label = f"1e{t}" if log_y else _fmt(t)
+        out.append(f'<line x1="{ml}" x2="{ml + pw}" y1="{py(t):.1f}" y2="{py(t):.1f}" stroke="#eee"/>'
+                   f'<text x="{ml - 4}" y="{py(t) + 3:.1f}" text-anchor="end">{label}</text>')
+    for t in _nice_ticks(x0, x1, 6):
+        out.append(f'<text x="{px(t):.1f}" y="{mt + ph + 12}" text-anchor="middle">{_fmt(t)}</text>')
+    out.append(f'<text x="{ml + pw / 2}" y="{h - 3}" text-anchor="middle" fill="#555">{html.escape(x_label)}</text>')
+    if skipped:
+        why = "non-finite or <= 0" if log_y else "non-finite"
+        out.append(f'<text x="{ml + pw}" y="{h - 3}" text-anchor="end" fill="#999">{skipped} {why} not shown</text>')
+    for x, label in vlines:
+        if x0 <= x <= x1:
+            out.append(f'<line class="pinddp-al-round" x1="{px(x):.1f}" x2="{px(x):.1f}" y1="{mt}" '
+                       f'y2="{mt + ph}" stroke="#888" stroke-dasharray="3,3"/>'
+                       f'<text x="{px(x) + 2:.1f}" y="{mt + 9}" fill="#666">{html.escape(label)}</text>')
+    for y, color in hlines:
+        v = ty(y)
+        if v is not None:
+            out.append(f'<line class="pinddp-limit" x1="{ml}" x2="{ml + pw}" y1="{py(v):.1f}" '
+                       f'y2="{py(v):.1f}" stroke="{color}" stroke-dasharray="5,3"/>')
+    for (label, _, _, color), s in zip(series, pts):
+        runs, run = [], []
+        for x, y in s + [(None, None)]:
+            if y is None:
+                runs, run = (runs + [run]) if run else runs, []
+            else:
+                run.append(f"{px(x):.1f},{py(y):.1f}")
+        for run in runs:  # a lone sample is a dot
+            if len(run) == 1:
+                cx, cy = run[0].split(",")
+                out.append(f'<circle cx="{cx}" cy="{cy}" r="2" fill="{color}"/>')
+            else:
+                out.append(f'<polyline points="{" ".join(run)}" fill="none" stroke="{color}" stroke-width="1.5"/>')
+    legend_x = ml + pw
+    for label, _, _, color in reversed(series):
+        if label:
+            out.append(f'<text x="{legend_x}" y="14" text-anchor="end" fill="{color}">{html.escape(label)}</text>')
+            legend_x -= 7 * len(label) + 10
+    out.append("</svg>")
+    return "".join(out)
+
+
+def _report_array(report, key, ndim, cols=None):
+    if key not in report or report[key] is None:
+        return None
+    try:
+        a = np.array(report[key], dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"report[{key!r}] must be numeric, got {type(report[key]).__name__}: {exc}") from None
+    if a.ndim != ndim or (cols is not None and a.shape[-1] != cols):
+        want = f"({'N, ' if ndim == 2 else ''}{cols if cols is not None else 'n'})"
+        raise InputError(f"report[{key!r}] must have shape {want}, got {a.shape}")
+    return a
+
+
+def _coordinate_names(model, n, by_velocity):
+    """Names of the n columns of q (or v / tau) from the model's joints, else q[i]."""
+    names = []
+    for j in range(1, model.njoints):
+        size = model.nvs[j] if by_velocity else model.nqs[j]
+        base = model.names[j]
+        names += [base] if size == 1 else [f"{base}[{k}]" for k in range(size)]
+    return names if len(names) == n else [f"{'u' if by_velocity else 'q'}[{i}]" for i in range(n)]
+
+
+def report_html(report, model, dt, title):
+    """The report panel's HTML for `report` (see export_html); dt: [s] between rows of q / tau."""
+    if not isinstance(report, dict):
+        raise InputError(f"report must be a dict, got {type(report).__name__}")
+    parts = [f"<h1>{html.escape(title)}</h1>"]
+    summary = report.get("summary")
+    if summary:
+        if not isinstance(summary, dict):
+            raise InputError(f"report['summary'] must be a dict, got {type(summary).__name__}")
+        rows = "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(_cell(v))}</td></tr>"
+                       for k, v in summary.items())
+        parts.append(f'<table class="pinddp-summary">{rows}</table>')
+    history = report.get("history")
+    if history:
+        if not isinstance(history, (list, tuple)) or not all(isinstance(e, dict) for e in history):
+            raise InputError("report['history'] must be a list of dicts (one per iteration)")
+        it = list(range(len(history)))
+        rounds = [e.get("al_round") for e in history]
+        vlines = [(i, f"AL {r}") for i, r in enumerate(rounds)
+                  if r is not None and (i == 0 or r != rounds[i - 1])]
+        vlines = vlines if len({r for r in rounds if r is not None}) > 1 else []
+        parts.append("<h2>Convergence</h2>")
+        for key, label in (("cost", "cost"), ("stop", "stop measure"), ("max_gap", "max gap"),
+                           ("max_violation", "max constraint violation")):
+            if any(key in e for e in history):
+                ys = [e.get(key) for e in history]
+                parts.append(_svg_plot(f"{label} (log)", [("", it, ys, _COLORS[0])], log_y=True,
+                                       x_label="iteration", vlines=vlines))
+    q = _report_array(report, "q", 2)
+    if q is not None:
+        lo = _report_array(report, "q_lower", 1, q.shape[1])
+        hi = _report_array(report, "q_upper", 1, q.shape[1])
+        names = _coordinate_names(model, q.shape[1], by_velocity=False)
+        parts.append("<h2>Joint positions [rad, m] and limits</h2>")
+        parts += _small_multiples(q, names, dt, lo, hi)
+    tau = _report_array(report, "tau", 2)
+    if tau is not None:
+        lim = _report_array(report, "tau_limit", 1, tau.shape[1])
+        names = _coordinate_names(model, tau.shape[1], by_velocity=True)
+        parts.append("<h2>Torques [N m] and limits</h2>")
+        parts += _small_multiples(tau, names, dt, None if lim is None else -np.abs(lim),
+                                  None if lim is None else np.abs(lim))
+    return "\n".join(parts)
+
+
+def _small_multiples(values, names, dt, lower, upper):
+    t = np.arange(values.shape[0]) * dt
+    plots = []
+    for j, name in enumerate(names):
+        hlines = [(b[j], "#d62728") for b in (lower, upper) if b is not None]
+        plots.append(_svg_plot(name, [("", t, values[:, j], _COLORS[j % len(_COLORS)])], x_label="t [s]",
+                               hlines=hlines, w=200, h=120))
+    return plots
+
+
+def _cell(v):
+    if isinstance(v, (bool, np.bool_)):
+        return str(bool(v))
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    x = _num(v)
+    if x is not None:
+        return f"{x:.6g}"
+    return str(v)
