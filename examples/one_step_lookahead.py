@@ -4,7 +4,7 @@
                                           [--no-variants] [--html OUT.html] [--json OUT.json]
                                           [--quiet]
 
-Both laws drive the same operational-space computed-torque loop (pinddp.lookahead.
+Both laws drive the same operational-space computed-torque loop (pinddp.reaching.
 simulate_reaching: DLS Jacobian inverse, nullspace posture term, rnea, torque clipping,
 aba, 1 ms semi-implicit Euler) from the same seeded random starting states. The lookahead
 law uses the documented defaults (SmoothDistance(0.1 m), h = 0.2 s, lam = 0.002); the PD
@@ -30,6 +30,7 @@ except ImportError:  # run from a checkout without installing
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from pinddp import lookahead as la  # noqa: E402
+from pinddp import reaching  # noqa: E402
 
 log = logging.getLogger("one_step_lookahead")
 
@@ -80,7 +81,7 @@ def table(rows) -> str:
     return "\n".join(lines)
 
 
-def winners(comparison: la.Comparison) -> dict:
+def winners(comparison: reaching.Comparison) -> dict:
     """Per measure, which controller is lower on the mean and on the worst start."""
     out = {}
     for field, _, _ in MEASURES:
@@ -130,7 +131,7 @@ def _svg_plot(series, width=460, height=320, log_y=False, xlabel="", ylabel="", 
     return "\n".join(parts)
 
 
-def write_svg_html(path: pathlib.Path, comparison: la.Comparison, text: str) -> None:
+def write_svg_html(path: pathlib.Path, comparison: reaching.Comparison, text: str) -> None:
     """Self-contained page: end-effector paths (two projections), error vs time, the table."""
     colors = {"lookahead": "#1f77b4", "pd": "#ff7f0e"}
     plots = []
@@ -160,7 +161,7 @@ def write_svg_html(path: pathlib.Path, comparison: la.Comparison, text: str) -> 
     path.write_text(page, encoding="utf-8")
 
 
-def write_html(path: pathlib.Path, setup: la.ReachingSetup, comparison: la.Comparison,
+def write_html(path: pathlib.Path, setup: reaching.ReachingSetup, comparison: reaching.Comparison,
                text: str) -> list[pathlib.Path]:
     """MeshCat pages via pinddp.visualization.export_html when it exists (lookahead to
     PATH, PD to PATH with a `_pd` suffix, first start), else one inline-SVG page."""
@@ -199,10 +200,10 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
                         format="%(message)s")
     try:
-        setup = la.panda_setup()
-        starts = la.random_starts(setup, n=args.starts, seed=args.seed)
-        comparison = la.compare_controllers(setup, starts=starts, dt=args.dt,
-                                            duration=args.duration)
+        setup = reaching.panda_setup()
+        starts = reaching.random_starts(setup, n=args.starts, seed=args.seed)
+        comparison = reaching.compare_controllers(setup, starts=starts, dt=args.dt,
+                                                  duration=args.duration)
         rows = [(f"lookahead smooth (L={comparison.lookahead_law.potential.length_scale})",
                  comparison.lookahead),
                 (f"PD kp={comparison.pd_law.kp:.1f} kd={comparison.pd_law.kd:.1f}",
@@ -214,7 +215,7 @@ def main(argv=None) -> int:
                                      (f"lookahead |x|+{h / 4:g}|xd|",
                                       la.DistanceSpeed(gamma=h / 4, eps=1e-4))):
                 law = la.LookaheadLaw(potential, h=h, lam=comparison.lookahead_law.lam)
-                variants[label] = [la.simulate_reaching(setup, law, q, v, args.dt, args.duration)
+                variants[label] = [reaching.simulate_reaching(setup, law, q, v, args.dt, args.duration)
                                    for q, v in starts]
                 rows.append((label + " *", variants[label]))
     except la.InputError as exc:

@@ -11,6 +11,7 @@ import pytest
 
 from pinddp.errors import InputError
 from pinddp import lookahead as la
+from pinddp import reaching
 
 EXAMPLE = pathlib.Path(__file__).resolve().parents[1] / "examples" / "one_step_lookahead.py"
 
@@ -175,9 +176,18 @@ def test_bad_input_raises_input_error():
         la.panda_setup(frame="panda_hand_tpc")
 
 
+def test_bench_names_stay_importable_from_lookahead():
+    from pinddp.lookahead import ReachingMetrics
+
+    assert ReachingMetrics is reaching.ReachingMetrics
+    assert la.compare_controllers is reaching.compare_controllers
+    with pytest.raises(AttributeError, match="no_such_name"):
+        la.no_such_name  # noqa: B018
+
+
 @pytest.fixture(scope="module")
 def panda():
-    return la.panda_setup()
+    return reaching.panda_setup()
 
 
 def test_arm_realizes_the_commanded_task_acceleration(panda):
@@ -188,8 +198,8 @@ def test_arm_realizes_the_commanded_task_acceleration(panda):
         commands.append(la.CartesianPD(30.0)(x, xd))
         return commands[-1]
 
-    q, v = la.random_starts(panda, n=1, seed=4, joint_speed=0.8)[0]
-    run = la.simulate_reaching(panda, law, q, v, duration=0.3)
+    q, v = reaching.random_starts(panda, n=1, seed=4, joint_speed=0.8)[0]
+    run = reaching.simulate_reaching(panda, law, q, v, duration=0.3)
     assert run.metrics.saturated_steps == 0
     cmd = np.array(commands)
     assert np.max(np.linalg.norm(run.accs - cmd, axis=1)) <= 1e-3 * np.max(np.linalg.norm(cmd, axis=1))
@@ -197,16 +207,16 @@ def test_arm_realizes_the_commanded_task_acceleration(panda):
 
 def test_closed_loop_reaches_the_goal_with_the_default_tuning(panda):
     law = la.LookaheadLaw()
-    for q, v in la.random_starts(panda, n=4, seed=1):
-        run = la.simulate_reaching(panda, law, q, v, duration=3.0)
+    for q, v in reaching.random_starts(panda, n=4, seed=1):
+        run = reaching.simulate_reaching(panda, law, q, v, duration=3.0)
         assert run.metrics.final_error < 1e-3
         assert run.metrics.time_to_1mm < 3.0
         assert run.metrics.saturated_steps == 0
 
 
 def test_pd_tuning_rule_matches_the_peak_acceleration(panda):
-    starts = la.random_starts(panda, n=2, seed=3)
-    comp = la.compare_controllers(panda, starts=starts, duration=1.0)
+    starts = reaching.random_starts(panda, n=2, seed=3)
+    comp = reaching.compare_controllers(panda, starts=starts, duration=1.0)
     assert comp.pd_law.kd == pytest.approx(2 * math.sqrt(comp.pd_law.kp))
     peak_la = max(r.metrics.peak_acceleration for r in comp.lookahead)
     peak_pd = max(r.metrics.peak_acceleration for r in comp.pd)
@@ -239,7 +249,7 @@ def test_example_main_runs_headless_and_writes_outputs(tmp_path, monkeypatch, ca
 
 def test_example_svg_fallback_page(tmp_path, panda):
     example = _example()
-    comp = la.compare_controllers(panda, starts=la.random_starts(panda, n=1, seed=0), duration=0.3)
+    comp = reaching.compare_controllers(panda, starts=reaching.random_starts(panda, n=1, seed=0), duration=0.3)
     page = tmp_path / "fallback.html"
     example.write_svg_html(page, comp, "table")
     text = page.read_text(encoding="utf-8")
