@@ -1,4 +1,6 @@
-"""Hard constraints g(x, u) >= 0 (inequalities) or h(x, u) = 0 (equalities), batched over knots.
+"""Hard constraints g(x, u) >= 0 (inequalities) or h(x, u) = 0 (equalities), batched over knots:
+the Constraint base, the constraints built on residuals or user functions, and the parser
+of DESIGN's [[constraint]] task-file tables.
 
 A constraint model is like a residual: `create_data(N)` allocates, `calc(data, ad, X, U)`
 fills `data.g` (N, nc) and `calc_diff` also the analytic Jacobians `data.Gx` (N, nc, ndx)
@@ -7,39 +9,28 @@ whose `kin` holds the frames requested through `request()` and whose `dyn` holds
 inverse-dynamics torques. `U=None` marks the terminal knot. The solvers never see these
 models directly: `pinddp.al.AugmentedLagrangian` turns them into a penalty on the cost.
 
-Kinds (`build_constraints` parses DESIGN's [[constraint]] tables into them):
+Kinds (`build_constraints` parses the [[constraint]] tables into them):
 
-- `JointPositionLimits`: lower <= q <= upper on joints with nq == nv (revolute,
-  prismatic, ...); joints whose configuration is not a plain vector (continuous joints
-  stored as (cos, sin), free flyers, spherical joints) have no position limits here.
-- `JointVelocityLimits`: lower <= v <= upper (default -velocityLimit, velocityLimit).
-- `TorqueLimits`: on u (forward dynamics) or on tau = RNEA(q, v, u) (inverse dynamics);
-  default +-effortLimit.
-- `ObstacleAvoidance` (kind "obstacle"): signed distance between each robot collision
-  geometry (robot.collision_model) and a sphere / box / capsule obstacle >= margin; closed
-  forms over all knots for sphere and capsule primitives, coal for the other pairs;
-  `FrameSpheresObstacle` (an obstacle table with `spheres = [{frame, radius, offset}]`):
-  the cheaper closed form for spheres attached to frames.
-- `FrameBox`: lower <= p_frame <= upper (world).
-- `ResidualEquality`: h = r(x, u) for any residual: terminal frame translation/placement.
-- `PythonConstraint`: user functions g(x, u) and their Jacobians, per knot.
+- here: `ResidualEquality`: h = r(x, u) for any residual: terminal frame
+  translation/placement; `PythonConstraint`: user functions g(x, u) and their Jacobians,
+  per knot;
+- pinddp.limits: `JointPositionLimits`, `JointVelocityLimits`, `TorqueLimits`, `FrameBox`;
+- pinddp.obstacles: `ObstacleAvoidance` (kind "obstacle"), `FrameSpheresObstacle`.
 
-Bounds that are infinite (or larger than 1e10 in magnitude, Pinocchio's "no limit"), and
-URDF effort/velocity limits that are <= 0 (missing in the URDF), are skipped.
+The limit and obstacle classes stay importable from this module.
 """
 from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
 
-from .collision import SHAPES, Obstacle, closest_segments
+from .collision import SHAPES, Obstacle
 from .errors import FrameNotFound, InputError, JointNotFound, TaskError, closest, names_list
 from .kinematics import KinematicsRequest
 from .residuals import FramePlacementResidual, FrameTranslationResidual
 
 __all__ = [
-    "Constraint", "ConstraintData", "JointPositionLimits", "JointVelocityLimits", "TorqueLimits",
-    "FrameBox", "ObstacleAvoidance", "FrameSpheresObstacle", "ResidualEquality", "PythonConstraint",
+    "Constraint", "ConstraintData", "ResidualEquality", "PythonConstraint",
     "build_constraints", "CONSTRAINT_KINDS", "violation",
 ]
 
@@ -101,363 +92,6 @@ def _bound_vector(value, n, default, name):
 
 def _finite(b):
     return np.isfinite(b) & (np.abs(b) < _BIG)
-
-
-class _Box(Constraint):
-    """lower <= y(x, u) <= upper on selected entries of a vector y, as rows
-    g = [y_i - lower_i ; upper_i - y_i] (finite bounds only)."""
-
-    def _set_rows(self, idx, lower, upper):
-        lo_i = [i for i in idx if _finite(lower[i])]
-        hi_i = [i for i in idx if _finite(upper[i])]
-        for i in idx:
-            if _finite(lower[i]) and _finite(upper[i]) and lower[i] > upper[i]:
-                raise InputError(f"{self.name}: lower bound {lower[i]} > upper bound {upper[i]} at entry {i}")
-        self.rows = np.array(lo_i + hi_i, dtype=int)   # entry of y per row
-        self.sign = np.concatenate([np.ones(len(lo_i)), -np.ones(len(hi_i))])
-        self.offset = np.concatenate([-lower[lo_i], upper[hi_i]]) if (lo_i or hi_i) else np.zeros(0)
-        self.nc = len(self.rows)
-        self.lower, self.upper = lower, upper
-
-    def _values(self, data, y):
-        np.multiply(y[:, self.rows], self.sign, out=data.g)
-        data.g += self.offset
-
-
-class JointPositionLimits(_Box):
-    """lower <= q <= upper (nq vectors; default the URDF limits) on joints with nq == nv."""
-
-    kind = "joint_position_limits"
-
-    def __init__(self, state, nu, lower=None, upper=None, joints=None, name=None):
-        super().__init__(state, nu, 0, name)
-        model = state.model
-        lower = _bound_vector(lower, model.nq, model.lowerPositionLimit, "lower")
-        upper = _bound_vector(upper, model.nq, model.upperPositionLimit, "upper")
-        ids = _joint_ids(model, joints)
-        qi, self.vidx = [], {}
-        for j in ids:
-            jm = model.joints[j]
-            if jm.nq != jm.nv:
-                continue
-            for k in range(jm.nq):
-                qi.append(jm.idx_q + k)
-                self.vidx[jm.idx_q + k] = jm.idx_v + k
-        self._set_rows(qi, lower, upper)
-
-    def create_data(self, N):
-        d = super().create_data(N)
-        for r, (i, s) in enumerate(zip(self.rows, self.sign)):
-            d.Gx[:, r, self.vidx[int(i)]] = s
-        return d
-
-    def calc(self, data, ad, X, U=None):
-        self._values(data, X[:, : self.state.nq])
-
-    calc_diff = calc
-
-
-class JointVelocityLimits(_Box):
-    """lower <= v <= upper (nv vectors; default -velocityLimit, velocityLimit)."""
-
-    kind = "joint_velocity_limits"
-
-    def __init__(self, state, nu, lower=None, upper=None, joints=None, name=None):
-        super().__init__(state, nu, 0, name)
-        model = state.model
-        vmax = np.where(np.asarray(model.velocityLimit) > 0, model.velocityLimit, np.inf)
-        upper = _bound_vector(upper, model.nv, vmax, "upper")
-        lower = _bound_vector(lower, model.nv, -vmax, "lower")
-        self._set_rows(_v_indices(model, joints), lower, upper)
-
-    def create_data(self, N):
-        d = super().create_data(N)
-        nv = self.state.nv
-        for r, (i, s) in enumerate(zip(self.rows, self.sign)):
-            d.Gx[:, r, nv + int(i)] = s
-        return d
-
-    def calc(self, data, ad, X, U=None):
-        self._values(data, X[:, self.state.nq :])
-
-    calc_diff = calc
-
-
-class TorqueLimits(_Box):
-    """lower <= tau <= upper. Forward dynamics: tau = S u, the rows bound u (default
-    +-effortLimit of the actuated joints); inverse dynamics: tau = RNEA(q, v, u) from the
-    knot's dynamics data, Jacobians dtau_dx, dtau_du. Running knots only."""
-
-    kind = "torque_limits"
-    uses_u = True
-
-    def __init__(self, state, dynamics, lower=None, upper=None, joints=None, name=None):
-        super().__init__(state, dynamics.nu, 0, name)
-        model = state.model
-        self.inverse = dynamics.kind == "inverse"
-        eff = np.where(np.asarray(model.effortLimit) > 0, model.effortLimit, np.inf)
-        if self.inverse:
-            n, default, vsel = model.nv, eff, _v_indices(model, joints)
-        else:
-            S = dynamics.actuation.S
-            act = np.argmax(S, axis=0)  # the joint velocity index each control drives
-            n, default = dynamics.nu, eff[act]
-            keep = set(_v_indices(model, joints))
-            vsel = [i for i in range(n) if int(act[i]) in keep]
-        self.uses_x = self.inverse
-        upper = _bound_vector(upper, n, default, "upper")
-        lower = _bound_vector(lower, n, -default, "lower")
-        self._set_rows(vsel, lower, upper)
-
-    def create_data(self, N):
-        d = super().create_data(N)
-        if not self.inverse:
-            for r, (i, s) in enumerate(zip(self.rows, self.sign)):
-                d.Gu[:, r, int(i)] = s
-        return d
-
-    def calc(self, data, ad, X, U=None):
-        if U is None:
-            raise InputError(f"{self.name}: torque limits need controls (running knots only)")
-        self._values(data, ad.dyn.tau if self.inverse else U)
-
-    def calc_diff(self, data, ad, X, U=None):
-        self.calc(data, ad, X, U)
-        if self.inverse:
-            s = self.sign[None, :, None]
-            np.multiply(ad.dyn.dtau_dx[:, self.rows, :], s, out=data.Gx)
-            np.multiply(ad.dyn.dtau_du[:, self.rows, :], s, out=data.Gu)
-
-
-def _joint_ids(model, joints):
-    if joints is None:
-        return list(range(1, model.njoints))
-    valid = list(model.names[1:])
-    ids = []
-    for j in joints:
-        if not isinstance(j, str) or not model.existJointName(j):
-            raise JointNotFound(f"no joint {j!r}{closest(j, valid)}; valid joints: {names_list(valid)}")
-        ids.append(model.getJointId(j))
-    return ids
-
-
-def _v_indices(model, joints):
-    out = []
-    for j in _joint_ids(model, joints):
-        jm = model.joints[j]
-        out.extend(range(jm.idx_v, jm.idx_v + jm.nv))
-    return out
-
-
-def _point_gradient(H, J, P, n):
-    """n^T J_p for world points P (..., 3) rigidly attached to frames with placements
-    H (..., 4, 4) and LOCAL Jacobians J (..., 6, nv), n (..., 3) world directions:
-    with m = R^T n and r = R^T (p - t), n^T R (J_lin - [r]_x J_ang) = m^T J_lin + (r x m)^T J_ang."""
-    R = H[..., :3, :3]
-    m = np.einsum("...ji,...j->...i", R, n)
-    r = np.einsum("...ji,...j->...i", R, P - H[..., :3, 3])
-    return np.einsum("...k,...kj->...j", m, J[..., :3, :]) + np.einsum("...k,...kj->...j", np.cross(r, m), J[..., 3:, :])
-
-
-class FrameBox(Constraint):
-    """lower <= p_f <= upper: a frame's world position inside a box (rows for finite
-    bounds: p - lower, upper - p)."""
-
-    kind = "frame_box"
-
-    def __init__(self, state, nu, frame_id, lower, upper, name=None):
-        super().__init__(state, nu, 0, name)
-        self.frame_id = int(frame_id)
-        lower = _bound_vector(lower, 3, None, "lower")
-        upper = _bound_vector(upper, 3, None, "upper")
-        box = _Box(state, nu, 0, self.name)
-        box._set_rows([0, 1, 2], lower, upper)
-        self.rows, self.sign, self.offset, self.nc = box.rows, box.sign, box.offset, box.nc
-        self.lower, self.upper = lower, upper
-
-    def request(self):
-        req = KinematicsRequest()
-        req.placement.add(self.frame_id)
-        return req
-
-    def calc(self, data, ad, X, U=None):
-        p = ad.kin.H[self.frame_id][:, :3, 3]
-        np.multiply(p[:, self.rows], self.sign, out=data.g)
-        data.g += self.offset
-
-    def calc_diff(self, data, ad, X, U=None):
-        self.calc(data, ad, X, U)
-        H, J = ad.kin.H[self.frame_id], ad.kin.J[self.frame_id]
-        Jw = np.matmul(H[:, :3, :3], J[:, :3, :])
-        nv = self.state.nv
-        data.Gx[:, :, :nv] = Jw[:, self.rows, :] * self.sign[None, :, None]
-
-
-class ObstacleAvoidance(Constraint):
-    """d(geometry_i(q), obstacle) - margin >= 0 for each robot collision geometry i.
-
-    collision_model: pinocchio.GeometryModel of the robot (e.g. robot.collision_model);
-    geometries: names to use (default all). Spheres and capsules against sphere and
-    capsule obstacles (and spheres against boxes) use closed forms over all knots at once
-    (segment-segment / point-box distances); every other pair calls coal (signed
-    distance with witness points). The gradient is n^T J_p(q): n the unit direction that
-    increases the distance, J_p the Jacobian of the witness point as a point of the
-    geometry's body (the obstacle is fixed)."""
-
-    kind = "obstacle"
-
-    def __init__(self, state, nu, collision_model, obstacle: Obstacle, margin=0.0, geometries=None, name=None):
-        model = state.model
-        objs = list(collision_model.geometryObjects)
-        if geometries is not None:
-            names = [g.name for g in objs]
-            for n in geometries:
-                if n not in names:
-                    raise InputError(f"no collision geometry {n!r}{closest(n, names)}; valid: {names_list(names)}")
-            objs = [g for g in objs if g.name in set(geometries)]
-        if not objs:
-            raise InputError("the robot has no collision geometry to keep away from the obstacle")
-        super().__init__(state, nu, len(objs), name)
-        import coal
-
-        self.obstacle, self.margin = obstacle, float(margin)
-        self.geoms = objs
-        self.geometry_names = [g.name for g in objs]
-        self.frames, self.offsets, self.prims = [], [], []
-        seg = obstacle.segment()
-        for g in objs:
-            f = int(g.parentFrame)
-            if not (0 <= f < model.nframes) or model.frames[f].parentJoint != g.parentJoint:
-                f = _joint_frame(model, g.parentJoint)
-            self.frames.append(f)
-            self.offsets.append((model.frames[f].placement.inverse() * g.placement).homogeneous)
-            geo = g.geometry
-            if isinstance(geo, coal.Sphere) and (seg is not None or obstacle.shape == "box"):
-                self.prims.append(("sphere", float(geo.radius), 0.0))
-            elif isinstance(geo, coal.Capsule) and seg is not None:
-                self.prims.append(("capsule", float(geo.radius), float(geo.halfLength)))
-            else:
-                self.prims.append(("coal", 0.0, 0.0))
-        self._req, self._res = coal.DistanceRequest(), coal.DistanceResult()
-
-    def request(self):
-        req = KinematicsRequest()
-        req.placement.update(self.frames)
-        return req
-
-    def create_data(self, N):
-        d = super().create_data(N)
-        d.P = np.zeros((N, self.nc, 3))  # witness points on the robot (bodies' points)
-        d.n = np.zeros((N, self.nc, 3))  # unit directions increasing the distance
-        return d
-
-    def _setup_batches(self):
-        cf = [i for i, p in enumerate(self.prims) if p[0] != "coal"]
-        self._cf = np.array(cf, dtype=int)
-        self._coal_rows = [i for i, p in enumerate(self.prims) if p[0] == "coal"]
-        self._cf_off = np.array([self.offsets[i] for i in cf]).reshape(-1, 4, 4)
-        self._cf_r = np.array([self.prims[i][1] for i in cf])
-        self._cf_hl = np.array([self.prims[i][2] for i in cf])
-
-    def _distances(self, data, kin):
-        ob = self.obstacle
-        if not hasattr(self, "_cf"):
-            self._setup_batches()
-        N = data.g.shape[0]
-        if self._cf.size:  # closed forms, every geometry and knot at once
-            k = self._cf.size
-            H = np.matmul(np.stack([kin.H[self.frames[i]] for i in self._cf]), self._cf_off[:, None])
-            c = H[..., :3, 3].reshape(-1, 3)
-            r = np.repeat(self._cf_r, N)
-            seg = ob.segment()
-            if seg is None:  # robot spheres against a box: point distances
-                dist, n = ob.signed_distance_points(c)
-                g, P = dist - r, c
-            else:
-                a, b, R = seg
-                z = (H[..., :3, 2] * self._cf_hl[:, None, None]).reshape(-1, 3)
-                P, c2 = closest_segments(c - z, c + z, a, b)
-                diff = P - c2
-                dist = np.linalg.norm(diff, axis=1)
-                n = np.empty_like(diff)
-                ok = dist > 1e-12
-                n[ok] = diff[ok] / dist[ok, None]
-                if not ok.all():  # the core segments touch: push away from the obstacle centre (or up)
-                    alt = c[~ok] - ob.center
-                    alt[np.linalg.norm(alt, axis=1) < 1e-12] = (0.0, 0.0, 1.0)
-                    n[~ok] = alt / np.linalg.norm(alt, axis=1)[:, None]
-                g = dist - r - R
-            data.g[:, self._cf] = g.reshape(k, N).T - self.margin
-            data.P[:, self._cf] = P.reshape(k, N, 3).transpose(1, 0, 2)
-            data.n[:, self._cf] = n.reshape(k, N, 3).transpose(1, 0, 2)
-        for i in self._coal_rows:
-            g = self.geoms[i]
-            H = np.matmul(kin.H[self.frames[i]], self.offsets[i])
-            for t in range(N):
-                d, p, n = ob.distance_geometry(g.geometry, H[t], self._req, self._res)
-                data.g[t, i] = d - self.margin
-                data.P[t, i] = p
-                data.n[t, i] = -n  # coal's normal points from the robot to the obstacle
-
-    def calc(self, data, ad, X, U=None):
-        self._distances(data, ad.kin)
-
-    def calc_diff(self, data, ad, X, U=None):
-        kin = ad.kin
-        self._distances(data, kin)
-        nv = self.state.nv
-        H = np.stack([kin.H[f] for f in self.frames], axis=1)  # (N, nc, 4, 4)
-        J = np.stack([kin.J[f] for f in self.frames], axis=1)  # (N, nc, 6, nv)
-        data.Gx[:, :, :nv] = _point_gradient(H, J, data.P, data.n)
-
-
-def _joint_frame(model, joint_id):
-    for f, fr in enumerate(model.frames):
-        if fr.parentJoint == joint_id and fr.type == pin.FrameType.JOINT:
-            return f
-    for f, fr in enumerate(model.frames):
-        if fr.parentJoint == joint_id:
-            return f
-    raise InputError(f"no frame on joint {joint_id}")
-
-
-class FrameSpheresObstacle(Constraint):
-    """|c_i(q) - obstacle| - r_i - margin >= 0 for spheres (frame, radius, offset) attached
-    to frames: closed-form signed distances, cheaper than the collision geometry."""
-
-    kind = "obstacle_spheres"
-
-    def __init__(self, state, nu, spheres, obstacle: Obstacle, margin=0.0, name=None):
-        spheres = list(spheres)
-        if not spheres:
-            raise InputError("give at least one sphere (frame id, radius [m], offset (3,))")
-        super().__init__(state, nu, len(spheres), name)
-        self.obstacle, self.margin = obstacle, float(margin)
-        self.frames = [int(s[0]) for s in spheres]
-        self.radii = np.array([float(s[1]) for s in spheres])
-        if np.any(~np.isfinite(self.radii)) or np.any(self.radii < 0):
-            raise InputError(f"sphere radii must be finite and >= 0, got {self.radii.tolist()}")
-        self.offsets = [np.asarray(s[2] if len(s) > 2 else np.zeros(3), float).reshape(3) for s in spheres]
-
-    def request(self):
-        req = KinematicsRequest()
-        req.placement.update(self.frames)
-        return req
-
-    def _centres(self, kin):
-        return [kin.H[f][:, :3, :3] @ o + kin.H[f][:, :3, 3] for f, o in zip(self.frames, self.offsets)]
-
-    def calc(self, data, ad, X, U=None):
-        for i, c in enumerate(self._centres(ad.kin)):
-            d, _ = self.obstacle.signed_distance_points(c)
-            data.g[:, i] = d - self.radii[i] - self.margin
-
-    def calc_diff(self, data, ad, X, U=None):
-        kin, nv = ad.kin, self.state.nv
-        for i, (f, c) in enumerate(zip(self.frames, self._centres(kin))):
-            d, n = self.obstacle.signed_distance_points(c)
-            data.g[:, i] = d - self.radii[i] - self.margin
-            data.Gx[:, i, :nv] = _point_gradient(kin.H[f], kin.J[f], c, n)
 
 
 class ResidualEquality(Constraint):
@@ -531,6 +165,9 @@ class PythonConstraint(Constraint):
             data.Gx[t] = np.asarray(Gx, float).reshape(self.nc, self.state.ndx)
             if data.Gu is not None and u is not None:
                 data.Gu[t] = np.asarray(Gu, float).reshape(self.nc, self.nu)
+
+
+# -- task-file tables -------------------------------------------------------------------------
 
 
 # -- task-file tables -------------------------------------------------------------------------
@@ -646,6 +283,9 @@ def _string_list(spec, key, where):
 
 
 def _maker(kind, spec, robot, state, dyn, nu, name, where, x0=None):
+    from .limits import FrameBox, JointPositionLimits, JointVelocityLimits, TorqueLimits
+    from .obstacles import FrameSpheresObstacle, ObstacleAvoidance
+
     model = state.model
     if kind in ("joint_position_limits", "joint_velocity_limits", "torque_limits"):
         n = model.nq if kind == "joint_position_limits" else (model.nv if (kind != "torque_limits" or dyn.kind == "inverse") else nu)
@@ -736,3 +376,17 @@ def _spheres(value, robot, where):
         off = _get_vector(s, "offset", 3, w)
         out.append((fid, r, np.zeros(3) if off is None else off))
     return out
+
+
+# The limit and obstacle constraints live in pinddp.limits and pinddp.obstacles, which
+# import the base class from here; served lazily so that either import order works.
+_MOVED = {"JointPositionLimits": "limits", "JointVelocityLimits": "limits", "TorqueLimits": "limits",
+          "FrameBox": "limits", "ObstacleAvoidance": "obstacles", "FrameSpheresObstacle": "obstacles"}
+
+
+def __getattr__(name):
+    if name in _MOVED:
+        import importlib
+
+        return getattr(importlib.import_module(f"{__package__}.{_MOVED[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

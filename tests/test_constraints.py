@@ -1,5 +1,9 @@
 """Constraint models: values against independent computations, analytic Jacobians against
 finite differences taken on the manifold (perturb q through pin.integrate), task tables."""
+import pathlib
+import subprocess
+import sys
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -7,9 +11,9 @@ import pytest
 from pinddp import (ActionModel, CostSum, ControlResidual, ForwardDynamics, InverseDynamics,
                     StateMultibody, TaskError, load_robot)
 from pinddp.collision import Obstacle
-from pinddp.constraints import (FrameBox, FrameSpheresObstacle, JointPositionLimits, JointVelocityLimits,
-                                ObstacleAvoidance, PythonConstraint, ResidualEquality, TorqueLimits,
-                                build_constraints)
+from pinddp.constraints import PythonConstraint, ResidualEquality, build_constraints
+from pinddp.limits import FrameBox, JointPositionLimits, JointVelocityLimits, TorqueLimits
+from pinddp.obstacles import FrameSpheresObstacle, ObstacleAvoidance
 from pinddp.errors import FrameNotFound, InputError
 from pinddp.residuals import FramePlacementResidual, FrameTranslationResidual
 
@@ -93,6 +97,20 @@ def check_fd(state, dyn, constraint, terminal=False, n=3, seed=0, eps=1e-6, rtol
 
 
 # -- joint, velocity, torque limits ---------------------------------------------------------
+def test_limit_and_obstacle_classes_stay_importable_from_constraints():
+    import pinddp.constraints as constraints
+
+    for cls in (FrameBox, JointPositionLimits, JointVelocityLimits, TorqueLimits,
+                FrameSpheresObstacle, ObstacleAvoidance):
+        assert getattr(constraints, cls.__name__) is cls
+    with pytest.raises(AttributeError, match="NoSuchLimits"):
+        constraints.NoSuchLimits  # noqa: B018
+    # either import order works (pinddp.limits / pinddp.obstacles import the base from constraints)
+    code = ("import pinddp.limits, pinddp.obstacles, pinddp.constraints as c; "
+            "assert c.TorqueLimits is pinddp.limits.TorqueLimits")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=pathlib.Path(__file__).resolve().parents[1])
+
+
 def test_joint_position_limits_values_and_jacobian(panda):
     state = StateMultibody(panda.model)
     dyn = ForwardDynamics(state)

@@ -1,0 +1,204 @@
+"""Box limits on the state and controls: joint positions, joint velocities, torques, and
+a frame's world position inside a box (`FrameBox`), as Constraint models
+(pinddp.constraints) with constant Jacobians or the inverse-dynamics torque Jacobians.
+
+- `JointPositionLimits`: lower <= q <= upper on joints with nq == nv (revolute,
+  prismatic, ...); joints whose configuration is not a plain vector (continuous joints
+  stored as (cos, sin), free flyers, spherical joints) have no position limits here.
+- `JointVelocityLimits`: lower <= v <= upper (default -velocityLimit, velocityLimit).
+- `TorqueLimits`: on u (forward dynamics) or on tau = RNEA(q, v, u) (inverse dynamics);
+  default +-effortLimit.
+- `FrameBox`: lower <= p_frame <= upper (world).
+
+Bounds that are infinite (or larger than 1e10 in magnitude, Pinocchio's "no limit"), and
+URDF effort/velocity limits that are <= 0 (missing in the URDF), are skipped.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .constraints import Constraint, _bound_vector, _finite
+from .errors import InputError, JointNotFound, closest, names_list
+from .kinematics import KinematicsRequest
+
+__all__ = ["JointPositionLimits", "JointVelocityLimits", "TorqueLimits", "FrameBox"]
+
+
+class _Box(Constraint):
+    """lower <= y(x, u) <= upper on selected entries of a vector y, as rows
+    g = [y_i - lower_i ; upper_i - y_i] (finite bounds only)."""
+
+    def _set_rows(self, idx, lower, upper):
+        lo_i = [i for i in idx if _finite(lower[i])]
+        hi_i = [i for i in idx if _finite(upper[i])]
+        for i in idx:
+            if _finite(lower[i]) and _finite(upper[i]) and lower[i] > upper[i]:
+                raise InputError(f"{self.name}: lower bound {lower[i]} > upper bound {upper[i]} at entry {i}")
+        self.rows = np.array(lo_i + hi_i, dtype=int)   # entry of y per row
+        self.sign = np.concatenate([np.ones(len(lo_i)), -np.ones(len(hi_i))])
+        self.offset = np.concatenate([-lower[lo_i], upper[hi_i]]) if (lo_i or hi_i) else np.zeros(0)
+        self.nc = len(self.rows)
+        self.lower, self.upper = lower, upper
+
+    def _values(self, data, y):
+        np.multiply(y[:, self.rows], self.sign, out=data.g)
+        data.g += self.offset
+
+
+class JointPositionLimits(_Box):
+    """lower <= q <= upper (nq vectors; default the URDF limits) on joints with nq == nv."""
+
+    kind = "joint_position_limits"
+
+    def __init__(self, state, nu, lower=None, upper=None, joints=None, name=None):
+        super().__init__(state, nu, 0, name)
+        model = state.model
+        lower = _bound_vector(lower, model.nq, model.lowerPositionLimit, "lower")
+        upper = _bound_vector(upper, model.nq, model.upperPositionLimit, "upper")
+        ids = _joint_ids(model, joints)
+        qi, self.vidx = [], {}
+        for j in ids:
+            jm = model.joints[j]
+            if jm.nq != jm.nv:
+                continue
+            for k in range(jm.nq):
+                qi.append(jm.idx_q + k)
+                self.vidx[jm.idx_q + k] = jm.idx_v + k
+        self._set_rows(qi, lower, upper)
+
+    def create_data(self, N):
+        d = super().create_data(N)
+        for r, (i, s) in enumerate(zip(self.rows, self.sign)):
+            d.Gx[:, r, self.vidx[int(i)]] = s
+        return d
+
+    def calc(self, data, ad, X, U=None):
+        self._values(data, X[:, : self.state.nq])
+
+    calc_diff = calc
+
+
+class JointVelocityLimits(_Box):
+    """lower <= v <= upper (nv vectors; default -velocityLimit, velocityLimit)."""
+
+    kind = "joint_velocity_limits"
+
+    def __init__(self, state, nu, lower=None, upper=None, joints=None, name=None):
+        super().__init__(state, nu, 0, name)
+        model = state.model
+        vmax = np.where(np.asarray(model.velocityLimit) > 0, model.velocityLimit, np.inf)
+        upper = _bound_vector(upper, model.nv, vmax, "upper")
+        lower = _bound_vector(lower, model.nv, -vmax, "lower")
+        self._set_rows(_v_indices(model, joints), lower, upper)
+
+    def create_data(self, N):
+        d = super().create_data(N)
+        nv = self.state.nv
+        for r, (i, s) in enumerate(zip(self.rows, self.sign)):
+            d.Gx[:, r, nv + int(i)] = s
+        return d
+
+    def calc(self, data, ad, X, U=None):
+        self._values(data, X[:, self.state.nq :])
+
+    calc_diff = calc
+
+
+class TorqueLimits(_Box):
+    """lower <= tau <= upper. Forward dynamics: tau = S u, the rows bound u (default
+    +-effortLimit of the actuated joints); inverse dynamics: tau = RNEA(q, v, u) from the
+    knot's dynamics data, Jacobians dtau_dx, dtau_du. Running knots only."""
+
+    kind = "torque_limits"
+    uses_u = True
+
+    def __init__(self, state, dynamics, lower=None, upper=None, joints=None, name=None):
+        super().__init__(state, dynamics.nu, 0, name)
+        model = state.model
+        self.inverse = dynamics.kind == "inverse"
+        eff = np.where(np.asarray(model.effortLimit) > 0, model.effortLimit, np.inf)
+        if self.inverse:
+            n, default, vsel = model.nv, eff, _v_indices(model, joints)
+        else:
+            S = dynamics.actuation.S
+            act = np.argmax(S, axis=0)  # the joint velocity index each control drives
+            n, default = dynamics.nu, eff[act]
+            keep = set(_v_indices(model, joints))
+            vsel = [i for i in range(n) if int(act[i]) in keep]
+        self.uses_x = self.inverse
+        upper = _bound_vector(upper, n, default, "upper")
+        lower = _bound_vector(lower, n, -default, "lower")
+        self._set_rows(vsel, lower, upper)
+
+    def create_data(self, N):
+        d = super().create_data(N)
+        if not self.inverse:
+            for r, (i, s) in enumerate(zip(self.rows, self.sign)):
+                d.Gu[:, r, int(i)] = s
+        return d
+
+    def calc(self, data, ad, X, U=None):
+        if U is None:
+            raise InputError(f"{self.name}: torque limits need controls (running knots only)")
+        self._values(data, ad.dyn.tau if self.inverse else U)
+
+    def calc_diff(self, data, ad, X, U=None):
+        self.calc(data, ad, X, U)
+        if self.inverse:
+            s = self.sign[None, :, None]
+            np.multiply(ad.dyn.dtau_dx[:, self.rows, :], s, out=data.Gx)
+            np.multiply(ad.dyn.dtau_du[:, self.rows, :], s, out=data.Gu)
+
+
+def _joint_ids(model, joints):
+    if joints is None:
+        return list(range(1, model.njoints))
+    valid = list(model.names[1:])
+    ids = []
+    for j in joints:
+        if not isinstance(j, str) or not model.existJointName(j):
+            raise JointNotFound(f"no joint {j!r}{closest(j, valid)}; valid joints: {names_list(valid)}")
+        ids.append(model.getJointId(j))
+    return ids
+
+
+def _v_indices(model, joints):
+    out = []
+    for j in _joint_ids(model, joints):
+        jm = model.joints[j]
+        out.extend(range(jm.idx_v, jm.idx_v + jm.nv))
+    return out
+
+
+class FrameBox(Constraint):
+    """lower <= p_f <= upper: a frame's world position inside a box (rows for finite
+    bounds: p - lower, upper - p)."""
+
+    kind = "frame_box"
+
+    def __init__(self, state, nu, frame_id, lower, upper, name=None):
+        super().__init__(state, nu, 0, name)
+        self.frame_id = int(frame_id)
+        lower = _bound_vector(lower, 3, None, "lower")
+        upper = _bound_vector(upper, 3, None, "upper")
+        box = _Box(state, nu, 0, self.name)
+        box._set_rows([0, 1, 2], lower, upper)
+        self.rows, self.sign, self.offset, self.nc = box.rows, box.sign, box.offset, box.nc
+        self.lower, self.upper = lower, upper
+
+    def request(self):
+        req = KinematicsRequest()
+        req.placement.add(self.frame_id)
+        return req
+
+    def calc(self, data, ad, X, U=None):
+        p = ad.kin.H[self.frame_id][:, :3, 3]
+        np.multiply(p[:, self.rows], self.sign, out=data.g)
+        data.g += self.offset
+
+    def calc_diff(self, data, ad, X, U=None):
+        self.calc(data, ad, X, U)
+        H, J = ad.kin.H[self.frame_id], ad.kin.J[self.frame_id]
+        Jw = np.matmul(H[:, :3, :3], J[:, :3, :])
+        nv = self.state.nv
+        data.Gx[:, :, :nv] = Jw[:, self.rows, :] * self.sign[None, :, None]

@@ -1,0 +1,198 @@
+"""Obstacle-avoidance constraints: the signed distance from the robot to an Obstacle
+(pinddp.collision, which holds the distance maths) kept >= margin, as Constraint models
+(pinddp.constraints).
+
+- `ObstacleAvoidance` (kind "obstacle"): signed distance between each robot collision
+  geometry (robot.collision_model) and a sphere / box / capsule obstacle >= margin; closed
+  forms over all knots for sphere and capsule primitives, coal for the other pairs.
+- `FrameSpheresObstacle` (an obstacle table with `spheres = [{frame, radius, offset}]`):
+  the cheaper closed form for spheres attached to frames.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from .collision import Obstacle, closest_segments
+from .constraints import Constraint
+from .errors import InputError, closest, names_list
+from .kinematics import KinematicsRequest
+
+__all__ = ["ObstacleAvoidance", "FrameSpheresObstacle"]
+
+
+def _point_gradient(H, J, P, n):
+    """n^T J_p for world points P (..., 3) rigidly attached to frames with placements
+    H (..., 4, 4) and LOCAL Jacobians J (..., 6, nv), n (..., 3) world directions:
+    with m = R^T n and r = R^T (p - t), n^T R (J_lin - [r]_x J_ang) = m^T J_lin + (r x m)^T J_ang."""
+    R = H[..., :3, :3]
+    m = np.einsum("...ji,...j->...i", R, n)
+    r = np.einsum("...ji,...j->...i", R, P - H[..., :3, 3])
+    return np.einsum("...k,...kj->...j", m, J[..., :3, :]) + np.einsum("...k,...kj->...j", np.cross(r, m), J[..., 3:, :])
+
+
+class ObstacleAvoidance(Constraint):
+    """d(geometry_i(q), obstacle) - margin >= 0 for each robot collision geometry i.
+
+    collision_model: pinocchio.GeometryModel of the robot (e.g. robot.collision_model);
+    geometries: names to use (default all). Spheres and capsules against sphere and
+    capsule obstacles (and spheres against boxes) use closed forms over all knots at once
+    (segment-segment / point-box distances); every other pair calls coal (signed
+    distance with witness points). The gradient is n^T J_p(q): n the unit direction that
+    increases the distance, J_p the Jacobian of the witness point as a point of the
+    geometry's body (the obstacle is fixed)."""
+
+    kind = "obstacle"
+
+    def __init__(self, state, nu, collision_model, obstacle: Obstacle, margin=0.0, geometries=None, name=None):
+        model = state.model
+        objs = list(collision_model.geometryObjects)
+        if geometries is not None:
+            names = [g.name for g in objs]
+            for n in geometries:
+                if n not in names:
+                    raise InputError(f"no collision geometry {n!r}{closest(n, names)}; valid: {names_list(names)}")
+            objs = [g for g in objs if g.name in set(geometries)]
+        if not objs:
+            raise InputError("the robot has no collision geometry to keep away from the obstacle")
+        super().__init__(state, nu, len(objs), name)
+        import coal
+
+        self.obstacle, self.margin = obstacle, float(margin)
+        self.geoms = objs
+        self.geometry_names = [g.name for g in objs]
+        self.frames, self.offsets, self.prims = [], [], []
+        seg = obstacle.segment()
+        for g in objs:
+            f = int(g.parentFrame)
+            if not (0 <= f < model.nframes) or model.frames[f].parentJoint != g.parentJoint:
+                f = _joint_frame(model, g.parentJoint)
+            self.frames.append(f)
+            self.offsets.append((model.frames[f].placement.inverse() * g.placement).homogeneous)
+            geo = g.geometry
+            if isinstance(geo, coal.Sphere) and (seg is not None or obstacle.shape == "box"):
+                self.prims.append(("sphere", float(geo.radius), 0.0))
+            elif isinstance(geo, coal.Capsule) and seg is not None:
+                self.prims.append(("capsule", float(geo.radius), float(geo.halfLength)))
+            else:
+                self.prims.append(("coal", 0.0, 0.0))
+        self._req, self._res = coal.DistanceRequest(), coal.DistanceResult()
+
+    def request(self):
+        req = KinematicsRequest()
+        req.placement.update(self.frames)
+        return req
+
+    def create_data(self, N):
+        d = super().create_data(N)
+        d.P = np.zeros((N, self.nc, 3))  # witness points on the robot (bodies' points)
+        d.n = np.zeros((N, self.nc, 3))  # unit directions increasing the distance
+        return d
+
+    def _setup_batches(self):
+        cf = [i for i, p in enumerate(self.prims) if p[0] != "coal"]
+        self._cf = np.array(cf, dtype=int)
+        self._coal_rows = [i for i, p in enumerate(self.prims) if p[0] == "coal"]
+        self._cf_off = np.array([self.offsets[i] for i in cf]).reshape(-1, 4, 4)
+        self._cf_r = np.array([self.prims[i][1] for i in cf])
+        self._cf_hl = np.array([self.prims[i][2] for i in cf])
+
+    def _distances(self, data, kin):
+        ob = self.obstacle
+        if not hasattr(self, "_cf"):
+            self._setup_batches()
+        N = data.g.shape[0]
+        if self._cf.size:  # closed forms, every geometry and knot at once
+            k = self._cf.size
+            H = np.matmul(np.stack([kin.H[self.frames[i]] for i in self._cf]), self._cf_off[:, None])
+            c = H[..., :3, 3].reshape(-1, 3)
+            r = np.repeat(self._cf_r, N)
+            seg = ob.segment()
+            if seg is None:  # robot spheres against a box: point distances
+                dist, n = ob.signed_distance_points(c)
+                g, P = dist - r, c
+            else:
+                a, b, R = seg
+                z = (H[..., :3, 2] * self._cf_hl[:, None, None]).reshape(-1, 3)
+                P, c2 = closest_segments(c - z, c + z, a, b)
+                diff = P - c2
+                dist = np.linalg.norm(diff, axis=1)
+                n = np.empty_like(diff)
+                ok = dist > 1e-12
+                n[ok] = diff[ok] / dist[ok, None]
+                if not ok.all():  # the core segments touch: push away from the obstacle centre (or up)
+                    alt = c[~ok] - ob.center
+                    alt[np.linalg.norm(alt, axis=1) < 1e-12] = (0.0, 0.0, 1.0)
+                    n[~ok] = alt / np.linalg.norm(alt, axis=1)[:, None]
+                g = dist - r - R
+            data.g[:, self._cf] = g.reshape(k, N).T - self.margin
+            data.P[:, self._cf] = P.reshape(k, N, 3).transpose(1, 0, 2)
+            data.n[:, self._cf] = n.reshape(k, N, 3).transpose(1, 0, 2)
+        for i in self._coal_rows:
+            g = self.geoms[i]
+            H = np.matmul(kin.H[self.frames[i]], self.offsets[i])
+            for t in range(N):
+                d, p, n = ob.distance_geometry(g.geometry, H[t], self._req, self._res)
+                data.g[t, i] = d - self.margin
+                data.P[t, i] = p
+                data.n[t, i] = -n  # coal's normal points from the robot to the obstacle
+
+    def calc(self, data, ad, X, U=None):
+        self._distances(data, ad.kin)
+
+    def calc_diff(self, data, ad, X, U=None):
+        kin = ad.kin
+        self._distances(data, kin)
+        nv = self.state.nv
+        H = np.stack([kin.H[f] for f in self.frames], axis=1)  # (N, nc, 4, 4)
+        J = np.stack([kin.J[f] for f in self.frames], axis=1)  # (N, nc, 6, nv)
+        data.Gx[:, :, :nv] = _point_gradient(H, J, data.P, data.n)
+
+
+def _joint_frame(model, joint_id):
+    for f, fr in enumerate(model.frames):
+        if fr.parentJoint == joint_id and fr.type == pin.FrameType.JOINT:
+            return f
+    for f, fr in enumerate(model.frames):
+        if fr.parentJoint == joint_id:
+            return f
+    raise InputError(f"no frame on joint {joint_id}")
+
+
+class FrameSpheresObstacle(Constraint):
+    """|c_i(q) - obstacle| - r_i - margin >= 0 for spheres (frame, radius, offset) attached
+    to frames: closed-form signed distances, cheaper than the collision geometry."""
+
+    kind = "obstacle_spheres"
+
+    def __init__(self, state, nu, spheres, obstacle: Obstacle, margin=0.0, name=None):
+        spheres = list(spheres)
+        if not spheres:
+            raise InputError("give at least one sphere (frame id, radius [m], offset (3,))")
+        super().__init__(state, nu, len(spheres), name)
+        self.obstacle, self.margin = obstacle, float(margin)
+        self.frames = [int(s[0]) for s in spheres]
+        self.radii = np.array([float(s[1]) for s in spheres])
+        if np.any(~np.isfinite(self.radii)) or np.any(self.radii < 0):
+            raise InputError(f"sphere radii must be finite and >= 0, got {self.radii.tolist()}")
+        self.offsets = [np.asarray(s[2] if len(s) > 2 else np.zeros(3), float).reshape(3) for s in spheres]
+
+    def request(self):
+        req = KinematicsRequest()
+        req.placement.update(self.frames)
+        return req
+
+    def _centres(self, kin):
+        return [kin.H[f][:, :3, :3] @ o + kin.H[f][:, :3, 3] for f, o in zip(self.frames, self.offsets)]
+
+    def calc(self, data, ad, X, U=None):
+        for i, c in enumerate(self._centres(ad.kin)):
+            d, _ = self.obstacle.signed_distance_points(c)
+            data.g[:, i] = d - self.radii[i] - self.margin
+
+    def calc_diff(self, data, ad, X, U=None):
+        kin, nv = ad.kin, self.state.nv
+        for i, (f, c) in enumerate(zip(self.frames, self._centres(kin))):
+            d, n = self.obstacle.signed_distance_points(c)
+            data.g[:, i] = d - self.radii[i] - self.margin
+            data.Gx[:, i, :nv] = _point_gradient(kin.H[f], kin.J[f], c, n)
