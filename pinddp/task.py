@@ -36,6 +36,7 @@ from .residuals import (ControlGravityResidual, ControlResidual, FramePlacementR
                         StateResidual)
 from .robots import Robot, bundled_tasks, load_robot
 from .solvers import SOLVERS, SolverOptions
+from .validation import TaskTable, table_rotation, table_vector, type_name
 
 __all__ = ["Task", "TaskResult", "load_task", "solve_task", "COST_KINDS", "DYNAMICS"]
 
@@ -57,129 +58,6 @@ _TOP_KEYS = ("name", "description", "robot", "problem", "cost", "constraint", "s
 _ROBOT_KEYS = ("model", "urdf", "package_dirs", "locked_joints", "q0")
 _PROBLEM_KEYS = ("T", "dt", "integrator", "dynamics")
 _SOLVER_KEYS = ("name", "max_iter", "second_order", "th_stop", "al")
-
-
-# -- small validators: every message starts with the location --------------------------------
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _type_name(v) -> str:
-    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
-            list: "a list", dict: "a table"}.get(type(v), type(v).__name__)
-
-
-class _Table:
-    """A TOML table being read at location `where`; `done()` rejects the keys not read."""
-
-    def __init__(self, value, where: str, allowed: Sequence[str]):
-        if not isinstance(value, dict):
-            raise TaskError(f"{where} must be a table, got {_type_name(value)}")
-        self.value, self.where, self.allowed = value, where, tuple(allowed)
-        for key in value:
-            if key not in self.allowed:
-                raise TaskError(f"{where}: unknown key {key!r}{closest(key, self.allowed)}; "
-                                f"valid keys: {names_list(self.allowed)}")
-
-    def key(self, name: str) -> str:
-        return f"{self.where}.{name}"
-
-    def has(self, name: str) -> bool:
-        return name in self.value
-
-    def raw(self, name: str, default=None, required: bool = False):
-        if self.value.get(name) is None:  # a dict task may hold None: read as absent
-            if required:
-                raise TaskError(f"{self.where}: missing key {name!r}")
-            return default
-        return self.value[name]
-
-    def string(self, name: str, default=None, required=False, choices=None):
-        v = self.raw(name, default, required)
-        if v is None:
-            return v
-        if not isinstance(v, str):
-            raise TaskError(f"{self.key(name)} must be a string, got {_type_name(v)} {v!r}")
-        if choices is not None and v not in choices:
-            raise TaskError(f"{self.key(name)}: unknown value {v!r}{closest(v, choices)}; "
-                            f"valid: {names_list(choices)}")
-        return v
-
-    def integer(self, name: str, default=None, required=False, minimum=None):
-        v = self.raw(name, default, required)
-        if v is None:
-            return v
-        if isinstance(v, float) and math.isfinite(v) and v.is_integer():
-            v = int(v)
-        if not isinstance(v, int) or isinstance(v, bool):
-            raise TaskError(f"{self.key(name)} must be an integer, got {_type_name(v)} {v!r}")
-        if minimum is not None and v < minimum:
-            raise TaskError(f"{self.key(name)} must be >= {minimum}, got {v}")
-        return v
-
-    def number(self, name: str, default=None, required=False, positive=False, nonnegative=False):
-        v = self.raw(name, default, required)
-        if v is None:
-            return v
-        return _number(v, self.key(name), positive, nonnegative)
-
-    def boolean(self, name: str, default=None):
-        v = self.raw(name, default)
-        if v is not None and not isinstance(v, bool):
-            raise TaskError(f"{self.key(name)} must be true or false, got {_type_name(v)} {v!r}")
-        return v
-
-    def strings(self, name: str, default=()):
-        v = self.raw(name, default)
-        if not isinstance(v, (list, tuple)) or not all(isinstance(s, str) for s in v):
-            raise TaskError(f"{self.key(name)} must be a list of strings, got {v!r}")
-        return tuple(v)
-
-    def vector(self, name: str, n: int | None = None, default=None, required=False):
-        v = self.raw(name, default, required)
-        if v is None:
-            return v
-        return _vector(v, self.key(name), n)
-
-
-def _number(v, where: str, positive=False, nonnegative=False) -> float:
-    if not _is_number(v):
-        raise TaskError(f"{where} must be a number, got {_type_name(v)} {v!r}")
-    v = float(v)
-    if not math.isfinite(v):
-        raise TaskError(f"{where} must be a finite number, got {v!r}")
-    if positive and v <= 0:
-        raise TaskError(f"{where} must be > 0, got {v!r}")
-    if nonnegative and v < 0:
-        raise TaskError(f"{where} must be >= 0, got {v!r}")
-    return v
-
-
-def _vector(v, where: str, n: int | None = None) -> np.ndarray:
-    if not isinstance(v, (list, tuple)) or not all(_is_number(x) for x in v):
-        raise TaskError(f"{where} must be a list of numbers, got {v!r}")
-    if n is not None and len(v) != n:
-        raise TaskError(f"{where} must have {n} entries, got {len(v)}")
-    a = np.array(v, dtype=float)
-    if not np.all(np.isfinite(a)):
-        raise TaskError(f"{where} must contain finite numbers, got {list(v)!r}")
-    return a
-
-
-def _rotation(v, where: str):
-    """'initial' or a 3x3 rotation matrix (list of 3 rows)."""
-    if isinstance(v, str):
-        if v != "initial":
-            raise TaskError(f"{where}: unknown value {v!r}; give \"initial\" (the frame's "
-                            "orientation at q0) or a 3x3 rotation matrix (list of 3 rows)")
-        return v
-    if not (isinstance(v, (list, tuple)) and len(v) == 3
-            and all(isinstance(row, (list, tuple)) for row in v)):
-        raise TaskError(f"{where} must be \"initial\" or a 3x3 rotation matrix (list of 3 rows of 3 numbers), got {v!r}")
-    R = np.array([_vector(row, f"{where} row {i + 1}", 3) for i, row in enumerate(v)])
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-        raise TaskError(f"{where} is not a rotation matrix (needs R^T R = I and det R = 1)")
-    return R
 
 
 # -- the validated task ------------------------------------------------------------------
@@ -383,7 +261,7 @@ class Task:
 def _parse_cost(i: int, value, src: str) -> CostSpec:
     where = f"{src}: [[cost]] #{i + 1}"
     if not isinstance(value, dict):
-        raise TaskError(f"{where} must be a table, got {_type_name(value)}")
+        raise TaskError(f"{where} must be a table, got {type_name(value)}")
     kind = value.get("kind")
     if kind is None:
         raise TaskError(f"{where}: missing key 'kind'; valid kinds: {names_list(COST_KINDS)}")
@@ -392,7 +270,7 @@ def _parse_cost(i: int, value, src: str) -> CostSpec:
                         f"valid kinds: {names_list(COST_KINDS)}")
     where = f"{src}: [[cost]] #{i + 1} ({kind})"
     own, required = COST_KINDS[kind]
-    t = _Table(value, where, _COMMON_COST_KEYS + own)
+    t = TaskTable(value, where, _COMMON_COST_KEYS + own)
     name = t.string("name", default=kind)
     weight = t.number("weight", 0.0, nonnegative=True)
     tweight = t.number("terminal_weight", 0.0, nonnegative=True)
@@ -404,7 +282,7 @@ def _parse_cost(i: int, value, src: str) -> CostSpec:
     if t.has("translation"):
         params["translation"] = t.vector("translation", 3)
     if t.has("rotation"):
-        params["rotation"] = _rotation(t.raw("rotation"), t.key("rotation"))
+        params["rotation"] = table_rotation(t.raw("rotation"), t.key("rotation"))
     if t.has("velocity"):
         params["velocity"] = t.vector("velocity", 6)
     if t.has("reference"):
@@ -416,11 +294,11 @@ def _parse_cost(i: int, value, src: str) -> CostSpec:
 
 
 def _parse(doc: dict, src: str, name: str, base: pathlib.Path | None) -> Task:
-    top = _Table(doc, src, _TOP_KEYS)
+    top = TaskTable(doc, src, _TOP_KEYS)
     for section in ("robot", "problem"):
         if not top.has(section):
             raise TaskError(f"{src}: missing table [{section}]")
-    r = _Table(doc["robot"], f"{src}: [robot]", _ROBOT_KEYS)
+    r = TaskTable(doc["robot"], f"{src}: [robot]", _ROBOT_KEYS)
     model = r.string("model")
     urdf = r.string("urdf")
     if (model is None) == (urdf is None):
@@ -432,9 +310,9 @@ def _parse(doc: dict, src: str, name: str, base: pathlib.Path | None) -> Task:
     locked = r.strings("locked_joints")
     q0 = r.raw("q0", "default")
     if not isinstance(q0, str):
-        q0 = _vector(q0, r.key("q0"))
+        q0 = table_vector(q0, r.key("q0"))
 
-    p = _Table(doc["problem"], f"{src}: [problem]", _PROBLEM_KEYS)
+    p = TaskTable(doc["problem"], f"{src}: [problem]", _PROBLEM_KEYS)
     T = p.integer("T", required=True, minimum=1)
     dt = p.number("dt", required=True, positive=True)
     integrator = p.string("integrator", "euler", choices=tuple(INTEGRATORS))
@@ -442,7 +320,7 @@ def _parse(doc: dict, src: str, name: str, base: pathlib.Path | None) -> Task:
 
     costs_raw = top.raw("cost", [])
     if not isinstance(costs_raw, list):
-        raise TaskError(f"{src}: 'cost' must be an array of tables ([[cost]]), got {_type_name(costs_raw)}")
+        raise TaskError(f"{src}: 'cost' must be an array of tables ([[cost]]), got {type_name(costs_raw)}")
     costs = [_parse_cost(i, c, src) for i, c in enumerate(costs_raw)]
     if not costs:
         raise TaskError(f"{src}: the task has no [[cost]] table; kinds: {names_list(COST_KINDS)}")
@@ -466,7 +344,7 @@ def _parse(doc: dict, src: str, name: str, base: pathlib.Path | None) -> Task:
         if not isinstance(c.get("kind"), str):
             raise TaskError(f"{src}: [[constraint]] #{i + 1}: missing or non-string key 'kind'")
 
-    s = _Table(top.raw("solver", {}), f"{src}: [solver]", _SOLVER_KEYS)
+    s = TaskTable(top.raw("solver", {}), f"{src}: [solver]", _SOLVER_KEYS)
     solver = s.string("name", "fddp", choices=tuple(SOLVERS))
     max_iter = s.integer("max_iter", 100, minimum=0)
     second_order = s.boolean("second_order", False)
@@ -493,7 +371,7 @@ def _parse_al(value, where: str, constrained: bool) -> dict:
     except ImportError as exc:
         raise TaskError(f"{where}: needs pinddp.al, which this installation lacks ({exc})") from None
     fields = {f.name: f.default for f in dataclasses.fields(ALOptions)}
-    t = _Table(value, where, tuple(fields))
+    t = TaskTable(value, where, tuple(fields))
     out = {}
     for key, default in fields.items():
         if not t.has(key):

@@ -1,14 +1,22 @@
-"""Checks at the API boundary: numbers and arrays in, InputError (naming the value and
-what is allowed) out, so that no TypeError/ValueError from numpy or float() leaks."""
+"""Checks at the boundary: values in, a PinddpError naming the value and what is allowed
+out, so that no TypeError/ValueError from numpy or float() leaks.
+
+- API arguments (`as_float`, `as_int`, `as_array`): InputError.
+- Task-file tables (`TaskTable` and `table_number`, `table_vector`, `table_rotation`, used
+  by pinddp.task): TaskError, every message starting with the location in the file.
+"""
 from __future__ import annotations
 
+import math
 import numbers
+from typing import Sequence
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, TaskError, closest, names_list
 
-__all__ = ["as_float", "as_int", "as_array", "first_non_finite"]
+__all__ = ["as_float", "as_int", "as_array", "first_non_finite",
+           "TaskTable", "is_number", "type_name", "table_number", "table_vector", "table_rotation"]
 
 
 def as_float(value, name: str, *, low: float | None = None, high: float | None = None,
@@ -88,3 +96,129 @@ def _range_text(low, high, low_open, high_open, finite) -> str:
 def _short(value, limit: int = 80) -> str:
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+# -- task-file tables: every message starts with the location ---------------------------------
+def is_number(v) -> bool:
+    """An int or float, not a bool (TOML's number types)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def type_name(v) -> str:
+    """`v`'s TOML type with its article, for messages: "an integer", "a table", ..."""
+    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
+            list: "a list", dict: "a table"}.get(type(v), type(v).__name__)
+
+
+class TaskTable:
+    """A task-file (TOML) table read at location `where`: unknown keys are rejected on
+    construction, then each getter checks one key's type and range."""
+
+    def __init__(self, value, where: str, allowed: Sequence[str]):
+        if not isinstance(value, dict):
+            raise TaskError(f"{where} must be a table, got {type_name(value)}")
+        self.value, self.where, self.allowed = value, where, tuple(allowed)
+        for key in value:
+            if key not in self.allowed:
+                raise TaskError(f"{where}: unknown key {key!r}{closest(key, self.allowed)}; "
+                                f"valid keys: {names_list(self.allowed)}")
+
+    def key(self, name: str) -> str:
+        return f"{self.where}.{name}"
+
+    def has(self, name: str) -> bool:
+        return name in self.value
+
+    def raw(self, name: str, default=None, required: bool = False):
+        if self.value.get(name) is None:  # a dict task may hold None: read as absent
+            if required:
+                raise TaskError(f"{self.where}: missing key {name!r}")
+            return default
+        return self.value[name]
+
+    def string(self, name: str, default=None, required=False, choices=None):
+        v = self.raw(name, default, required)
+        if v is None:
+            return v
+        if not isinstance(v, str):
+            raise TaskError(f"{self.key(name)} must be a string, got {type_name(v)} {v!r}")
+        if choices is not None and v not in choices:
+            raise TaskError(f"{self.key(name)}: unknown value {v!r}{closest(v, choices)}; "
+                            f"valid: {names_list(choices)}")
+        return v
+
+    def integer(self, name: str, default=None, required=False, minimum=None):
+        v = self.raw(name, default, required)
+        if v is None:
+            return v
+        if isinstance(v, float) and math.isfinite(v) and v.is_integer():
+            v = int(v)
+        if not isinstance(v, int) or isinstance(v, bool):
+            raise TaskError(f"{self.key(name)} must be an integer, got {type_name(v)} {v!r}")
+        if minimum is not None and v < minimum:
+            raise TaskError(f"{self.key(name)} must be >= {minimum}, got {v}")
+        return v
+
+    def number(self, name: str, default=None, required=False, positive=False, nonnegative=False):
+        v = self.raw(name, default, required)
+        if v is None:
+            return v
+        return table_number(v, self.key(name), positive, nonnegative)
+
+    def boolean(self, name: str, default=None):
+        v = self.raw(name, default)
+        if v is not None and not isinstance(v, bool):
+            raise TaskError(f"{self.key(name)} must be true or false, got {type_name(v)} {v!r}")
+        return v
+
+    def strings(self, name: str, default=()):
+        v = self.raw(name, default)
+        if not isinstance(v, (list, tuple)) or not all(isinstance(s, str) for s in v):
+            raise TaskError(f"{self.key(name)} must be a list of strings, got {v!r}")
+        return tuple(v)
+
+    def vector(self, name: str, n: int | None = None, default=None, required=False):
+        v = self.raw(name, default, required)
+        if v is None:
+            return v
+        return table_vector(v, self.key(name), n)
+
+
+def table_number(v, where: str, positive=False, nonnegative=False) -> float:
+    if not is_number(v):
+        raise TaskError(f"{where} must be a number, got {type_name(v)} {v!r}")
+    v = float(v)
+    if not math.isfinite(v):
+        raise TaskError(f"{where} must be a finite number, got {v!r}")
+    if positive and v <= 0:
+        raise TaskError(f"{where} must be > 0, got {v!r}")
+    if nonnegative and v < 0:
+        raise TaskError(f"{where} must be >= 0, got {v!r}")
+    return v
+
+
+def table_vector(v, where: str, n: int | None = None) -> np.ndarray:
+    if not isinstance(v, (list, tuple)) or not all(is_number(x) for x in v):
+        raise TaskError(f"{where} must be a list of numbers, got {v!r}")
+    if n is not None and len(v) != n:
+        raise TaskError(f"{where} must have {n} entries, got {len(v)}")
+    a = np.array(v, dtype=float)
+    if not np.all(np.isfinite(a)):
+        raise TaskError(f"{where} must contain finite numbers, got {list(v)!r}")
+    return a
+
+
+def table_rotation(v, where: str):
+    """'initial' or a 3x3 rotation matrix (list of 3 rows)."""
+    if isinstance(v, str):
+        if v != "initial":
+            raise TaskError(f"{where}: unknown value {v!r}; give \"initial\" (the frame's "
+                            "orientation at q0) or a 3x3 rotation matrix (list of 3 rows)")
+        return v
+    if not (isinstance(v, (list, tuple)) and len(v) == 3
+            and all(isinstance(row, (list, tuple)) for row in v)):
+        raise TaskError(f"{where} must be \"initial\" or a 3x3 rotation matrix (list of 3 rows of 3 numbers), got {v!r}")
+    R = np.array([table_vector(row, f"{where} row {i + 1}", 3) for i, row in enumerate(v)])
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise TaskError(f"{where} is not a rotation matrix (needs R^T R = I and det R = 1)")
+    return R
