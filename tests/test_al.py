@@ -21,10 +21,13 @@ def panda():
     return load_robot("panda", locked_joints=LOCK)
 
 
-def reach_problem(robot, target, running=(), terminal=(), T=100, dt=0.01):
-    """DESIGN-style reaching: frame translation (1 / 1000 terminal), state 0.1, control 0.1."""
+def reach_problem(robot, target, running=(), terminal=(), T=100, dt=0.01, dynamics="forward"):
+    """DESIGN-style reaching: frame translation (1 / 1000 terminal), state 0.1, control 0.1
+    (0.01 on the accelerations of inverse dynamics)."""
+    from pinddp import InverseDynamics
+
     state = StateMultibody(robot.model)
-    dyn = ForwardDynamics(state)
+    dyn = ForwardDynamics(state) if dynamics == "forward" else InverseDynamics(state)
     x0 = np.concatenate([robot.q0, np.zeros(robot.model.nv)])
     fid = robot.frame_id("panda_hand_tcp")
     run, term = CostSum(state, dyn.nu), CostSum(state, dyn.nu)
@@ -32,7 +35,7 @@ def reach_problem(robot, target, running=(), terminal=(), T=100, dt=0.01):
     term.add("goal", FrameTranslationResidual(state, dyn.nu, fid, target), 1000.0)
     run.add("state", StateResidual(state, dyn.nu, x0), 0.1)
     term.add("state", StateResidual(state, dyn.nu, x0), 0.1)
-    run.add("control", ControlResidual(state, dyn.nu), 0.1)
+    run.add("control", ControlResidual(state, dyn.nu), 0.1 if dynamics == "forward" else 0.01)
     rm = ActionModel(dyn, run, dt, constraints=[c(state, dyn) for c in running])
     tm = ActionModel(dyn, term, terminal=True, constraints=[c(state, dyn) for c in terminal])
     return ShootingProblem(x0, rm, tm, T)
@@ -284,21 +287,7 @@ def test_example_constrained_html(tmp_path):
 
 # -- torque and velocity limits ---------------------------------------------------------------
 def _generic_problem(robot, dynamics, running=(), terminal=(), T=50, target=(0.5, 0.3, 0.4)):
-    from pinddp import InverseDynamics
-
-    state = StateMultibody(robot.model)
-    dyn = ForwardDynamics(state) if dynamics == "forward" else InverseDynamics(state)
-    x0 = np.concatenate([robot.q0, np.zeros(robot.model.nv)])
-    fid = robot.frame_id("panda_hand_tcp")
-    run, term = CostSum(state, dyn.nu), CostSum(state, dyn.nu)
-    run.add("goal", FrameTranslationResidual(state, dyn.nu, fid, target), 1.0)
-    term.add("goal", FrameTranslationResidual(state, dyn.nu, fid, target), 1000.0)
-    run.add("state", StateResidual(state, dyn.nu, x0), 0.1)
-    term.add("state", StateResidual(state, dyn.nu, x0), 0.1)
-    run.add("control", ControlResidual(state, dyn.nu), 0.1 if dynamics == "forward" else 0.01)
-    rm = ActionModel(dyn, run, 0.01, constraints=[c(state, dyn) for c in running])
-    tm = ActionModel(dyn, term, terminal=True, constraints=[c(state, dyn) for c in terminal])
-    return ShootingProblem(x0, rm, tm, T)
+    return reach_problem(robot, target, running, terminal, T=T, dynamics=dynamics)
 
 
 def _rnea(model, xs, us):
