@@ -208,7 +208,7 @@ def main(argv=None) -> int:
         if args.command == "robots":
             return _robots(args)
         _parser().print_help()
-        return EXIT_BAD_INPUT
+        return _fail("no command given; valid commands: solve, robots, bench")
     except (_BadInput, PinddpError, tomllib.TOMLDecodeError) as exc:
         return _fail(str(exc))
     except BrokenPipeError:  # e.g. `pinddp robots | head -1`: stop quietly

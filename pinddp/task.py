@@ -420,6 +420,8 @@ def load_task(task, validate: bool = True) -> Task:
                 path = bundled[text]
                 src, name, base = path.name, text, path.parent
                 doc = _read_toml(path)
+            elif path.is_dir():
+                raise TaskError(f"{text!r} is a directory, not a task file: give a .toml file or a bundled robot name")
             elif looks_like_name:
                 raise TaskError(f"unknown task {text!r}{closest(text, bundled)}: give a task file path "
                                 f"or a bundled robot: {names_list(bundled, limit=100)}")

@@ -202,6 +202,8 @@ BAD_ARGS = [
     (["solve", "panda", "--json", "no/such/dir/out.json"], "does not exist"),
     (["solve"], "TASK"),
     (["frobnicate"], "invalid choice"),
+    ([], "no command given; valid commands: solve, robots, bench"),
+    (["solve", "."], "'.' is a directory, not a task file"),
 ]
 
 
