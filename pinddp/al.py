@@ -131,27 +131,24 @@ class ALPenalty:
         return shifted if c.equality else np.minimum(shifted, 0.0)
 
     def calc(self, pd, ad, X, U=None):
-        pd.value[:] = 0.0
-        viol = 0.0
-        for c, cd, lam, mu in zip(self.constraints, ad.constraints, pd.lam, self.mu):
-            c.calc(cd, ad, X, U)
-            r = self._residual(c, cd, lam, mu)
-            pd.value += 0.5 * mu * np.einsum("nc,nc->n", r, r)
-            if cd.g.size:
-                viol = max(viol, float(violation(c, cd.g).max()))
-        pd.viol = viol
-        ad.cost += pd.value
+        self._evaluate(pd, ad, X, U, False)
 
     def calc_diff(self, pd, ad, X, U=None):
+        self._evaluate(pd, ad, X, U, True)
+
+    def _evaluate(self, pd, ad, X, U, derivatives: bool):
+        """Add the penalty (and with derivatives its gradient and Gauss-Newton Hessian)."""
         pd.value[:] = 0.0
         viol = 0.0
         nu_ok = ad.Lu is not None
         for c, cd, lam, mu in zip(self.constraints, ad.constraints, pd.lam, self.mu):
-            c.calc_diff(cd, ad, X, U)
+            (c.calc_diff if derivatives else c.calc)(cd, ad, X, U)
             r = self._residual(c, cd, lam, mu)
             pd.value += 0.5 * mu * np.einsum("nc,nc->n", r, r)
             if cd.g.size:
                 viol = max(viol, float(violation(c, cd.g).max()))
+            if not derivatives:
+                continue
             w = mu if c.equality else mu * (r < 0.0)  # Gauss-Newton on the active rows
             w = np.broadcast_to(w, r.shape)[..., None]
             Gx, Gu = cd.Gx, cd.Gu

@@ -170,23 +170,22 @@ class ShootingProblem:
         data.fs[0] = st.diff(xs[0], self.x0)
         data.fs[1:] = st.diff(xs[1:], data.xnext)
 
-    def calc(self, data: ProblemData, xs, us) -> float:
-        """Total cost of (xs, us) and the gaps data.fs. xs: (T+1, nx), us: (T, nu)."""
+    def _evaluate(self, data: ProblemData, xs, us, derivatives: bool) -> float:
         for m, a, b, d in data.segments:
-            m.calc(d, xs[a:b], us[a:b])
-        self.terminal_model.calc(data.terminal, xs[-1:])
-        data.collect(False)
+            (m.calc_diff if derivatives else m.calc)(d, xs[a:b], us[a:b])
+        terminal = self.terminal_model
+        (terminal.calc_diff if derivatives else terminal.calc)(data.terminal, xs[-1:])
+        data.collect(derivatives)
         self._gaps(data, xs)
         return float(data.cost.sum())
 
+    def calc(self, data: ProblemData, xs, us) -> float:
+        """Total cost of (xs, us) and the gaps data.fs. xs: (T+1, nx), us: (T, nu)."""
+        return self._evaluate(data, xs, us, False)
+
     def calc_diff(self, data: ProblemData, xs, us) -> float:
         """Values, gaps and derivatives of every knot at (xs, us); returns the total cost."""
-        for m, a, b, d in data.segments:
-            m.calc_diff(d, xs[a:b], us[a:b])
-        self.terminal_model.calc_diff(data.terminal, xs[-1:])
-        data.collect(True)
-        self._gaps(data, xs)
-        return float(data.cost.sum())
+        return self._evaluate(data, xs, us, True)
 
     def step(self, data: ProblemData, xs, us, t: int) -> np.ndarray:
         """f(xs[t], us[t]) for knot t alone (frames for its cost gathered on the way)."""
