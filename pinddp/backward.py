@@ -138,7 +138,7 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
     VT[:ndx, ndx] = VT[ndx, :ndx] = Lx[T]
     VT[diag[:ndx], diag[:ndx]] += reg
     A, FtV, S = ws.A, ws.FtV, ws.S
-    matmul, subtract, add, multiply = np.matmul, np.subtract, np.add, np.multiply
+    matmul, subtract, add = np.matmul, np.subtract, np.add
     for t in range(T - 1, -1, -1):
         Ft, FtT, Qt, Quu, Qup, Qlow, Qb, Lt, Vt, Vn, X = ws.knots[t]
         matmul(FtT, Vn, out=FtV)
@@ -153,18 +153,18 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
             Qt[:nu, :nu] += Huu
         A[:] = Quu
         X[:] = Qup
-        if _dposv is not None:  # X <- Quu^-1 X in place
-            info = _dposv(A, X, lower=0, overwrite_a=1, overwrite_b=1)[2]
+        if _dposv is not None:  # X <- Quu^-1 X in place (positional: f2py parses keywords slowly)
+            info = _dposv(A, X, 0, 1, 1)[2]
         else:
             sol = cholesky_solve(A, X.copy())
             info = 1 if sol is None else 0
             X[:] = 0.0 if sol is None else sol
         if info != 0:
             return t
+        # not symmetrized per knot (2 of ~9 calls): LAPACK reads one triangle of Quu and
+        # the round-off asymmetry only propagates, like V itself; the output Vxx is
         matmul(Qlow, X, out=S)
-        subtract(Qb, S, out=S)
-        add(S, S.T, out=Vt)  # symmetrize against round-off (as Crocoddyl does)
-        multiply(Vt, 0.5, out=Vt)
+        subtract(Qb, S, out=Vt)
     bad = ~np.isfinite(Xt).all(axis=(1, 2))
     if bad.any():
         return int(np.flatnonzero(bad)[-1])
@@ -173,7 +173,8 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
     np.negative(Xt[:, ndx, :], out=out.k)
     out.Quu[:] = Q[:, :nu, :nu]
     out.Qu[:] = Q[:, :nu, -1]
-    out.Vxx[:] = V[:, :ndx, :ndx]
+    np.add(V[:, :ndx, :ndx], V[:, :ndx, :ndx].transpose(0, 2, 1), out=out.Vxx)
+    out.Vxx *= 0.5  # symmetric, as Crocoddyl's
     np.add(V[:, :ndx, ndx], np.einsum("tij,tj->ti", out.Vxx, fs), out=out.Vx)  # gap-aware
     if not (np.isfinite(out.Vx[0]).all() and np.isfinite(out.Vxx[0]).all()):
         return 0

@@ -19,10 +19,10 @@ import time
 from typing import Callable
 
 import numpy as np
-import pinocchio as pin
 
 from ..backward import RiccatiBuffers, backward_pass
 from ..errors import InputError, SolverError, closest, names_list
+from ..rollout import Rollout
 from ..validation import as_float, as_int
 
 __all__ = ["SolverOptions", "SolverResult", "ShootingSolver", "STATUSES"]
@@ -143,8 +143,8 @@ class ShootingSolver:
         T, ndx, nu = problem.T, problem.state.ndx, problem.nu
         self.data = problem.create_data()
         self.riccati = RiccatiBuffers.allocate(T, ndx, nu)
-        self.xs_try = np.zeros((T + 1, problem.state.nx))
-        self.us_try = np.zeros((T, nu))
+        self.rollout = Rollout(problem, self.data)
+        self.xs_try, self.us_try = self.rollout.xs_try, self.rollout.us_try
         self.fs_zero = np.zeros((T + 1, ndx))
         self.reg = self.options.reg_init
 
@@ -178,39 +178,14 @@ class ShootingSolver:
     def forward_pass(self, xs, us, fs, alpha: float, feasible: bool) -> float:
         """Roll out u = us + alpha k + K (x (-) xs) with the gaps closed by the fraction
         alpha (FDDP); returns the trial cost, inf when anything is non-finite."""
-        problem, data, st = self.problem, self.data, self.problem.state
-        R = self.riccati
-        xt, ut = self.xs_try, self.us_try
+        problem, st, R = self.problem, self.problem.state, self.riccati
         close = feasible or alpha == 1.0 or not self.gaps
-        xt[0] = problem.x0 if close else st.integrate(xs[0], alpha * fs[0])
-        vec = st.vector_space
-        # per knot only what depends on the knot before: numpy calls are the cost
-        ubar = us + alpha * R.k
-        K, Kdx = R.K, np.empty(problem.nu)
-        gap = None if close else (alpha - 1.0) * fs
-        matmul, add, subtract = np.matmul, np.add, np.subtract
-        model, nq, nv, difference = st.model, st.nq, st.nv, pin.difference
-        dx = np.empty(st.ndx)
-        for m, a, b, d in data.segments:
-            step = m.stepper(d, xt[a:b], ut[a:b])
-            for t in range(a, b):
-                x, xr = xt[t], xs[t]
-                if vec:
-                    subtract(x, xr, out=dx)
-                else:  # x (-) xr, per knot (the stack helpers' set-up costs more than the call)
-                    dx[:nv] = difference(model, xr[:nq], x[:nq])
-                    subtract(x[nq:], xr[nq:], out=dx[nv:])
-                add(ubar[t], matmul(K[t], dx, out=Kdx), out=ut[t])
-                xnext = step(t - a)
-                if close:
-                    xt[t + 1] = xnext
-                elif vec:
-                    add(xnext, gap[t + 1], out=xt[t + 1])
-                else:
-                    xt[t + 1] = st.integrate(xnext, gap[t + 1])
+        x0 = problem.x0 if close else st.integrate(xs[0], alpha * fs[0])
+        self.rollout(xs, us, R.K, R.k, alpha, x0, None if close else (alpha - 1.0) * fs)
+        xt, ut = self.xs_try, self.us_try
         if not (np.isfinite(xt).all() and np.isfinite(ut).all()):
             return np.inf
-        cost = problem.costs_after_steps(data, xt, ut)
+        cost = problem.costs_after_steps(self.data, xt, ut)
         return cost if np.isfinite(cost) else np.inf
 
     # -- the loop ------------------------------------------------------------------------

@@ -1,0 +1,103 @@
+"""The forward pass's closed-loop rollout: the lean path against the generic one and
+against a rollout written here with Pinocchio alone (direct_next), with feedback, a
+partial step and open gaps."""
+import numpy as np
+import pytest
+
+from _core_helpers import arm_problem, direct_next, robot
+from pinddp import (ActionModel, ControlResidual, CostSum, ForwardDynamics, FramePlacementResidual,
+                    ShootingProblem, StateMultibody)
+from pinddp.rollout import Rollout
+
+
+def _policy(problem, rng):
+    T, nu, ndx = problem.T, problem.nu, problem.state.ndx
+    xs = problem.rollout(np.tile(problem.quasi_static(), (T, 1)))
+    xs += 0.01 * rng.standard_normal(xs.shape)  # a gapped trajectory around the guess
+    us = np.tile(problem.quasi_static(), (T, 1)) + rng.standard_normal((T, nu))
+    K = 0.05 * rng.standard_normal((T, nu, ndx))  # mild: a random feedback can diverge
+    k = rng.standard_normal((T, nu))
+    return xs, us, K, k
+
+
+def _reference(problem, xs, us, K, k, alpha, x0, gaps):
+    """The same closed loop, one knot at a time with Pinocchio's ABA (vector-space state)."""
+    model, T = problem.state.model, problem.T
+    dt = problem.running_models[0].dt
+    X, U = np.zeros_like(xs), np.zeros_like(us)
+    X[0] = x0
+    for t in range(T):
+        U[t] = us[t] + alpha * k[t] + K[t] @ (X[t] - xs[t])
+        X[t + 1] = direct_next(model, X[t], U[t], dt, "euler")
+        if gaps is not None:
+            X[t + 1] += gaps[t + 1]
+    return X, U
+
+
+@pytest.mark.parametrize("alpha, with_gaps", [(1.0, False), (0.25, True), (1e-300, False)])
+def test_lean_equals_generic_and_pinocchio(alpha, with_gaps):
+    rng = np.random.default_rng(3)
+    problem = arm_problem(T=20)
+    xs, us, K, k = _policy(problem, rng)
+    x0 = problem.x0 + 1e-3
+    gaps = 0.01 * rng.standard_normal((problem.T + 1, problem.state.ndx)) if with_gaps else None
+    lean = Rollout(problem, problem.create_data())
+    generic = Rollout(problem, problem.create_data(), lean=False)
+    assert lean.lean == [True] and generic.lean == [False]
+    for r in (lean, generic):
+        r(xs, us, K, k, alpha, x0, gaps)
+    np.testing.assert_allclose(lean.xs_try, generic.xs_try, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(lean.us_try, generic.us_try, rtol=0, atol=1e-12)
+    X, U = _reference(problem, xs, us, K, k, alpha, x0, gaps)
+    np.testing.assert_allclose(lean.xs_try, X, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(lean.us_try, U, rtol=0, atol=1e-9)
+    # what the costs read afterwards: the frames at every knot and the accelerations
+    dl, dg = lean.data.segments[0][3], generic.data.segments[0][3]
+    for f in dl.kin.H:
+        np.testing.assert_allclose(dl.kin.H[f], dg.kin.H[f], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(dl.dyn.a, dg.dyn.a, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(dl.xnext, dg.xnext, rtol=0, atol=1e-12)
+    cl = problem.costs_after_steps(lean.data, lean.xs_try, lean.us_try)
+    cg = problem.costs_after_steps(generic.data, generic.xs_try, generic.us_try)
+    assert cl == pytest.approx(cg, rel=1e-12)
+
+
+def test_tiny_step_reproduces_the_trajectory_exactly():
+    # (xs, us) from an earlier rollout (as the solver's iterates are) and a step length
+    # of 1e-300: every bit of xs and us comes back
+    problem = arm_problem(T=10)
+    rng = np.random.default_rng(0)
+    T, nu, ndx = problem.T, problem.nu, problem.state.ndx
+    r = Rollout(problem, problem.create_data())
+    us = np.tile(problem.quasi_static(), (T, 1)) + 0.1 * rng.standard_normal((T, nu))
+    r(np.zeros((T + 1, problem.state.nx)), us, np.zeros((T, nu, ndx)), np.zeros((T, nu)), 1.0, problem.x0)
+    xs, us = r.xs_try.copy(), r.us_try.copy()
+    K = 0.05 * rng.standard_normal((T, nu, ndx))
+    r(xs, us, K, np.ones((T, nu)), 1e-300, problem.x0)
+    assert np.array_equal(r.us_try, us) and np.array_equal(r.xs_try, xs)
+
+
+def test_generic_path_where_the_lean_one_does_not_apply():
+    # kinova (continuous joints: not a vector space) and an under-actuated talos_arm
+    from pinddp.dynamics import Actuation
+
+    model = robot("kinova").model
+    st = StateMultibody(model)
+    dyn = ForwardDynamics(st)
+    fid = model.nframes - 1
+    rc, tc = CostSum(st, dyn.nu), CostSum(st, dyn.nu)
+    rc.add("goal", FramePlacementResidual(st, dyn.nu, fid, [0.3, 0.3, 0.5]), 1.0)
+    rc.add("u", ControlResidual(st, dyn.nu), 1e-2)
+    tc.add("goal", FramePlacementResidual(st, dyn.nu, fid, [0.3, 0.3, 0.5]), 1e2)
+    x0 = np.concatenate([robot("kinova").q0, np.zeros(model.nv)])
+    kin = ShootingProblem(x0, ActionModel(dyn, rc, 0.01), ActionModel(dyn, tc, terminal=True), 5)
+    assert Rollout(kin, kin.create_data()).lean == [False]
+
+    arm = robot("talos_arm").model
+    sa = StateMultibody(arm)
+    under = ForwardDynamics(sa, Actuation(sa, actuated=range(6)))
+    c = CostSum(sa, under.nu)
+    c.add("u", ControlResidual(sa, under.nu), 1.0)
+    xa = np.zeros(sa.nx)
+    p = ShootingProblem(xa, ActionModel(under, c, 0.01), ActionModel(under, CostSum(sa, under.nu), terminal=True), 5)
+    assert Rollout(p, p.create_data()).lean == [False]
