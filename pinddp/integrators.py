@@ -33,7 +33,7 @@ def _step(state, X, dX):
     Xn = np.empty_like(X)
     Xn[:, :nq] = state.integrate_q(X[:, :nq], dX[:, :nv])
     np.add(X[:, nq:], dX[:, nv:], out=Xn[:, nq:])
-    if state.vector_space:
+    if state.tangent_identity:
         return Xn, None, None
     Ix, Id = state.Jintegrate(X, dX)
     return Xn, Ix, Id

@@ -271,7 +271,7 @@ class StateResidual(Residual):
 
     def calc_diff(self, data, kin, X, U):
         self.calc(data, kin, X, U)
-        if not self.state.vector_space:  # d(q (-) q_ref)/dq only (half of Jdifference_q's calls)
+        if not self.state.tangent_identity:  # d(q (-) q_ref)/dq only (half of Jdifference_q's calls)
             model, nq, Rq = self.state.model, self.state.nq, data.Rq
             qref, dd, arg1 = self.reference[:nq], pin.dDifference, pin.ARG1
             for t in range(X.shape[0]):
@@ -279,7 +279,7 @@ class StateResidual(Residual):
 
     def add_gauss_newton(self, data, w, L):
         nv = self.nv
-        if not self.state.vector_space:
+        if not self.state.tangent_identity:
             return super().add_gauss_newton(data, w, L)
         L.Lx += w * data.r
         idx = np.arange(2 * nv)

@@ -3,7 +3,11 @@
 `nx = nq + nv` coordinates, `ndx = 2 nv` tangent directions. Configurations combine only
 through `pin.integrate` / `pin.difference` (DESIGN section 1). Every operation accepts one
 state `(nx,)` or a stack of knots `(N, nx)`; when every joint is a vector space (revolute,
-prismatic: `q (+) dq = q + dq` exactly) the stack is handled with plain numpy, otherwise
+prismatic: `q (+) dq = q + dq` exactly) the stack is handled with plain numpy. When every
+joint is a vector space or an unbounded revolute joint (q = (cos, sin), nq 2, nv 1) the
+Lie-group Jacobians of integrate / difference on the tangent space are still exactly the
+identity (`tangent_identity`), and stacks of values are computed with numpy formulas that
+reproduce Pinocchio's SO(2) operations. Otherwise (free flyer, spherical, planar, ...)
 Pinocchio is called per knot.
 """
 from __future__ import annotations
@@ -26,6 +30,127 @@ def _is_vector_space(model: pin.Model) -> bool:
     return bool(np.allclose(pin.integrate(model, q, dq), q + dq, atol=1e-12))
 
 
+class _TangentIdentityLayout:
+    """Where q's vector-space coordinates and unit complex numbers (cos, sin) sit.
+
+    vq (k,) q indices of the vector-space coordinates, vv their v indices; cq, sq (m,) the
+    q indices of the cos and sin entries of the unbounded revolute joints, rv their v index.
+    Pinocchio's SO(2) (pin 4.0.0, liegroup/special-orthogonal.hxx), reproduced here:
+    integrate rotates (c, s) by the angle w and then applies the first-order
+    renormalization z *= (3 - |z|^2) / 2; difference builds dot = c0 c1 + s0 s1 and
+    cross = c0 s1 - s0 c1 and returns 0 if dot > 1, +-pi if dot < -1 (sign of cross,
+    + for cross >= 0), asin(cross) if 2 dot > 2 - 1e-2, else +-acos(dot).
+    """
+
+    _ASIN_BRANCH = 2.0 - 1e-2  # Pinocchio compares the trace 2 dot with this constant
+
+    def __init__(self, vq, vv, cq, sq, rv):
+        ix = lambda a: np.asarray(a, dtype=np.intp)  # noqa: E731
+        self.vq, self.vv, self.cq, self.sq, self.rv = ix(vq), ix(vv), ix(cq), ix(sq), ix(rv)
+        self.k, self.m = self.vq.size, self.cq.size
+        # one gather brings q to [vector part | cos | sin], dq / v to [vector part | angles]
+        self.perm_q = np.concatenate([self.vq, self.cq, self.sq])
+        self.perm_v = np.concatenate([self.vv, self.rv])
+
+    @classmethod
+    def of(cls, model: pin.Model):
+        """The layout, or None when some joint is neither nq == nv nor (nq, nv) = (2, 1)."""
+        vq, vv, cq, sq, rv = [], [], [], [], []
+        for j in model.joints[1:]:
+            if j.nq == j.nv:
+                vq.extend(range(j.idx_q, j.idx_q + j.nq))
+                vv.extend(range(j.idx_v, j.idx_v + j.nv))
+            elif j.nq == 2 and j.nv == 1:
+                cq.append(j.idx_q)
+                sq.append(j.idx_q + 1)
+                rv.append(j.idx_v)
+            else:
+                return None
+        covered_q = sorted(vq + cq + sq)
+        covered_v = sorted(vv + rv)
+        if covered_q != list(range(model.nq)) or covered_v != list(range(model.nv)):
+            return None  # joints sharing coordinates (mimic, ...): leave it to Pinocchio
+        return cls(vq, vv, cq, sq, rv)
+
+    def integrate(self, q, dq, res):
+        """res (n, nq) = q (+) dq for q (n|1, nq), dq (n|1, nv); res may alias q."""
+        k, m = self.k, self.m
+        Q = q[:, self.perm_q]  # copies: res may alias q
+        D = dq[:, self.perm_v]
+        c, s, w = Q[:, k : k + m], Q[:, k + m :], D[:, k:]
+        cw, sw = np.cos(w), np.sin(w)
+        c1 = cw * c
+        c1 -= sw * s
+        s1 = sw * c
+        s1 += cw * s
+        f = c1 * c1
+        f += s1 * s1
+        np.subtract(3.0, f, out=f)
+        f /= 2.0  # first-order renormalization, as Pinocchio
+        res[:, self.vq] = Q[:, :k] + D[:, :k]
+        res[:, self.cq] = c1 * f
+        res[:, self.sq] = s1 * f
+        return res
+
+    def difference(self, q0, q1, res):
+        """res (n, nv) = q1 (-) q0 for q0, q1 (n|1, nq)."""
+        k, m = self.k, self.m
+        A = q0[:, self.perm_q]
+        B = q1[:, self.perm_q]
+        c0, s0 = A[:, k : k + m], A[:, k + m :]
+        c1, s1 = B[:, k : k + m], B[:, k + m :]
+        dot = c0 * c1
+        dot += s0 * s1
+        cross = c0 * s1
+        cross -= s0 * c1
+        # the acos branch; the clip only changes |dot| > 1, where Pinocchio returns 0
+        # (dot > 1) or +-pi (dot < -1): acos(1) = 0 and acos(-1) = pi, signed below
+        theta = np.arccos(np.minimum(np.maximum(dot, -1.0), 1.0))
+        cross += 0.0  # -0.0 -> +0.0: Pinocchio takes the + sign when cross >= 0
+        np.copysign(theta, cross, out=theta)
+        # the asin branch: 2 dot > 2 - 1e-2 (doubling and halving are exact) and dot <= 1
+        near = dot > self._ASIN_BRANCH / 2.0
+        near &= dot <= 1.0
+        if near.any():
+            theta[near] = np.arcsin(cross[near])  # |cross| < 0.1 there
+        res[:, self.vv] = B[:, :k] - A[:, :k]
+        res[:, self.rv] = theta
+        return res
+
+
+def _tangent_identity_layout(model: pin.Model):
+    """The layout of a model whose integrate / difference Jacobians are the identity and
+    whose values the numpy formulas reproduce (checked numerically against Pinocchio at
+    random configurations, several turns and near +-pi); None otherwise."""
+    lay = _TangentIdentityLayout.of(model)
+    if lay is None:
+        return None
+    rng = np.random.default_rng(0)
+    nq, nv = model.nq, model.nv
+    eye = np.eye(nv)
+    for scale in (1.0, 20.0):
+        q0 = pin.neutral(model) + rng.uniform(-1, 1, nq)
+        ang = rng.uniform(-np.pi, np.pi, lay.cq.size)
+        ang[:1] = np.pi - 1e-9  # near the branch cut
+        q0[lay.cq], q0[lay.sq] = np.cos(ang), np.sin(ang)
+        dq = scale * rng.uniform(-1, 1, nv)
+        q1 = pin.integrate(model, q0, dq)
+        mine = lay.integrate(q0[None], dq[None], np.empty((1, nq)))[0]
+        if not np.allclose(mine, q1, rtol=0, atol=1e-12):
+            return None
+        for a, b in ((q0, q1), (q1, q0)):
+            if not np.allclose(lay.difference(a[None], b[None], np.empty((1, nv)))[0],
+                               pin.difference(model, a, b), rtol=0, atol=1e-12):
+                return None
+            for arg, sign in ((pin.ARG0, -1.0), (pin.ARG1, 1.0)):
+                if not np.allclose(pin.dDifference(model, a, b, arg), sign * eye, rtol=0, atol=1e-12):
+                    return None
+        for arg in (pin.ARG0, pin.ARG1):
+            if not np.allclose(pin.dIntegrate(model, q0, dq, arg), eye, rtol=0, atol=1e-12):
+                return None
+    return lay
+
+
 class StateMultibody:
     """State of a Pinocchio model. Shapes: x (nx,) or (N, nx); dx (ndx,) or (N, ndx)."""
 
@@ -35,6 +160,10 @@ class StateMultibody:
         self.nx = self.nq + self.nv
         self.ndx = 2 * self.nv
         self.vector_space = _is_vector_space(model)
+        # the tangent-space Jacobians of integrate / difference are exactly I (-I): true for
+        # vector spaces and for unbounded revolute joints (SO(2)); _layout: numpy values
+        self._layout = None if self.vector_space else _tangent_identity_layout(model)
+        self.tangent_identity = self.vector_space or self._layout is not None
 
     # -- construction ---------------------------------------------------------------
     def zero(self) -> np.ndarray:
@@ -66,11 +195,19 @@ class StateMultibody:
         """q (+) dq."""
         if self.vector_space:
             return np.add(q, dq, out=out)
+        single = np.ndim(q) == 1 and np.ndim(dq) == 1
+        if single and out is None:  # one Pinocchio call beats the numpy set-up for one state
+            return pin.integrate(self.model, q, dq)
         q2, dq2 = np.atleast_2d(q), np.atleast_2d(dq)
         n = max(q2.shape[0], dq2.shape[0])  # one q or one dq broadcasts over a stack
+        res = np.empty((n, self.nq)) if out is None else out.reshape(n, self.nq)
+        if self._layout is not None:
+            self._layout.integrate(q2, dq2, res)
+            if out is not None:
+                return out
+            return res.reshape(-1) if single else res
         q2 = np.broadcast_to(q2, (n, self.nq))
         dq2 = np.broadcast_to(dq2, (n, self.nv))
-        res = np.empty((n, self.nq)) if out is None else out.reshape(n, self.nq)
         for t in range(n):
             res[t] = pin.integrate(self.model, q2[t], dq2[t])
         if out is not None:
@@ -81,18 +218,23 @@ class StateMultibody:
         """q1 (-) q0, the tangent vector taking q0 to q1."""
         if self.vector_space:
             return np.subtract(q1, q0, out=out)
+        single = np.ndim(q0) == 1 and np.ndim(q1) == 1
+        if single and out is None:
+            return pin.difference(self.model, q0, q1)
         a, b = np.atleast_2d(q0), np.atleast_2d(q1)
         n = max(a.shape[0], b.shape[0])
+        res = np.empty((n, self.nv)) if out is None else out.reshape(n, self.nv)
+        if self._layout is not None:
+            return self._layout.difference(a, b, res)
         a = np.broadcast_to(a, (n, self.nq))
         b = np.broadcast_to(b, (n, self.nq))
-        res = np.empty((n, self.nv)) if out is None else out.reshape(n, self.nv)
         for t in range(n):
             res[t] = pin.difference(self.model, a[t], b[t])
         return res.reshape(-1) if (np.ndim(q0) == 1 and np.ndim(q1) == 1 and out is None) else res
 
     def Jintegrate_q(self, q, dq):
         """(d(q (+) dq)/dq, d(q (+) dq)/d dq), each (N, nv, nv); None when the identity."""
-        if self.vector_space:
+        if self.tangent_identity:
             return None, None
         q2, dq2 = np.atleast_2d(q), np.atleast_2d(dq)
         n = q2.shape[0]
@@ -105,7 +247,7 @@ class StateMultibody:
 
     def Jdifference_q(self, q0, q1):
         """(d(q1 (-) q0)/dq0, d(q1 (-) q0)/dq1), each (N, nv, nv); None when -I / I."""
-        if self.vector_space:
+        if self.tangent_identity:
             return None, None
         a, b = np.atleast_2d(q0), np.atleast_2d(q1)
         n = max(a.shape[0], b.shape[0])

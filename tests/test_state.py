@@ -1,5 +1,8 @@
 """StateMultibody: diff / integrate and their Jacobians against Pinocchio and finite
-differences on the manifold, on vector-space arms, kinova (nq != nv) and a free flyer."""
+differences on the manifold, on vector-space arms, kinova (nq != nv), a chain of unaligned
+revolute / prismatic / continuous joints (numpy path, tangent_identity) and a free flyer."""
+import functools
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -7,19 +10,176 @@ import pytest
 from _core_helpers import assert_jacobian, humanoid_model, random_states, robot, state_diff
 from pinddp import InputError, StateMultibody
 
-MODELS = ["talos_arm", "kinova", "humanoid"]
+MODELS = ["talos_arm", "kinova", "unaligned", "humanoid"]
+
+_LINK = ('<link name="{}"><inertial><mass value="1"/>'
+         '<inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>')
+# (URDF joint type, axis): continuous joints with unaligned axes become
+# JointModelRevoluteUnboundedUnaligned, "1 0 0" JointModelRUBX
+_CHAIN = [("continuous", "0.267 0.535 0.802"), ("revolute", "0.3 -1 0.2"), ("prismatic", "1 1 0"),
+          ("continuous", "1 0 0"), ("revolute", "0 1 0"), ("continuous", "-0.6 0 0.8")]
+
+
+@functools.lru_cache(maxsize=None)
+def unaligned_model(extra: str = "") -> pin.Model:
+    """A 6-joint chain (nq 9, nv 6) of unaligned continuous / revolute / prismatic joints;
+    extra: one more joint type at the end ("floating", "planar")."""
+    chain = _CHAIN + ([(extra, "0 0 1")] if extra else [])
+    body = _LINK.format("l0")
+    for i, (kind, axis) in enumerate(chain):
+        limit = '<limit lower="-2" upper="2" effort="10" velocity="5"/>' if kind in ("revolute", "prismatic") else ""
+        body += _LINK.format(f"l{i + 1}") + (
+            f'<joint name="j{i}" type="{kind}"><parent link="l{i}"/><child link="l{i + 1}"/>'
+            f'<origin xyz="0 0 0.1" rpy="0.1 0.2 0.3"/><axis xyz="{axis}"/>{limit}</joint>')
+    return pin.buildModelFromXML(f'<robot name="chain">{body}</robot>')
 
 
 def _state(name):
-    return StateMultibody(humanoid_model() if name == "humanoid" else robot(name).model)
+    if name == "humanoid":
+        return StateMultibody(humanoid_model())
+    if name == "unaligned":
+        return StateMultibody(unaligned_model())
+    return StateMultibody(robot(name).model)
 
 
-@pytest.mark.parametrize("name, vector_space", [("talos_arm", True), ("ur5", True), ("kinova", False),
-                                                ("humanoid", False)])
-def test_vector_space_detection(name, vector_space):
+@pytest.mark.parametrize("name, vector_space, tangent_identity", [
+    ("talos_arm", True, True), ("ur5", True, True), ("kinova", False, True), ("unaligned", False, True),
+    ("humanoid", False, False)])
+def test_vector_space_detection(name, vector_space, tangent_identity):
     st = _state(name)
     assert st.vector_space is vector_space
+    assert st.tangent_identity is tangent_identity
     assert st.nx == st.nq + st.nv and st.ndx == 2 * st.nv
+
+
+def test_unaligned_model_has_the_joint_kinds_meant():
+    kinds = [j.shortname() for j in unaligned_model().joints[1:]]
+    assert kinds == ["JointModelRevoluteUnboundedUnaligned", "JointModelRevoluteUnaligned",
+                     "JointModelPrismaticUnaligned", "JointModelRUBX", "JointModelRY",
+                     "JointModelRevoluteUnboundedUnaligned"]
+
+
+@pytest.mark.parametrize("extra", ["floating", "planar"])
+def test_lie_groups_beyond_so2_keep_the_pinocchio_path(extra):
+    st = StateMultibody(unaligned_model(extra))
+    assert not st.vector_space and not st.tangent_identity
+    rng = np.random.default_rng(7)
+    X0, X1 = random_states(st, 3, rng), random_states(st, 3, rng)
+    J0, J1 = st.Jdifference_q(X0[:, : st.nq], X1[:, : st.nq])
+    for t in range(3):
+        np.testing.assert_array_equal(J1[t], pin.dDifference(st.model, X0[t, : st.nq], X1[t, : st.nq], pin.ARG1))
+        np.testing.assert_array_equal(st.diff(X0, X1)[t, : st.nv],
+                                      pin.difference(st.model, X0[t, : st.nq], X1[t, : st.nq]))
+
+
+def _unit_angles(st, Q, angles):
+    """Q with the (cos, sin) pairs of every unbounded revolute joint set to those angles."""
+    Q = Q.copy()
+    k = 0
+    for j in st.model.joints[1:]:
+        if j.nq == 2:
+            Q[:, j.idx_q], Q[:, j.idx_q + 1] = np.cos(angles[:, k]), np.sin(angles[:, k])
+            k += 1
+    return Q
+
+
+def _pin_rows(fun, model, A, B):
+    return np.stack([fun(model, a, b) for a, b in zip(A, B)])
+
+
+@pytest.mark.parametrize("name", ["kinova", "unaligned"])
+def test_numpy_integrate_difference_match_pinocchio(name):
+    """The numpy SO(2) formulas against pin.integrate / pin.difference knot by knot, incl.
+    steps of several turns, angles and differences near +-pi, differences below 1e-8 rad
+    (Pinocchio's acos / asin / 0 branches) and exactly antipodal pairs."""
+    st = _state(name)
+    model, nq, nv = st.model, st.nq, st.nv
+    rng = np.random.default_rng(11)
+    N = 200
+    Q = random_states(st, N, rng)[:, :nq]
+    m = sum(j.nq == 2 for j in model.joints[1:])
+    assert m == 3
+    near_pi = np.pi - rng.uniform(0, 1e-7, (N, m)) * rng.choice([-1, 1], (N, m))
+    Q = np.concatenate([Q, _unit_angles(st, Q, near_pi * rng.choice([-1, 1], (N, m)))])
+    # (cos, sin) pairs off the unit circle by 1e-5 (state.check accepts 1e-4): Pinocchio's
+    # first-order renormalization in integrate and its asin / acos choice show there
+    pairs = [i for j in model.joints[1:] if j.nq == 2 for i in (j.idx_q, j.idx_q + 1)]
+    Qoff = Q[:N].copy()
+    Qoff[:, pairs] *= 1.0 + 1e-5 * rng.choice([-1, 1], (N, 1))
+    Q = np.concatenate([Q, Qoff])
+    n = Q.shape[0]
+    close = dict(rtol=1e-15, atol=1e-30)  # relative: tiny differences are compared too
+    for scale in (1e-13, 1e-9, 1e-3, 0.5, np.pi, 20.0):
+        DQ = scale * rng.uniform(-1, 1, (n, nv))
+        Q1 = st.integrate_q(Q, DQ)
+        np.testing.assert_allclose(Q1, _pin_rows(pin.integrate, model, Q, DQ), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(st.difference_q(Q, Q1), _pin_rows(pin.difference, model, Q, Q1), **close)
+        np.testing.assert_allclose(st.difference_q(Q1, Q), _pin_rows(pin.difference, model, Q1, Q), **close)
+    # differences of exactly / almost +-pi, and antipodal pairs with a -0.0 cross product
+    ang0 = rng.uniform(-np.pi, np.pi, (N, m))
+    Q0 = _unit_angles(st, Q[:N], ang0)
+    for d in (np.pi, -np.pi, np.pi - 1e-12, np.pi + 1e-12, 0.0):
+        Q1 = _unit_angles(st, Q[N : 2 * N], ang0 + d)
+        np.testing.assert_allclose(st.difference_q(Q0, Q1), _pin_rows(pin.difference, model, Q0, Q1),
+                                   rtol=1e-15, atol=1e-30)
+    Qa = _unit_angles(st, Q[:2], np.array([[np.pi] * m, [0.0] * m]))
+    Qa[0, [j.idx_q + 1 for j in model.joints[1:] if j.nq == 2]] = 0.0  # (-1, 0) against (1, 0)
+    Qb = Qa[::-1].copy()
+    np.testing.assert_array_equal(st.difference_q(Qa, Qb), _pin_rows(pin.difference, model, Qa, Qb))
+
+
+@pytest.mark.parametrize("name", ["kinova", "unaligned"])
+def test_numpy_path_shapes_out_and_aliasing(name):
+    st = _state(name)
+    model, nq, nv = st.model, st.nq, st.nv
+    rng = np.random.default_rng(12)
+    Q = random_states(st, 5, rng)[:, :nq]
+    DQ = rng.uniform(-3, 3, (5, nv))
+    ref = _pin_rows(pin.integrate, model, Q, DQ)
+    np.testing.assert_allclose(st.integrate_q(Q[0], DQ[0]), ref[0], rtol=0, atol=1e-15)  # (nq,)
+    assert st.integrate_q(Q[0], DQ[0]).shape == (nq,) and st.difference_q(Q[0], ref[0]).shape == (nv,)
+    # one q over a stack of dq, a stack of q with one dq
+    np.testing.assert_allclose(st.integrate_q(Q[0], DQ), _pin_rows(pin.integrate, model, [Q[0]] * 5, DQ),
+                               rtol=0, atol=1e-15)
+    np.testing.assert_allclose(st.integrate_q(Q, DQ[0]), _pin_rows(pin.integrate, model, Q, [DQ[0]] * 5),
+                               rtol=0, atol=1e-15)
+    np.testing.assert_allclose(st.difference_q(Q[0], ref), _pin_rows(pin.difference, model, [Q[0]] * 5, ref),
+                               rtol=0, atol=1e-15)
+    # out=, in place over q, and a non-contiguous out (the q block of a state stack)
+    X = np.zeros((5, st.nx))
+    assert st.integrate_q(Q, DQ, out=X[:, :nq]) is not None
+    np.testing.assert_allclose(X[:, :nq], ref, rtol=0, atol=1e-15)
+    Qc = Q.copy()
+    st.integrate_q(Qc, DQ, out=Qc)
+    np.testing.assert_allclose(Qc, ref, rtol=0, atol=1e-15)
+    out1 = np.empty(nq)
+    st.integrate_q(Q[1], DQ[1], out=out1)
+    np.testing.assert_allclose(out1, ref[1], rtol=0, atol=1e-15)
+    D = np.zeros((5, st.ndx))
+    st.difference_q(Q, ref, out=D[:, :nv])
+    np.testing.assert_allclose(D[:, :nv], _pin_rows(pin.difference, model, Q, ref), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("name", ["kinova", "unaligned"])
+def test_tangent_jacobians_are_the_identity(name):
+    """The fact tangent_identity rests on, checked against Pinocchio: dIntegrate = I, I and
+    dDifference = -I, I for revolute, prismatic and unbounded revolute joints; the state's
+    Jacobians are then None (identity) and Jdiff / Jintegrate the +-I blocks."""
+    st = _state(name)
+    model, nq, nv = st.model, st.nq, st.nv
+    rng = np.random.default_rng(13)
+    X0, X1 = random_states(st, 4, rng), random_states(st, 4, rng)
+    dX = 5.0 * rng.standard_normal((4, st.ndx))
+    assert st.Jintegrate_q(X0[:, :nq], dX[:, :nv]) == (None, None)
+    assert st.Jdifference_q(X0[:, :nq], X1[:, :nq]) == (None, None)
+    A, B = st.Jdiff(X0, X1)
+    C, E = st.Jintegrate(X0, dX)
+    for t in range(4):
+        q0, q1, dq = X0[t, :nq], X1[t, :nq], dX[t, :nv]
+        np.testing.assert_allclose(A[t, :nv, :nv], pin.dDifference(model, q0, q1, pin.ARG0), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(B[t, :nv, :nv], pin.dDifference(model, q0, q1, pin.ARG1), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(C[t, :nv, :nv], pin.dIntegrate(model, q0, dq, pin.ARG0), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(E[t, :nv, :nv], pin.dIntegrate(model, q0, dq, pin.ARG1), rtol=0, atol=1e-15)
 
 
 @pytest.mark.parametrize("name", MODELS)
