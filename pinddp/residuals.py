@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from . import se3
 from .errors import InputError
 from .kinematics import KinematicsRequest
 from .validation import as_array, as_int
@@ -152,8 +153,7 @@ class FramePlacementResidual(_FrameResidual):
         self.rotation = rotation
 
     def _relative(self, kin):
-        """M_ref^-1 oMf for the stack, (N, 4, 4): one batched product (per-knot numpy
-        calls, not flops, are the cost; pin.log6 reads the 4x4 matrix directly)."""
+        """M_ref^-1 oMf for the stack, (N, 4, 4): one batched product."""
         Minv = np.eye(4)
         Rt = self.rotation.T
         Minv[:3, :3] = Rt
@@ -161,18 +161,10 @@ class FramePlacementResidual(_FrameResidual):
         return np.matmul(Minv, kin.H[self.frame_id])
 
     def calc(self, data, kin, X, U):
-        log6, r = pin.log6, data.r
-        for t, M in enumerate(self._relative(kin)):
-            r[t] = log6(M).vector
+        se3.log6(self._relative(kin), out=data.r)
 
     def calc_diff(self, data, kin, X, U):
-        SE3, log6, Jlog6, r = pin.SE3, pin.log6, pin.Jlog6, data.r
-        Hrel = self._relative(kin)
-        Jl = np.empty((Hrel.shape[0], 6, 6))
-        for t, H in enumerate(Hrel):
-            M = SE3(H)
-            r[t] = log6(M).vector
-            Jl[t] = Jlog6(M)
+        _, Jl = se3.log6_and_jacobian(self._relative(kin), out_r=data.r)
         np.matmul(Jl, kin.J[self.frame_id], out=data.Rq)
 
 
@@ -206,16 +198,12 @@ class FrameRotationResidual(_FrameResidual):
         self.rotation = rotation
 
     def calc(self, data, kin, X, U):
-        Rrel = np.matmul(self.rotation.T, kin.H[self.frame_id][:, :3, :3])
-        for t in range(Rrel.shape[0]):
-            data.r[t] = pin.log3(Rrel[t])
+        se3.log3(np.matmul(self.rotation.T, kin.H[self.frame_id][:, :3, :3]), out=data.r)
 
     def calc_diff(self, data, kin, X, U):
         Rrel = np.matmul(self.rotation.T, kin.H[self.frame_id][:, :3, :3])
-        J = kin.J[self.frame_id]
-        for t in range(Rrel.shape[0]):
-            data.r[t] = pin.log3(Rrel[t])
-            data.Rq[t] = pin.Jlog3(Rrel[t]) @ J[t, 3:, :]
+        _, Jl = se3.log3_and_jacobian(Rrel, out_r=data.r)
+        np.matmul(Jl, kin.J[self.frame_id][:, 3:, :], out=data.Rq)
 
 
 class FrameVelocityResidual(Residual):
