@@ -68,9 +68,10 @@ class _Workspace:
 
     F (T, ndx+1, nz) = [Fu Fx f'; 0 0 1]; L (T, nz, nz) the cost Hessian in z;
     Q (T, nz, nz) the Q-function; V (T+1, ndx+1, ndx+1) = [Vxx vx; vx^T .];
-    Xt (T, ndx+1, nu): X[t].T = Quu^-1 [Qux Qu], Fortran-ordered so that LAPACK solves in
-    place; A: a Fortran-ordered copy of Quu (f2py copies C-ordered arguments, which costs
-    more than the solve itself).
+    AX (T, nz, nu): AX[t].T = [Quu | Qux Qu], Fortran-ordered (f2py copies C-ordered
+    arguments, which costs more than the solve itself) and filled by one copy; LAPACK
+    factors its first block in place and overwrites the second, Xt (T, ndx+1, nu), with
+    X[t].T = Quu^-1 [Qux Qu].
     """
 
     def __init__(self, T, ndx, nu):
@@ -81,14 +82,14 @@ class _Workspace:
         self.L = np.zeros((T, nz, nz))
         self.Q = np.zeros((T, nz, nz))
         self.V = np.zeros((T + 1, ndx + 1, ndx + 1))
-        self.Xt = np.zeros((T, ndx + 1, nu))
-        self.A = np.zeros((nu, nu), order="F")
+        self.AX = np.zeros((T, nz, nu))
+        self.Xt = self.AX[:, nu:, :]
         self.FtV = np.zeros((nz, ndx + 1))
         self.S = np.zeros((ndx + 1, ndx + 1))
         F, Q = self.F, self.Q
         self.knots = [
-            (F[t], F[t].T, Q[t], Q[t, :nu, :nu], Q[t, :nu, nu:], Q[t, nu:, :nu], Q[t, nu:, nu:],
-             self.L[t], self.V[t], self.V[t + 1], self.Xt[t].T)
+            (F[t], F[t].T, Q[t], Q[t, :nu], Q[t, nu:, :nu], Q[t, nu:, nu:],
+             self.L[t], self.V[t], self.V[t + 1], self.AX[t].T, self.AX[t, :nu].T, self.Xt[t].T)
             for t in range(T)
         ]
 
@@ -137,10 +138,10 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
     VT[:ndx, :ndx] = Lxx[T]
     VT[:ndx, ndx] = VT[ndx, :ndx] = Lx[T]
     VT[diag[:ndx], diag[:ndx]] += reg
-    A, FtV, S = ws.A, ws.FtV, ws.S
+    FtV, S = ws.FtV, ws.S
     matmul, subtract, add = np.matmul, np.subtract, np.add
     for t in range(T - 1, -1, -1):
-        Ft, FtT, Qt, Quu, Qup, Qlow, Qb, Lt, Vt, Vn, X = ws.knots[t]
+        Ft, FtT, Qt, Qtop, Qlow, Qb, Lt, Vt, Vn, AX, A, X = ws.knots[t]
         matmul(FtT, Vn, out=FtV)
         matmul(FtV, Ft, out=Qt)
         add(Qt, Lt, out=Qt)
@@ -151,8 +152,7 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
             Qt[x_, :nu] += Hxu
             Qt[:nu, x_] += Hxu.T
             Qt[:nu, :nu] += Huu
-        A[:] = Quu
-        X[:] = Qup
+        AX[:] = Qtop  # [Quu | Qux Qu]
         if _dposv is not None:  # X <- Quu^-1 X in place (positional: f2py parses keywords slowly)
             info = _dposv(A, X, 0, 1, 1)[2]
         else:
@@ -162,7 +162,7 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
         if info != 0:
             return t
         # not symmetrized per knot (2 of ~9 calls): LAPACK reads one triangle of Quu and
-        # the round-off asymmetry only propagates, like V itself; the output Vxx is
+        # the round-off asymmetry only propagates, like V itself; the output Vxx is, below
         matmul(Qlow, X, out=S)
         subtract(Qb, S, out=Vt)
     bad = ~np.isfinite(Xt).all(axis=(1, 2))
