@@ -6,14 +6,16 @@ with g the fraction of the gaps left open (FDDP, zero when they close). The knot
 sequential, so this loop runs in Python once per knot and trial step length: its cost is
 the number of Python-level calls per knot, not flops (PERF_NOTES). Two paths:
 
-- lean (vector-space state, symplectic Euler, fully actuated forward dynamics, frame
-  placements only, the common case): per knot, one product gives
-  u = [K | us + alpha k] (x - xs, 1) (the difference kept exact: a tiny step length
-  must reproduce xs, us to the last bit); the mass matrix (CRBA in
+- lean (symplectic Euler, fully actuated forward dynamics, frame placements only, and a
+  state whose joints are revolute, prismatic or continuous: the common case): per knot,
+  one product gives u = [K | us + alpha k] (x (-) xs, 1) (the difference taken exactly:
+  a tiny step length must reproduce xs, us to the last bit); the mass matrix (CRBA in
   the WORLD convention, which also leaves the joint placements the costs read), the
   nonlinear effects and one in-place LAPACK solve give a; one product with
-  G = [[I, dt I, g_q, dt^2 I], [0, I, g_v, dt I]] on the row (x, 1, a) gives x_{t+1}
-  with the gap. About a dozen calls per knot instead of thirty.
+  G = [[I, dt I, g_q, dt^2 I], [0, I, g_v, dt I]] on the row (q, v, 1, a) gives x_{t+1}
+  with the gap (continuous joints: G without its first block gives the tangent step
+  dq and v+, then q+ = q (+) dq; their group is abelian, so the gap's share adds to
+  dq). About a dozen calls per knot instead of thirty.
 - generic (any state, integrator, actuation, kinematics): the integrator's `stepper`.
 
 Afterwards each segment's data holds the knots' accelerations, next states and frames, so
@@ -51,26 +53,36 @@ class Rollout:
     def _lean(self, model, a, b, d):
         """The lean path's per-knot views for the segment [a, b), or None."""
         st, dyn, kin = model.state, model.dynamics, d.kin
-        if not (st.vector_space and isinstance(model.integrator, Euler) and _dposv is not None
+        if not (st.tangent_identity and isinstance(model.integrator, Euler) and _dposv is not None
                 and isinstance(dyn, ForwardDynamics) and dyn.actuation.full
                 and not kin._velocity and kin.g is None):
             return None
-        nq, nx, nv, dt = st.nq, st.nx, st.nv, model.dt
+        nq, nx, nv, ndx, dt = st.nq, st.nx, st.nv, st.ndx, model.dt
         n = b - a
-        Kc = np.zeros((n, model.nu, nx + 1))  # [K | us + alpha k]
-        dx1 = np.ones(nx + 1)  # (x - xs, 1)
-        G = np.zeros((n, nx, nx + 1 + nv))
+        Kc = np.zeros((n, model.nu, ndx + 1))  # [K | us + alpha k]
+        dx1 = np.ones(ndx + 1)  # (x (-) xs, 1)
         eye = np.eye(nv)
-        G[:, :nv, :nv] = G[:, nv:, nv:2 * nv] = eye
-        G[:, :nv, nv:2 * nv] = dt * eye
-        G[:, :nv, nx + 1:] = dt * dt * eye
-        G[:, nv:, nx + 1:] = dt * eye
+        # G maps the row (q, v, 1, a) to x+ (vector space), or (v, 1, a) to the tangent
+        # step (dq, v+) of q+ = q (+) dq (continuous joints: an abelian group, so the gap's
+        # q part adds to dq)
+        off = nq if st.vector_space else 0  # the column of v in the row
+        G = np.zeros((n, 2 * nv, off + 2 * nv + 1))
+        if st.vector_space:
+            G[:, :nv, :nq] = eye
+        G[:, :nv, off:off + nv] = dt * eye
+        G[:, :nv, off + nv + 1:] = dt * dt * eye
+        G[:, nv:, off:off + nv] = eye
+        G[:, nv:, off + nv + 1:] = dt * eye
         W, ut = self.W, self.us_try
+        step = np.zeros((n, 2 * nv))  # (dq, v+) on the continuous-joint path
         frames = [(f, d.kin.H[f]) for f in kin._placement]
-        knots = [(Kc[i], G[i], W[t, :nx], W[t], W[t, :nq], W[t, nq:nx], W[t, nx + 1:], W[t + 1, :nx],
-                  ut[t], [(f, H[i]) for f, H in frames])
-                 for i, t in enumerate(range(a, b))]
-        return Kc, G, knots, st.model, d.pin, dx1
+        knots = []
+        for i, t in enumerate(range(a, b)):
+            row = W[t] if st.vector_space else W[t, nq:]
+            out = W[t + 1, :nx] if st.vector_space else step[i]
+            knots.append((Kc[i], G[i], W[t, :nq], W[t, nq:nx], row, W[t, nx + 1:], out, W[t + 1, :nq],
+                          W[t + 1, nq:nx], step[i, :nv], step[i, nv:], ut[t], [(f, H[i]) for f, H in frames]))
+        return Kc, G, knots, st.model, d.pin, dx1, off + nv
 
     def __call__(self, xs, us, K, k, alpha: float, x0, gaps=None):
         """Fill xs_try, us_try; gaps (T+1, ndx) or None: the part of the gaps left open."""
@@ -83,32 +95,42 @@ class Rollout:
                 self._run_lean(model, a, b, d, lean, xs, us, K, k, alpha, gaps)
 
     def _run_lean(self, model, a, b, d, lean, xs, us, K, k, alpha, gaps):
-        Kc, G, knots, pmodel, pdata, dx1 = lean
-        nx = model.state.nx
-        Kc[:, :, :nx] = K[a:b]
-        np.add(us[a:b], alpha * k[a:b], out=Kc[:, :, nx])
-        dx = dx1[:nx]
-        if gaps is None:
-            G[:, :, nx] = 0.0
-        else:
-            G[:, :, nx] = gaps[a + 1:b + 1]
+        Kc, G, knots, pmodel, pdata, dx1, gcol = lean
+        st = model.state
+        nq, nx, nv, ndx, vec = st.nq, st.nx, st.nv, st.ndx, st.vector_space
+        Kc[:, :, :ndx] = K[a:b]
+        np.add(us[a:b], alpha * k[a:b], out=Kc[:, :, ndx])
+        G[:, :, gcol] = 0.0 if gaps is None else gaps[a + 1:b + 1]
+        dx, dxq, dxv = dx1[:ndx], dx1[:nv], dx1[nv:ndx]
         matmul, subtract, crba, nle, update, aba = (np.matmul, np.subtract, pin.crba, pin.nonLinearEffects,
                                                     pin.updateFramePlacement, pin.aba)
-        world, dposv = pin.Convention.WORLD, _dposv
-        for xr, (Kc_t, G_t, x, row, q, v, acc, xnext, u, frames) in zip(xs[a:b], knots):
-            subtract(x, xr, out=dx)
+        world, dposv, difference, integrate = pin.Convention.WORLD, _dposv, pin.difference, pin.integrate
+        for xr, (Kc_t, G_t, q, v, row, acc, out, qn, vn, dq, vplus, u, frames) in zip(xs[a:b], knots):
+            if vec:
+                subtract(row[:nx], xr, out=dx)
+            else:
+                dxq[:] = difference(pmodel, xr[:nq], q)
+                subtract(v, xr[nq:], out=dxv)
             matmul(Kc_t, dx1, out=u)
             M = crba(pmodel, pdata, q, world)  # a fresh full symmetric array; also the joint placements
             subtract(u, nle(pmodel, pdata, q, v), out=acc)
             if dposv(M.T, acc, 1, 1, 1)[2] != 0:  # mass matrix not positive definite: ABA's answer
                 acc[:] = aba(pmodel, pdata, q, v, u)
                 pin.forwardKinematics(pmodel, pdata, q)
-            matmul(G_t, row, out=xnext)
+            matmul(G_t, row, out=out)
+            if not vec:
+                qn[:] = integrate(pmodel, q, dq)
+                vn[:] = vplus
             for f, H in frames:
                 H[:] = update(pmodel, pdata, f).homogeneous
         W = self.W
         d.dyn.a[:] = W[a:b, nx + 1:]
-        np.subtract(W[a + 1:b + 1, :nx], G[:, :, nx], out=d.xnext)
+        if gaps is None:
+            d.xnext[:] = W[a + 1:b + 1, :nx]
+        elif vec:
+            np.subtract(W[a + 1:b + 1, :nx], G[:, :, gcol], out=d.xnext)
+        else:
+            d.xnext[:] = st.integrate(W[a + 1:b + 1, :nx], -gaps[a + 1:b + 1])
 
     def _generic(self, model, a, b, d, xs, us, K, k, alpha, gaps):
         st = model.state

@@ -10,10 +10,27 @@ from pinddp import (ActionModel, ControlResidual, CostSum, ForwardDynamics, Fram
 from pinddp.rollout import Rollout
 
 
+def _kinova_problem(T):
+    """A reach on kinova: three continuous joints (nq = 9, nv = 6)."""
+    model = robot("kinova").model
+    st = StateMultibody(model)
+    dyn = ForwardDynamics(st)
+    fid = model.nframes - 1
+    rc, tc = CostSum(st, dyn.nu), CostSum(st, dyn.nu)
+    rc.add("goal", FramePlacementResidual(st, dyn.nu, fid, [0.3, 0.3, 0.5]), 1.0)
+    rc.add("u", ControlResidual(st, dyn.nu), 1e-2)
+    tc.add("goal", FramePlacementResidual(st, dyn.nu, fid, [0.3, 0.3, 0.5]), 1e2)
+    x0 = np.concatenate([robot("kinova").q0, np.zeros(model.nv)])
+    return ShootingProblem(x0, ActionModel(dyn, rc, 0.01), ActionModel(dyn, tc, terminal=True), T)
+
+
+PROBLEMS = {"talos_arm": lambda T: arm_problem(T=T), "kinova": _kinova_problem}
+
+
 def _policy(problem, rng):
     T, nu, ndx = problem.T, problem.nu, problem.state.ndx
     xs = problem.rollout(np.tile(problem.quasi_static(), (T, 1)))
-    xs += 0.01 * rng.standard_normal(xs.shape)  # a gapped trajectory around the guess
+    xs = problem.state.integrate(xs, 0.01 * rng.standard_normal((T + 1, ndx)))  # gapped, around the guess
     us = np.tile(problem.quasi_static(), (T, 1)) + rng.standard_normal((T, nu))
     K = 0.05 * rng.standard_normal((T, nu, ndx))  # mild: a random feedback can diverge
     k = rng.standard_normal((T, nu))
@@ -21,42 +38,43 @@ def _policy(problem, rng):
 
 
 def _reference(problem, xs, us, K, k, alpha, x0, gaps):
-    """The same closed loop, one knot at a time with Pinocchio's ABA (vector-space state)."""
+    """The same closed loop, one knot at a time with Pinocchio's ABA and integrate."""
     model, T = problem.state.model, problem.T
     dt = problem.running_models[0].dt
     X, U = np.zeros_like(xs), np.zeros_like(us)
     X[0] = x0
     for t in range(T):
-        U[t] = us[t] + alpha * k[t] + K[t] @ (X[t] - xs[t])
+        U[t] = us[t] + alpha * k[t] + K[t] @ problem.state.diff(xs[t], X[t])
         X[t + 1] = direct_next(model, X[t], U[t], dt, "euler")
         if gaps is not None:
-            X[t + 1] += gaps[t + 1]
+            X[t + 1] = problem.state.integrate(X[t + 1], gaps[t + 1])
     return X, U
 
 
+@pytest.mark.parametrize("name", PROBLEMS)
 @pytest.mark.parametrize("alpha, with_gaps", [(1.0, False), (0.25, True), (1e-300, False)])
-def test_lean_equals_generic_and_pinocchio(alpha, with_gaps):
+def test_lean_equals_generic_and_pinocchio(name, alpha, with_gaps):
     rng = np.random.default_rng(3)
-    problem = arm_problem(T=20)
+    problem = PROBLEMS[name](20)
     xs, us, K, k = _policy(problem, rng)
-    x0 = problem.x0 + 1e-3
+    x0 = problem.state.integrate(problem.x0, np.full(problem.state.ndx, 1e-3))
     gaps = 0.01 * rng.standard_normal((problem.T + 1, problem.state.ndx)) if with_gaps else None
     lean = Rollout(problem, problem.create_data())
     generic = Rollout(problem, problem.create_data(), lean=False)
     assert lean.lean == [True] and generic.lean == [False]
     for r in (lean, generic):
         r(xs, us, K, k, alpha, x0, gaps)
-    np.testing.assert_allclose(lean.xs_try, generic.xs_try, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(lean.us_try, generic.us_try, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(lean.xs_try, generic.xs_try, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(lean.us_try, generic.us_try, rtol=1e-12, atol=1e-12)
     X, U = _reference(problem, xs, us, K, k, alpha, x0, gaps)
-    np.testing.assert_allclose(lean.xs_try, X, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(lean.us_try, U, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(lean.xs_try, X, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(lean.us_try, U, rtol=1e-9, atol=1e-9)
     # what the costs read afterwards: the frames at every knot and the accelerations
     dl, dg = lean.data.segments[0][3], generic.data.segments[0][3]
     for f in dl.kin.H:
         np.testing.assert_allclose(dl.kin.H[f], dg.kin.H[f], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(dl.dyn.a, dg.dyn.a, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(dl.xnext, dg.xnext, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(dl.dyn.a, dg.dyn.a, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(dl.xnext, dg.xnext, rtol=1e-12, atol=1e-12)
     cl = problem.costs_after_steps(lean.data, lean.xs_try, lean.us_try)
     cg = problem.costs_after_steps(generic.data, generic.xs_try, generic.us_try)
     assert cl == pytest.approx(cg, rel=1e-12)
@@ -78,21 +96,11 @@ def test_tiny_step_reproduces_the_trajectory_exactly():
 
 
 def test_generic_path_where_the_lean_one_does_not_apply():
-    # kinova (continuous joints: not a vector space) and an under-actuated talos_arm
+    # RK4 and an under-actuated talos_arm
     from pinddp.dynamics import Actuation
 
-    model = robot("kinova").model
-    st = StateMultibody(model)
-    dyn = ForwardDynamics(st)
-    fid = model.nframes - 1
-    rc, tc = CostSum(st, dyn.nu), CostSum(st, dyn.nu)
-    rc.add("goal", FramePlacementResidual(st, dyn.nu, fid, [0.3, 0.3, 0.5]), 1.0)
-    rc.add("u", ControlResidual(st, dyn.nu), 1e-2)
-    tc.add("goal", FramePlacementResidual(st, dyn.nu, fid, [0.3, 0.3, 0.5]), 1e2)
-    x0 = np.concatenate([robot("kinova").q0, np.zeros(model.nv)])
-    kin = ShootingProblem(x0, ActionModel(dyn, rc, 0.01), ActionModel(dyn, tc, terminal=True), 5)
-    assert Rollout(kin, kin.create_data()).lean == [False]
-
+    rk4 = arm_problem(T=5, integrator="rk4")
+    assert Rollout(rk4, rk4.create_data()).lean == [False]
     arm = robot("talos_arm").model
     sa = StateMultibody(arm)
     under = ForwardDynamics(sa, Actuation(sa, actuated=range(6)))
