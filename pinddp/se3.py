@@ -24,7 +24,8 @@ Accuracy: atan2 keeps theta accurate at every angle and the half-angle forms avo
 1e-4 .. 1e-2, its acos-based angle for theta in pi - 1e-1 .. pi - 3.5e-3) these values
 are the closer ones (tests/test_se3.py checks them against exp and its derivative).
 Inputs are taken to be proper rotations, as Pinocchio's kinematics produce them; unlike
-Pinocchio, R is not re-orthonormalized first.
+Pinocchio, R is not re-orthonormalized first. Stacks of fewer than `_PER_POSE_BELOW`
+poses (a terminal knot) go to Pinocchio pose by pose, which is cheaper there.
 """
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ __all__ = ["log3", "Jlog3", "log3_and_jacobian", "log6", "Jlog6", "log6_and_jaco
 
 _EPS = np.finfo(float).eps
 _COS2_NEAR_PI = -2.0 + 2.0 * _EPS ** (1.0 / 3.0)  # tr R - 1 = 2 cos(theta) below: near pi
+_PER_POSE_BELOW = 16  # smaller stacks go to Pinocchio pose by pose (cheaper; see _per_pose)
 _SMALL = 1e-2  # theta below: Taylor series for c, beta, bdot (truncation < 1e-20 there)
 # Taylor coefficients of c, beta, bdot (rows) in theta^0, theta^2, theta^4, theta^6.
 _TAYLOR = np.array([
@@ -66,8 +68,9 @@ def _rotation_vector(R, x):
     s = np.sqrt((a * a).sum(0))  # 2 sin(theta)
     theta = np.arctan2(s, cos2)
     a *= theta / np.maximum(s, 1e-300)  # theta = 0 -> w = 0
-    if theta.size and cos2.min() < _COS2_NEAR_PI:  # rare: Pinocchio's symmetric-part axis, pose by pose
-        for i in np.flatnonzero(cos2 < _COS2_NEAR_PI):
+    near_pi = cos2 < _COS2_NEAR_PI
+    if near_pi.any():  # rare: Pinocchio's symmetric-part axis, pose by pose
+        for i in np.flatnonzero(near_pi):
             a[:, i] = pin.log3(R[i])
             theta[i] = np.sqrt(a[:, i] @ a[:, i])
     return a, theta
@@ -86,8 +89,9 @@ def _pose(H):
     return (*_rotation_vector(H[:, :3, :3], x), x[4:])
 
 
-def _coefficients(theta):
-    """(3, N): rows c, beta, bdot at each theta (module docstring)."""
+def _coefficients(theta, bdot=True):
+    """(3, N): rows c, beta, bdot at each theta (module docstring); row bdot is left
+    unset unless asked for."""
     t = np.maximum(theta, _SMALL)  # closed forms where they are accurate
     t2 = t * t
     h = 0.5 * t
@@ -97,7 +101,8 @@ def _coefficients(theta):
     np.multiply(h, np.cos(h) / sh, out=c)
     np.divide(1.0 - c, t2, out=beta)
     # bdot = beta'(t) / t = (1 / (4 sin^2(t/2)) - c / t^2 - 2 beta) / t^2
-    np.divide(0.25 / (sh * sh) - (c / t2 + 2.0 * beta), t2, out=k[2])
+    if bdot:
+        np.divide(0.25 / (sh * sh) - (c / t2 + 2.0 * beta), t2, out=k[2])
     small = theta < _SMALL
     if small.any():
         np.copyto(k, _TAYLOR @ theta ** _POWERS, where=small)
@@ -124,16 +129,34 @@ def _output(value, out):
     return out
 
 
+def _per_pose(M, out_r, nr, out_J=None, log=None, jlog=None):
+    """Small stacks: Pinocchio, one call per pose (below _PER_POSE_BELOW poses the ~50
+    numpy calls of the stacked path cost more, e.g. at a terminal knot)."""
+    N = M.shape[0]
+    r = np.empty((N, nr)) if out_r is None else out_r
+    J = np.empty((N, nr, nr)) if out_J is None and jlog else out_J
+    for t, m in enumerate(M):
+        r[t] = log(m)
+        if jlog:
+            J[t] = jlog(m)
+    return (r, J) if jlog else r
+
+
 def log3(R, out=None):
     """Rotation vectors (N, 3) of rotations R (N, 3, 3)."""
-    return _output(_rotation(np.ascontiguousarray(R, dtype=float))[0].T, out)
+    R = np.ascontiguousarray(R, dtype=float)
+    if R.shape[0] < _PER_POSE_BELOW:
+        return _per_pose(R, out, 3, log=pin.log3)
+    return _output(_rotation(R)[0].T, out)
 
 
 def log3_and_jacobian(R, out_r=None, out_J=None):
     """log3(R) (N, 3) and Jlog3(R) (N, 3, 3), written into out_r / out_J when given."""
     R = np.ascontiguousarray(R, dtype=float)
+    if R.shape[0] < _PER_POSE_BELOW:
+        return _per_pose(R, out_r, 3, out_J, pin.log3, pin.Jlog3)
     w, theta = _rotation(R)
-    A = _jlog3(w, _coefficients(theta))
+    A = _jlog3(w, _coefficients(theta, bdot=False))
     return _output(w.T, out_r), _output(_stack(A), out_J)
 
 
@@ -144,8 +167,11 @@ def Jlog3(R):
 
 def log6(H, out=None):
     """Spatial logarithms (N, 6), linear then angular, of homogeneous H (N, 4, 4)."""
-    w, theta, p = _pose(np.ascontiguousarray(H, dtype=float))
-    k = _coefficients(theta)
+    H = np.ascontiguousarray(H, dtype=float)
+    if H.shape[0] < _PER_POSE_BELOW:
+        return _per_pose(H, out, 6, log=lambda h: pin.log6(h).vector)
+    w, theta, p = _pose(H)
+    k = _coefficients(theta, bdot=False)
     # v = A^T p = c p + beta (w.p) w - w x p / 2
     v = k[0] * p + (k[1] * (w * p).sum(0)) * w
     v -= 0.5 * (w[_NEXT] * p[_PREV] - w[_PREV] * p[_NEXT])
@@ -157,7 +183,10 @@ def log6_and_jacobian(H, out_r=None, out_J=None):
 
     M A is formed as (beta (w.p) I + [p]x / 2) A + v3 w^T + beta w v^T, using
     w^T A = w^T and p^T A = v^T (v3 = bdot (w.p) w - (theta^2 bdot + 2 beta) p)."""
-    w, theta, p = _pose(np.ascontiguousarray(H, dtype=float))
+    H = np.ascontiguousarray(H, dtype=float)
+    if H.shape[0] < _PER_POSE_BELOW:
+        return _per_pose(H, out_r, 6, out_J, lambda h: pin.log6(h).vector, lambda h: pin.Jlog6(pin.SE3(h)))
+    w, theta, p = _pose(H)
     N = theta.shape[0]
     c, beta, bdot = _coefficients(theta)
     A9 = _jlog3(w, (c, beta))
