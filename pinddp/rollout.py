@@ -31,6 +31,11 @@ from .integrators import Euler
 
 __all__ = ["Rollout"]
 
+# pin.abaInParallel on a batch of one knot: ABA for 1.8 us from Python where pin.aba costs
+# 5.9 (its binding is slow) and CRBA + nonLinearEffects + a LAPACK solve 2.9 in 4 calls
+# (talos_arm, pin 4.0.0); it leaves the joint placements in the pool's data
+_BATCH_ABA = hasattr(pin, "abaInParallel") and hasattr(pin, "ModelPool")
+
 
 class Rollout:
     """Set up once per solver (per-knot views into fixed buffers); call once per trial.
@@ -82,7 +87,9 @@ class Rollout:
             out = W[t + 1, :nx] if st.vector_space else step[i]
             knots.append((Kc[i], G[i], W[t, :nq], W[t, nq:nx], row, W[t, nx + 1:], out, W[t + 1, :nq],
                           W[t + 1, nq:nx], step[i, :nv], step[i, nv:], ut[t], [(f, H[i]) for f, H in frames]))
-        return Kc, G, knots, st.model, d.pin, dx1, off + nv
+        pool = pin.ModelPool(st.model, 1) if _BATCH_ABA else None  # ABA's own copy of the model
+        pdata = d.pin if pool is None else pool.getData(0)  # where the frames are read
+        return Kc, G, knots, st.model, pdata, dx1, off + nv, pool
 
     def __call__(self, xs, us, K, k, alpha: float, x0, gaps=None):
         """Fill xs_try, us_try; gaps (T+1, ndx) or None: the part of the gaps left open."""
@@ -95,7 +102,7 @@ class Rollout:
                 self._run_lean(model, a, b, d, lean, xs, us, K, k, alpha, gaps)
 
     def _run_lean(self, model, a, b, d, lean, xs, us, K, k, alpha, gaps):
-        Kc, G, knots, pmodel, pdata, dx1, gcol = lean
+        Kc, G, knots, pmodel, pdata, dx1, gcol, pool = lean
         st = model.state
         nq, nx, nv, ndx, vec = st.nq, st.nx, st.nv, st.ndx, st.vector_space
         Kc[:, :, :ndx] = K[a:b]
@@ -105,6 +112,7 @@ class Rollout:
         matmul, subtract, crba, nle, update, aba = (np.matmul, np.subtract, pin.crba, pin.nonLinearEffects,
                                                     pin.updateFramePlacement, pin.aba)
         world, dposv, difference, integrate = pin.Convention.WORLD, _dposv, pin.difference, pin.integrate
+        batch_aba = getattr(pin, "abaInParallel", None)
         for xr, (Kc_t, G_t, q, v, row, acc, out, qn, vn, dq, vplus, u, frames) in zip(xs[a:b], knots):
             if vec:
                 subtract(row[:nx], xr, out=dx)
@@ -112,11 +120,14 @@ class Rollout:
                 dxq[:] = difference(pmodel, xr[:nq], q)
                 subtract(v, xr[nq:], out=dxv)
             matmul(Kc_t, dx1, out=u)
-            M = crba(pmodel, pdata, q, world)  # a fresh full symmetric array; also the joint placements
-            subtract(u, nle(pmodel, pdata, q, v), out=acc)
-            if dposv(M.T, acc, 1, 1, 1)[2] != 0:  # mass matrix not positive definite: ABA's answer
-                acc[:] = aba(pmodel, pdata, q, v, u)
-                pin.forwardKinematics(pmodel, pdata, q)
+            if pool is not None:  # ABA in one call, the joint placements left in the pool's data
+                batch_aba(1, pool, q, v, u, acc)
+            else:
+                M = crba(pmodel, pdata, q, world)  # a fresh full symmetric array; also the placements
+                subtract(u, nle(pmodel, pdata, q, v), out=acc)
+                if dposv(M.T, acc, 1, 1, 1)[2] != 0:  # mass matrix not positive definite: ABA's answer
+                    acc[:] = aba(pmodel, pdata, q, v, u)
+                    pin.forwardKinematics(pmodel, pdata, q)
             matmul(G_t, row, out=out)
             if not vec:
                 qn[:] = integrate(pmodel, q, dq)

@@ -64,20 +64,22 @@ def test_lean_equals_generic_and_pinocchio(name, alpha, with_gaps):
     assert lean.lean == [True] and generic.lean == [False]
     for r in (lean, generic):
         r(xs, us, K, k, alpha, x0, gaps)
-    np.testing.assert_allclose(lean.xs_try, generic.xs_try, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(lean.us_try, generic.us_try, rtol=1e-12, atol=1e-12)
+    # ABA (lean) and CRBA + Cholesky (generic) agree to round-off times the mass matrix's
+    # condition number (kinova's light wrist: ~1e-12 on velocities of a few rad/s)
+    np.testing.assert_allclose(lean.xs_try, generic.xs_try, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(lean.us_try, generic.us_try, rtol=1e-9, atol=1e-10)
     X, U = _reference(problem, xs, us, K, k, alpha, x0, gaps)
     np.testing.assert_allclose(lean.xs_try, X, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(lean.us_try, U, rtol=1e-9, atol=1e-9)
     # what the costs read afterwards: the frames at every knot and the accelerations
     dl, dg = lean.data.segments[0][3], generic.data.segments[0][3]
     for f in dl.kin.H:
-        np.testing.assert_allclose(dl.kin.H[f], dg.kin.H[f], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(dl.kin.H[f], dg.kin.H[f], rtol=0, atol=1e-10)
     np.testing.assert_allclose(dl.dyn.a, dg.dyn.a, rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(dl.xnext, dg.xnext, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(dl.xnext, dg.xnext, rtol=1e-9, atol=1e-10)
     cl = problem.costs_after_steps(lean.data, lean.xs_try, lean.us_try)
     cg = problem.costs_after_steps(generic.data, generic.xs_try, generic.us_try)
-    assert cl == pytest.approx(cg, rel=1e-12)
+    assert cl == pytest.approx(cg, rel=1e-9)
 
 
 def test_tiny_step_reproduces_the_trajectory_exactly():
