@@ -105,10 +105,9 @@ class ForwardDynamics:
         if derivatives and rows is None and act.full:  # the common case, lean: per-knot Python is its cost
             abad, a, du = pin.computeABADerivatives, data.a, data.da_du
             dq, dv = data.da_dx[:, :, :nv], data.da_dx[:, :, nv:]
-            for t in range(X.shape[0]):
-                x = X[t]
-                q, v = x[:nq], x[nq:]
-                dq[t], dv[t], du[t] = abad(model, pdata, q, v, U[t])
+            # zip yields the rows as views in C (X[t], x[:nq] cost a Python-level call each)
+            for t, (q, v, u) in enumerate(zip(X[:, :nq], X[:, nq:], U)):
+                dq[t], dv[t], du[t] = abad(model, pdata, q, v, u)
                 a[t] = pdata.ddq
                 if on_knot is not None:
                     on_knot(t, q, v, pdata, True, True, False)

@@ -9,6 +9,8 @@ the action model scales the knot's cost by dt).
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pinocchio as pin
 
@@ -101,18 +103,32 @@ class Euler:
         Fx, Fu = data.Fx, data.Fu
         # velocity rows: d v+ = dt da + dv
         np.multiply(d.da_dx, dt, out=Fx[:, nv:, :])
-        Fx[:, nv:, nv:] += np.eye(nv)
         np.multiply(d.da_du, dt, out=Fu[:, nv:, :])
+        np.multiply(Fu[:, nv:, :], dt, out=Fu[:, :nv, :])
+        if state.tangent_identity:  # q+ = q (+) dt v+ with identity Jacobians:
+            # Fx = [[I, dt I], [0, I]] + [dt^2 da/dx; dt da/dx], the constant added in one pass
+            np.multiply(Fx[:, nv:, :], dt, out=Fx[:, :nv, :])
+            Fx += _euler_constant(nv, dt)
+            return
         # configuration rows: q+ = q (+) dt v+
+        Fx[:, nv:, nv:] += np.eye(nv)
         Jq, Jdq = state.Jintegrate_q(X[:, :nq], dt * vnext)
         if Jdq is None:
             np.multiply(Fx[:, nv:, :], dt, out=Fx[:, :nv, :])
             Fx[:, :nv, :nv] += np.eye(nv)
-            np.multiply(Fu[:, nv:, :], dt, out=Fu[:, :nv, :])
         else:
             np.matmul(Jdq, Fx[:, nv:, :] * dt, out=Fx[:, :nv, :])
             Fx[:, :nv, :nv] += Jq
             np.matmul(Jdq, Fu[:, nv:, :] * dt, out=Fu[:, :nv, :])
+
+
+@functools.lru_cache(maxsize=64)
+def _euler_constant(nv: int, dt: float) -> np.ndarray:
+    """[[I, dt I], [0, I]]: the part of Euler's Fx that does not depend on the dynamics."""
+    C = np.eye(2 * nv)
+    C[:nv, nv:] = dt * np.eye(nv)
+    C.flags.writeable = False
+    return C
 
 
 class RK4:
