@@ -87,9 +87,7 @@ class Rollout:
             out = W[t + 1, :nx] if st.vector_space else step[i]
             knots.append((Kc[i], G[i], W[t, :nq], W[t, nq:nx], row, W[t, nx + 1:], out, W[t + 1, :nq],
                           W[t + 1, nq:nx], step[i, :nv], step[i, nv:], ut[t], [(f, H[i]) for f, H in frames]))
-        pool = pin.ModelPool(st.model, 1) if _BATCH_ABA else None  # ABA's own copy of the model
-        pdata = d.pin if pool is None else pool.getData(0)  # where the frames are read
-        return Kc, G, knots, st.model, pdata, dx1, off + nv, pool
+        return [Kc, G, knots, st.model, d.pin, dx1, off + nv, None]
 
     def __call__(self, xs, us, K, k, alpha: float, x0, gaps=None):
         """Fill xs_try, us_try; gaps (T+1, ndx) or None: the part of the gaps left open."""
@@ -102,6 +100,12 @@ class Rollout:
                 self._run_lean(model, a, b, d, lean, xs, us, K, k, alpha, gaps)
 
     def _run_lean(self, model, a, b, d, lean, xs, us, K, k, alpha, gaps):
+        if _BATCH_ABA:
+            pool = lean[7]
+            if pool is None or pool.getModel(0) != lean[3]:  # the pool holds a copy of the model:
+                # (re)made when the model changed since (1 us deep comparison per trial)
+                pool = lean[7] = pin.ModelPool(lean[3], 1)
+                lean[4] = pool.getData(0)  # where the frames are read
         Kc, G, knots, pmodel, pdata, dx1, gcol, pool = lean
         st = model.state
         nq, nx, nv, ndx, vec = st.nq, st.nx, st.nv, st.ndx, st.vector_space

@@ -111,3 +111,27 @@ def test_generic_path_where_the_lean_one_does_not_apply():
     xa = np.zeros(sa.nx)
     p = ShootingProblem(xa, ActionModel(under, c, 0.01), ActionModel(under, CostSum(sa, under.nu), terminal=True), 5)
     assert Rollout(p, p.create_data()).lean == [False]
+
+
+def test_a_model_changed_after_the_solver_was_built_is_seen():
+    # the lean path's ABA runs on Pinocchio's copy of the model (a ModelPool): a change of
+    # gravity after the set-up must reach it, as it reaches the derivatives
+    import pinocchio as pin
+
+    problem = arm_problem(T=5)
+    model = problem.state.model
+    r = Rollout(problem, problem.create_data())
+    T, nu, ndx = problem.T, problem.nu, problem.state.ndx
+    us = np.tile(problem.quasi_static(), (T, 1))
+    args = (np.zeros((T + 1, problem.state.nx)), us, np.zeros((T, nu, ndx)), np.zeros((T, nu)), 1.0, problem.x0)
+    saved = model.gravity.linear.copy()
+    try:
+        r(*args)
+        held = r.xs_try.copy()  # gravity compensated: the arm stays
+        model.gravity.linear[:] = [0.0, 0.0, -3.7]
+        r(*args)
+        X, _ = _reference(problem, *args[:5], problem.x0, None)
+        assert np.abs(r.xs_try - held).max() > 1e-6
+        np.testing.assert_allclose(r.xs_try, X, rtol=1e-9, atol=1e-10)
+    finally:
+        model.gravity.linear[:] = saved
