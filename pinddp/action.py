@@ -91,7 +91,7 @@ class ActionModel:
     def create_data(self, N: int = 1) -> ActionData:
         return ActionData(self, int(N))
 
-    def _knots(self, data, X, U, derivatives):
+    def _knots(self, data, X, U, derivatives, dynamics_ready=False):
         """Dynamics (running) or kinematics (terminal) for every knot; frames gathered."""
         if self.terminal:
             nq = self.state.nq
@@ -100,6 +100,9 @@ class ActionModel:
                 gather(t, X[t, :nq], X[t, nq:], pdata, derivatives)
             return
         on_knot = data.kin.gatherer(derivatives)
+        if dynamics_ready:
+            self.integrator.calc_diff(data.integ, self.state, self.dynamics, X, U, self.dt, evaluated=True)
+            return
         step = self.integrator.calc_diff if derivatives else self.integrator.calc
         step(data.integ, self.state, self.dynamics, X, U, self.dt, on_knot)
 
@@ -131,9 +134,11 @@ class ActionModel:
             p.calc(pd, data, X, U)
         return data.cost
 
-    def calc_diff(self, data: ActionData, X, U=None) -> None:
-        """Values and first-order (Gauss-Newton) derivatives of N knots."""
-        self._knots(data, X, U, True)
+    def calc_diff(self, data: ActionData, X, U=None, dynamics_ready: bool = False) -> None:
+        """Values and first-order (Gauss-Newton) derivatives of N knots. dynamics_ready:
+        the dynamics derivatives and frames at (X, U) are in data already (a forward pass
+        with derivatives, pinddp.rollout, left them)."""
+        self._knots(data, X, U, True, dynamics_ready)
         self.costs.calc_diff(data.costs, data.kin, X, U)
         if not self.terminal:
             dt = self.dt

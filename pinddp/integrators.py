@@ -95,8 +95,12 @@ class Euler:
 
         return step
 
-    def calc_diff(self, data: IntegratorData, state, dynamics, X, U, dt: float, on_knot=None):
-        dynamics.evaluate(data.dyn, X, U, True, on_knot)
+    def calc_diff(self, data: IntegratorData, state, dynamics, X, U, dt: float, on_knot=None,
+                  evaluated: bool = False):
+        """evaluated: the dynamics and their derivatives at (X, U) are already in data.dyn
+        (and the frames gathered): a forward pass computed them (pinddp.rollout)."""
+        if not evaluated:
+            dynamics.evaluate(data.dyn, X, U, True, on_knot)
         nq, nv = state.nq, state.nv
         vnext = self._next(data, state, X, dt)
         d = data.dyn

@@ -18,6 +18,10 @@ the number of Python-level calls per knot, not flops (PERF_NOTES). Two paths:
   dq). About a dozen calls per knot instead of thirty.
 - generic (any state, integrator, actuation, kinematics): the integrator's `stepper`.
 
+With derivatives=True the lean path calls Pinocchio's ABA derivatives instead of ABA and
+keeps them with the frame Jacobians: the solver asks for it on a full step when the last
+step was full, and calc_diff then skips its own pass over the knots.
+
 Afterwards each segment's data holds the knots' accelerations, next states and frames, so
 `ShootingProblem.costs_after_steps` evaluates the costs of the whole trial at once.
 """
@@ -62,90 +66,24 @@ class Rollout:
                 and isinstance(dyn, ForwardDynamics) and dyn.actuation.full
                 and not kin._velocity and kin.g is None):
             return None
-        nq, nx, nv, ndx, dt = st.nq, st.nx, st.nv, st.ndx, model.dt
-        n = b - a
-        Kc = np.zeros((n, model.nu, ndx + 1))  # [K | us + alpha k]
-        dx1 = np.ones(ndx + 1)  # (x (-) xs, 1)
-        eye = np.eye(nv)
-        # G maps the row (q, v, 1, a) to x+ (vector space), or (v, 1, a) to the tangent
-        # step (dq, v+) of q+ = q (+) dq (continuous joints: an abelian group, so the gap's
-        # q part adds to dq)
-        off = nq if st.vector_space else 0  # the column of v in the row
-        G = np.zeros((n, 2 * nv, off + 2 * nv + 1))
-        if st.vector_space:
-            G[:, :nv, :nq] = eye
-        G[:, :nv, off:off + nv] = dt * eye
-        G[:, :nv, off + nv + 1:] = dt * dt * eye
-        G[:, nv:, off:off + nv] = eye
-        G[:, nv:, off + nv + 1:] = dt * eye
-        W, ut = self.W, self.us_try
-        step = np.zeros((n, 2 * nv))  # (dq, v+) on the continuous-joint path
-        frames = [(f, d.kin.H[f]) for f in kin._placement]
-        knots = []
-        for i, t in enumerate(range(a, b)):
-            row = W[t] if st.vector_space else W[t, nq:]
-            out = W[t + 1, :nx] if st.vector_space else step[i]
-            knots.append((Kc[i], G[i], W[t, :nq], W[t, nq:nx], row, W[t, nx + 1:], out, W[t + 1, :nq],
-                          W[t + 1, nq:nx], step[i, :nv], step[i, nv:], ut[t], [(f, H[i]) for f, H in frames]))
-        return [Kc, G, knots, st.model, d.pin, dx1, off + nv, None]
+        return _Lean(self, model, a, b, d)
 
-    def __call__(self, xs, us, K, k, alpha: float, x0, gaps=None):
-        """Fill xs_try, us_try; gaps (T+1, ndx) or None: the part of the gaps left open."""
+    def __call__(self, xs, us, K, k, alpha: float, x0, gaps=None, derivatives: bool = False) -> bool:
+        """Fill xs_try, us_try; gaps (T+1, ndx) or None: the part of the gaps left open.
+
+        derivatives: also leave the dynamics derivatives and frame Jacobians of every knot
+        in the segments' data (ABA derivatives in place of ABA, ~6 us more per knot), so
+        that `ShootingProblem.calc_diff(..., dynamics_ready=True)` can skip its own pass
+        if this trial is accepted. Returns whether it did (every segment lean)."""
         xt = self.xs_try
         xt[0] = x0
+        derivatives = derivatives and all(self.lean)
         for model, a, b, d, lean in self.segments:
             if lean is None:
                 self._generic(model, a, b, d, xs, us, K, k, alpha, gaps)
             else:
-                self._run_lean(model, a, b, d, lean, xs, us, K, k, alpha, gaps)
-
-    def _run_lean(self, model, a, b, d, lean, xs, us, K, k, alpha, gaps):
-        if _BATCH_ABA:
-            pool = lean[7]
-            if pool is None or pool.getModel(0) != lean[3]:  # the pool holds a copy of the model:
-                # (re)made when the model changed since (1 us deep comparison per trial)
-                pool = lean[7] = pin.ModelPool(lean[3], 1)
-                lean[4] = pool.getData(0)  # where the frames are read
-        Kc, G, knots, pmodel, pdata, dx1, gcol, pool = lean
-        st = model.state
-        nq, nx, nv, ndx, vec = st.nq, st.nx, st.nv, st.ndx, st.vector_space
-        Kc[:, :, :ndx] = K[a:b]
-        np.add(us[a:b], alpha * k[a:b], out=Kc[:, :, ndx])
-        G[:, :, gcol] = 0.0 if gaps is None else gaps[a + 1:b + 1]
-        dx, dxq, dxv = dx1[:ndx], dx1[:nv], dx1[nv:ndx]
-        matmul, subtract, crba, nle, update, aba = (np.matmul, np.subtract, pin.crba, pin.nonLinearEffects,
-                                                    pin.updateFramePlacement, pin.aba)
-        world, dposv, difference, integrate = pin.Convention.WORLD, _dposv, pin.difference, pin.integrate
-        batch_aba = getattr(pin, "abaInParallel", None)
-        for xr, (Kc_t, G_t, q, v, row, acc, out, qn, vn, dq, vplus, u, frames) in zip(xs[a:b], knots):
-            if vec:
-                subtract(row[:nx], xr, out=dx)
-            else:
-                dxq[:] = difference(pmodel, xr[:nq], q)
-                subtract(v, xr[nq:], out=dxv)
-            matmul(Kc_t, dx1, out=u)
-            if pool is not None:  # ABA in one call, the joint placements left in the pool's data
-                batch_aba(1, pool, q, v, u, acc)
-            else:
-                M = crba(pmodel, pdata, q, world)  # a fresh full symmetric array; also the placements
-                subtract(u, nle(pmodel, pdata, q, v), out=acc)
-                if dposv(M.T, acc, 1, 1, 1)[2] != 0:  # mass matrix not positive definite: ABA's answer
-                    acc[:] = aba(pmodel, pdata, q, v, u)
-                    pin.forwardKinematics(pmodel, pdata, q)
-            matmul(G_t, row, out=out)
-            if not vec:
-                qn[:] = integrate(pmodel, q, dq)
-                vn[:] = vplus
-            for f, H in frames:
-                H[:] = update(pmodel, pdata, f).homogeneous
-        W = self.W
-        d.dyn.a[:] = W[a:b, nx + 1:]
-        if gaps is None:
-            d.xnext[:] = W[a + 1:b + 1, :nx]
-        elif vec:
-            np.subtract(W[a + 1:b + 1, :nx], G[:, :, gcol], out=d.xnext)
-        else:
-            d.xnext[:] = st.integrate(W[a + 1:b + 1, :nx], -gaps[a + 1:b + 1])
+                lean.run(self.W, xs, us, K, k, alpha, gaps, derivatives)
+        return derivatives
 
     def _generic(self, model, a, b, d, xs, us, K, k, alpha, gaps):
         st = model.state
@@ -172,3 +110,97 @@ class Rollout:
                 add(xnext, gaps[t + 1], out=xt[t + 1])
             else:
                 xt[t + 1] = st.integrate(xnext, gaps[t + 1])
+
+
+class _Lean:
+    """The lean path of one segment [a, b): fixed buffers and per-knot views."""
+
+    def __init__(self, rollout, model, a, b, d):
+        st = model.state
+        self.model, self.a, self.b, self.d = model, a, b, d
+        nq, nx, nv, ndx, dt = st.nq, st.nx, st.nv, st.ndx, model.dt
+        n = b - a
+        self.Kc = np.zeros((n, model.nu, ndx + 1))  # [K | us + alpha k]
+        self.dx1 = np.ones(ndx + 1)  # (x (-) xs, 1)
+        eye = np.eye(nv)
+        # G maps the row (q, v, 1, a) to x+ (vector space), or (v, 1, a) to the tangent
+        # step (dq, v+) of q+ = q (+) dq (continuous joints: an abelian group, so the gap's
+        # q part adds to dq)
+        off = nq if st.vector_space else 0  # the column of v in the row
+        G = self.G = np.zeros((n, 2 * nv, off + 2 * nv + 1))
+        if st.vector_space:
+            G[:, :nv, :nq] = eye
+        G[:, :nv, off:off + nv] = dt * eye
+        G[:, :nv, off + nv + 1:] = dt * dt * eye
+        G[:, nv:, off:off + nv] = eye
+        G[:, nv:, off + nv + 1:] = dt * eye
+        self.gcol = off + nv
+        W, ut = rollout.W, rollout.us_try
+        step = np.zeros((n, 2 * nv))  # (dq, v+) on the continuous-joint path
+        dyn, kin = d.dyn, d.kin
+        self.knots = []
+        for i, t in enumerate(range(a, b)):
+            row = W[t] if st.vector_space else W[t, nq:]
+            out = W[t + 1, :nx] if st.vector_space else step[i]
+            frames = [(f, kin.H[f][i], kin.J[f][i]) for f in kin._placement]
+            self.knots.append((self.Kc[i], G[i], W[t, :nq], W[t, nq:nx], row, W[t, nx + 1:], out,
+                               W[t + 1, :nq], W[t + 1, nq:nx], step[i, :nv], step[i, nv:], ut[t], frames,
+                               dyn.da_dx[i, :, :nv], dyn.da_dx[i, :, nv:], dyn.da_du[i]))
+        self.pool = None  # pin.ModelPool: ABA's own copy of the model, made on first use
+
+    def run(self, W, xs, us, K, k, alpha, gaps, derivatives):
+        model, a, b, d = self.model, self.a, self.b, self.d
+        st = model.state
+        pmodel, own = st.model, d.pin
+        pool, pdata = None, own  # pdata: where this pass leaves the joint placements
+        if _BATCH_ABA and not derivatives:
+            pool = self.pool
+            if pool is None or pool.getModel(0) != pmodel:  # (re)made when the model changed
+                pool = self.pool = pin.ModelPool(pmodel, 1)  # (1 us deep comparison per trial)
+            pdata = pool.getData(0)
+        nq, nx, nv, ndx, vec = st.nq, st.nx, st.nv, st.ndx, st.vector_space
+        Kc, G, gcol, dx1 = self.Kc, self.G, self.gcol, self.dx1
+        Kc[:, :, :ndx] = K[a:b]
+        np.add(us[a:b], alpha * k[a:b], out=Kc[:, :, ndx])
+        G[:, :, gcol] = 0.0 if gaps is None else gaps[a + 1:b + 1]
+        dx, dxq, dxv = dx1[:ndx], dx1[:nv], dx1[nv:ndx]
+        matmul, subtract, crba, nle, update, aba, abad, jac = (
+            np.matmul, np.subtract, pin.crba, pin.nonLinearEffects, pin.updateFramePlacement, pin.aba,
+            pin.computeABADerivatives, pin.getFrameJacobian)
+        world, local, dposv, difference, integrate = (pin.Convention.WORLD, pin.ReferenceFrame.LOCAL,
+                                                      _dposv, pin.difference, pin.integrate)
+        batch_aba = getattr(pin, "abaInParallel", None)
+        for xr, (Kc_t, G_t, q, v, row, acc, out, qn, vn, dq, vplus, u, frames, ddq_dq, ddq_dv, minv) in \
+                zip(xs[a:b], self.knots):
+            if vec:
+                subtract(row[:nx], xr, out=dx)
+            else:
+                dxq[:] = difference(pmodel, xr[:nq], q)
+                subtract(v, xr[nq:], out=dxv)
+            matmul(Kc_t, dx1, out=u)
+            if derivatives:  # placements and joint Jacobians left in the segment's own data
+                ddq_dq[:], ddq_dv[:], minv[:] = abad(pmodel, own, q, v, u)
+                acc[:] = own.ddq
+            elif pool is not None:  # ABA in one call, the joint placements left in the pool's data
+                batch_aba(1, pool, q, v, u, acc)
+            else:
+                M = crba(pmodel, own, q, world)  # a fresh full symmetric array; also the placements
+                subtract(u, nle(pmodel, own, q, v), out=acc)
+                if dposv(M.T, acc, 1, 1, 1)[2] != 0:  # mass matrix not positive definite: ABA's answer
+                    acc[:] = aba(pmodel, own, q, v, u)
+                    pin.forwardKinematics(pmodel, own, q)
+            matmul(G_t, row, out=out)
+            if not vec:
+                qn[:] = integrate(pmodel, q, dq)
+                vn[:] = vplus
+            for f, H, J in frames:
+                H[:] = update(pmodel, pdata, f).homogeneous
+                if derivatives:
+                    J[:] = jac(pmodel, own, f, local)
+        d.dyn.a[:] = W[a:b, nx + 1:]
+        if gaps is None:
+            d.xnext[:] = W[a + 1:b + 1, :nx]
+        elif vec:
+            np.subtract(W[a + 1:b + 1, :nx], G[:, :, gcol], out=d.xnext)
+        else:
+            d.xnext[:] = st.integrate(W[a + 1:b + 1, :nx], -gaps[a + 1:b + 1])

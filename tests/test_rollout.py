@@ -135,3 +135,25 @@ def test_a_model_changed_after_the_solver_was_built_is_seen():
         np.testing.assert_allclose(r.xs_try, X, rtol=1e-9, atol=1e-10)
     finally:
         model.gravity.linear[:] = saved
+
+
+@pytest.mark.parametrize("name", PROBLEMS)
+def test_derivatives_from_the_rollout_equal_calc_diffs_own(name):
+    # the speculative full step: the rollout leaves the dynamics derivatives and frames,
+    # calc_diff(dynamics_ready=True) skips its pass; everything must be as calc_diff's own
+    rng = np.random.default_rng(5)
+    problem = PROBLEMS[name](15)
+    xs, us, K, k = _policy(problem, rng)
+    data = problem.create_data()
+    r = Rollout(problem, data)
+    assert r(xs, us, K, k, 1.0, problem.x0, None, derivatives=True)
+    X, U = r.xs_try.copy(), r.us_try.copy()
+    cost = problem.calc_diff(data, X, U, dynamics_ready=True)
+    fresh = problem.create_data()
+    assert cost == pytest.approx(problem.calc_diff(fresh, X, U), rel=1e-12)
+    for name_ in ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "fs"):
+        np.testing.assert_allclose(getattr(data, name_), getattr(fresh, name_), rtol=1e-10, atol=1e-10,
+                                   err_msg=name_)
+    # the generic path cannot: it says so, and the solver then runs calc_diff in full
+    generic = Rollout(problem, problem.create_data(), lean=False)
+    assert not generic(xs, us, K, k, 1.0, problem.x0, None, derivatives=True)

@@ -147,6 +147,7 @@ class ShootingSolver:
         self.xs_try, self.us_try = self.rollout.xs_try, self.rollout.us_try
         self.fs_zero = np.zeros((T + 1, ndx))
         self.reg = self.options.reg_init
+        self.trial_derivatives = False
 
     # -- hooks for subclasses ------------------------------------------------------------
     def prepare(self, xs, us):
@@ -175,13 +176,16 @@ class ShootingSolver:
         self.reg = max(self.reg / o.reg_decfactor, o.reg_min)
 
     # -- one forward pass ----------------------------------------------------------------
-    def forward_pass(self, xs, us, fs, alpha: float, feasible: bool) -> float:
+    def forward_pass(self, xs, us, fs, alpha: float, feasible: bool, derivatives: bool = False) -> float:
         """Roll out u = us + alpha k + K (x (-) xs) with the gaps closed by the fraction
-        alpha (FDDP); returns the trial cost, inf when anything is non-finite."""
+        alpha (FDDP); returns the trial cost, inf when anything is non-finite.
+        derivatives: also compute the dynamics derivatives on the way (`Rollout`);
+        self.trial_derivatives says whether they were."""
         problem, st, R = self.problem, self.problem.state, self.riccati
         close = feasible or alpha == 1.0 or not self.gaps
         x0 = problem.x0 if close else st.integrate(xs[0], alpha * fs[0])
-        self.rollout(xs, us, R.K, R.k, alpha, x0, None if close else (alpha - 1.0) * fs)
+        self.trial_derivatives = self.rollout(xs, us, R.K, R.k, alpha, x0,
+                                              None if close else (alpha - 1.0) * fs, derivatives)
         xt, ut = self.xs_try, self.us_try
         if not (np.isfinite(xt).all() and np.isfinite(ut).all()):
             return np.inf
@@ -207,6 +211,7 @@ class ShootingSolver:
         alpha = 0.0
         it = 0
         t_diff = t_bw = t_fw = 0.0
+        full_step = True  # the first trial speculates too (MPC warm starts take full steps)
         n_bw = n_fw = 0
         t0 = clock()
         cost = problem.calc_diff(data, xs, us)
@@ -247,7 +252,10 @@ class ShootingSolver:
             dV = dVexp = 0.0
             for alpha in o.alphas:
                 t0 = clock()
-                cost_try = self.forward_pass(xs, us, fs, alpha, feasible)
+                # a full step taken last time is likely taken again (Newton's method near a
+                # solution, MPC): then its trial also computes the dynamics derivatives
+                # (~6 us more per knot) that calc_diff would otherwise recompute (~10 us)
+                cost_try = self.forward_pass(xs, us, fs, alpha, feasible, alpha == 1.0 and full_step)
                 t_fw += clock() - t0
                 n_fw += 1
                 if not np.isfinite(cost_try):
@@ -271,7 +279,7 @@ class ShootingSolver:
                 xs_prev, us_prev, fs_prev = xs.copy(), us.copy(), data.fs.copy()
                 xs[:], us[:] = self.xs_try, self.us_try
                 t0 = clock()
-                cost = problem.calc_diff(data, xs, us)
+                cost = problem.calc_diff(data, xs, us, dynamics_ready=self.trial_derivatives)
                 t_diff += clock() - t0
                 if not (np.isfinite(cost) and _finite_derivatives(data)):
                     # finite trial cost but non-finite derivatives there: reject the step
@@ -284,6 +292,7 @@ class ShootingSolver:
                     t_diff += clock() - t0
                 elif closed:  # the rollout closed every gap: they are zero, not round-off
                     data.fs[:] = 0.0
+            full_step = accepted and alpha == 1.0
             if accepted and alpha > o.th_stepdec:
                 self._decrease_reg()
             if not accepted or alpha <= o.th_stepinc:
