@@ -152,16 +152,18 @@ class ALPenalty:
             w = mu if c.equality else mu * (r < 0.0)  # Gauss-Newton on the active rows
             w = np.broadcast_to(w, r.shape)[..., None]
             Gx, Gu = cd.Gx, cd.Gu
+            # contiguous transposes: numpy's batched matmul is ~4x slower on transposed views
+            GxT = None if Gx is None else np.ascontiguousarray(Gx.transpose(0, 2, 1))
             if Gx is not None:
                 ad.Lx += mu * np.einsum("nci,nc->ni", Gx, r)
                 WGx = w * Gx
-                ad.Lxx += np.matmul(Gx.transpose(0, 2, 1), WGx)
+                ad.Lxx += np.matmul(GxT, WGx)
             if Gu is not None and nu_ok:
                 ad.Lu += mu * np.einsum("nci,nc->ni", Gu, r)
                 WGu = w * Gu
-                ad.Luu += np.matmul(Gu.transpose(0, 2, 1), WGu)
+                ad.Luu += np.matmul(np.ascontiguousarray(Gu.transpose(0, 2, 1)), WGu)
                 if Gx is not None:
-                    ad.Lxu += np.matmul(Gx.transpose(0, 2, 1), WGu)
+                    ad.Lxu += np.matmul(GxT, WGu)
         pd.viol = viol
         ad.cost += pd.value
 

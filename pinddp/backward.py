@@ -139,11 +139,13 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
     VT[:ndx, ndx] = VT[ndx, :ndx] = Lx[T]
     VT[diag[:ndx], diag[:ndx]] += reg
     FtV, S = ws.FtV, ws.S
-    matmul, subtract, add = np.matmul, np.subtract, np.add
+    # np.dot, not np.matmul: for 2-D operands it skips the gufunc machinery (0.25 us less
+    # per call here, three calls per knot); every `out` is C-contiguous, as dot requires
+    dot, subtract, add = np.dot, np.subtract, np.add
     for t in range(T - 1, -1, -1):
         Ft, FtT, Qt, Qtop, Qlow, Qb, Lt, Vt, Vn, AX, A, X = ws.knots[t]
-        matmul(FtT, Vn, out=FtV)
-        matmul(FtV, Ft, out=Qt)
+        dot(FtT, Vn, out=FtV)
+        dot(FtV, Ft, out=Qt)
         add(Qt, Lt, out=Qt)
         if second_order is not None:
             lam = Vn[:ndx, ndx] + Vn[:ndx, :ndx] @ fs[t + 1]
@@ -163,7 +165,7 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
             return t
         # not symmetrized per knot (2 of ~9 calls): LAPACK reads one triangle of Quu and
         # the round-off asymmetry only propagates, like V itself; the output Vxx is, below
-        matmul(Qlow, X, out=S)
+        dot(Qlow, X, out=S)
         subtract(Qb, S, out=Vt)
     bad = ~np.isfinite(Xt).all(axis=(1, 2))
     if bad.any():

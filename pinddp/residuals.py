@@ -110,21 +110,25 @@ class Residual:
         terms of w/2 |r|^2. Subclasses with identity Jacobians override it."""
         r = data.r
         nv = self.nv
-        blocks = [(B, sl) for B, sl in ((data.Rq, slice(0, nv)), (data.Rv, slice(nv, 2 * nv))) if B is not None]
-        for B, sl in blocks:
+        # transposes as contiguous copies: numpy's batched matmul on a transposed view
+        # takes a slow loop (16 us against 4 for (100, 7, 6) @ (100, 6, 7))
+        blocks = [(B, np.ascontiguousarray(B.transpose(0, 2, 1)), sl)
+                  for B, sl in ((data.Rq, slice(0, nv)), (data.Rv, slice(nv, 2 * nv))) if B is not None]
+        for B, _, sl in blocks:
             L.Lx[:, sl] += w * np.einsum("nri,nr->ni", B, r)
-        for i, (Bi, si) in enumerate(blocks):
-            for Bj, sj in blocks[i:]:
-                H = w * np.matmul(Bi.transpose(0, 2, 1), Bj)
+        for i, (_, Bti, si) in enumerate(blocks):
+            for Bj, _, sj in blocks[i:]:
+                H = np.matmul(Bti, Bj)
+                H *= w
                 L.Lxx[:, si, sj] += H
                 if si != sj:
                     L.Lxx[:, sj, si] += H.transpose(0, 2, 1)
         if data.Ru is not None and L.Lu is not None:
             Ru = data.Ru
             L.Lu += w * np.einsum("nri,nr->ni", Ru, r)
-            L.Luu += w * np.matmul(Ru.transpose(0, 2, 1), Ru)
-            for B, sl in blocks:
-                L.Lxu[:, sl, :] += w * np.matmul(B.transpose(0, 2, 1), Ru)
+            L.Luu += w * np.matmul(np.ascontiguousarray(Ru.transpose(0, 2, 1)), Ru)
+            for _, Bt, sl in blocks:
+                L.Lxu[:, sl, :] += w * np.matmul(Bt, Ru)
 
 
 class _FrameResidual(Residual):

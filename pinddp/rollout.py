@@ -91,7 +91,7 @@ class Rollout:
         vec = st.vector_space
         ubar = us[a:b] + alpha * k[a:b]
         Kdx = np.empty(model.nu)
-        matmul, add, subtract = np.matmul, np.add, np.subtract
+        dot, add, subtract = np.dot, np.add, np.subtract
         pmodel, nq, nv, difference = st.model, st.nq, st.nv, pin.difference
         dx = np.empty(st.ndx)
         step = model.stepper(d, xt[a:b], ut[a:b])
@@ -102,7 +102,7 @@ class Rollout:
             else:  # x (-) xr, per knot (the stack helpers' set-up costs more than the call)
                 dx[:nv] = difference(pmodel, xr[:nq], x[:nq])
                 subtract(x[nq:], xr[nq:], out=dx[nv:])
-            add(ubar[t - a], matmul(K[t], dx, out=Kdx), out=ut[t])
+            add(ubar[t - a], dot(K[t], dx, out=Kdx), out=ut[t])
             xnext = step(t - a)
             if gaps is None:
                 xt[t + 1] = xnext
@@ -164,8 +164,8 @@ class _Lean:
         np.add(us[a:b], alpha * k[a:b], out=Kc[:, :, ndx])
         G[:, :, gcol] = 0.0 if gaps is None else gaps[a + 1:b + 1]
         dx, dxq, dxv = dx1[:ndx], dx1[:nv], dx1[nv:ndx]
-        matmul, subtract, crba, nle, update, aba, abad, jac = (
-            np.matmul, np.subtract, pin.crba, pin.nonLinearEffects, pin.updateFramePlacement, pin.aba,
+        dot, subtract, crba, nle, update, aba, abad, jac = (  # np.dot: see backward.py
+            np.dot, np.subtract, pin.crba, pin.nonLinearEffects, pin.updateFramePlacement, pin.aba,
             pin.computeABADerivatives, pin.getFrameJacobian)
         world, local, dposv, difference, integrate = (pin.Convention.WORLD, pin.ReferenceFrame.LOCAL,
                                                       _dposv, pin.difference, pin.integrate)
@@ -177,7 +177,7 @@ class _Lean:
             else:
                 dxq[:] = difference(pmodel, xr[:nq], q)
                 subtract(v, xr[nq:], out=dxv)
-            matmul(Kc_t, dx1, out=u)
+            dot(Kc_t, dx1, out=u)
             if derivatives:  # placements and joint Jacobians left in the segment's own data
                 ddq_dq[:], ddq_dv[:], minv[:] = abad(pmodel, own, q, v, u)
                 acc[:] = own.ddq
@@ -189,7 +189,7 @@ class _Lean:
                 if dposv(M.T, acc, 1, 1, 1)[2] != 0:  # mass matrix not positive definite: ABA's answer
                     acc[:] = aba(pmodel, own, q, v, u)
                     pin.forwardKinematics(pmodel, own, q)
-            matmul(G_t, row, out=out)
+            dot(G_t, row, out=out)
             if not vec:
                 qn[:] = integrate(pmodel, q, dq)
                 vn[:] = vplus
