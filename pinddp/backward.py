@@ -85,10 +85,13 @@ class _Workspace:
         self.AX = np.zeros((T, nz, nu))
         self.Xt = self.AX[:, nu:, :]
         self.FtV = np.zeros((nz, ndx + 1))
-        self.S = np.zeros((ndx + 1, ndx + 1))
+        # Y = [-X; I]: the Schur complement Q_xx - Q_xu X as one product of contiguous
+        # operands, Q[nu:, :] Y (the strided blocks of Q cost more than the flops)
+        self.Y = np.zeros((nz, ndx + 1))
+        self.Y[nu:] = np.eye(ndx + 1)
         F, Q = self.F, self.Q
         self.knots = [
-            (F[t], F[t].T, Q[t], Q[t, :nu], Q[t, nu:, :nu], Q[t, nu:, nu:],
+            (F[t], F[t].T, Q[t], Q[t, :nu], Q[t, nu:],
              self.L[t], self.V[t], self.V[t + 1], self.AX[t].T, self.AX[t, :nu].T, self.Xt[t].T)
             for t in range(T)
         ]
@@ -138,12 +141,13 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
     VT[:ndx, :ndx] = Lxx[T]
     VT[:ndx, ndx] = VT[ndx, :ndx] = Lx[T]
     VT[diag[:ndx], diag[:ndx]] += reg
-    FtV, S = ws.FtV, ws.S
+    FtV, Y = ws.FtV, ws.Y
+    Ytop = Y[:nu]
     # np.dot, not np.matmul: for 2-D operands it skips the gufunc machinery (0.25 us less
     # per call here, three calls per knot); every `out` is C-contiguous, as dot requires
-    dot, subtract, add = np.dot, np.subtract, np.add
+    dot, add, negative = np.dot, np.add, np.negative
     for t in range(T - 1, -1, -1):
-        Ft, FtT, Qt, Qtop, Qlow, Qb, Lt, Vt, Vn, AX, A, X = ws.knots[t]
+        Ft, FtT, Qt, Qtop, Qbot, Lt, Vt, Vn, AX, A, X = ws.knots[t]
         dot(FtT, Vn, out=FtV)
         dot(FtV, Ft, out=Qt)
         add(Qt, Lt, out=Qt)
@@ -165,8 +169,8 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
             return t
         # not symmetrized per knot (2 of ~9 calls): LAPACK reads one triangle of Quu and
         # the round-off asymmetry only propagates, like V itself; the output Vxx is, below
-        dot(Qlow, X, out=S)
-        subtract(Qb, S, out=Vt)
+        negative(X, out=Ytop)
+        dot(Qbot, Y, out=Vt)
     bad = ~np.isfinite(Xt).all(axis=(1, 2))
     if bad.any():
         return int(np.flatnonzero(bad)[-1])
