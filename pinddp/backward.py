@@ -135,12 +135,12 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
     L[:, :nu, x_] = Lxu.transpose(0, 2, 1)
     L[:, :nu, -1] = L[:, -1, :nu] = Lu
     L[:, x_, -1] = L[:, -1, x_] = Lx[:T]
-    diag = np.arange(nu + ndx)
-    L[:, diag, diag] += reg
+    nz = nu + ndx + 1
+    L.reshape(T, nz * nz)[:, :(nz - 1) * (nz + 1):nz + 1] += reg  # the du, dx diagonal (a strided view)
     VT = V[T]
     VT[:ndx, :ndx] = Lxx[T]
     VT[:ndx, ndx] = VT[ndx, :ndx] = Lx[T]
-    VT[diag[:ndx], diag[:ndx]] += reg
+    VT.reshape(-1)[:ndx * (ndx + 2):ndx + 2] += reg
     FtV, Y = ws.FtV, ws.Y
     Ytop = Y[:nu]
     # np.dot, not np.matmul: for 2-D operands it skips the gufunc machinery (0.25 us less
@@ -167,21 +167,24 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
             X[:] = 0.0 if sol is None else sol
         if info != 0:
             return t
-        # not symmetrized per knot (2 of ~9 calls): LAPACK reads one triangle of Quu and
-        # the round-off asymmetry only propagates, like V itself; the output Vxx is, below
+        # not symmetrized (2 more calls per knot): LAPACK reads one triangle of Quu, and the
+        # round-off asymmetry only propagates, as V itself does
         negative(X, out=Ytop)
         dot(Qbot, Y, out=Vt)
-    bad = ~np.isfinite(Xt).all(axis=(1, 2))
-    if bad.any():
+    if not np.isfinite(Xt.sum()):  # one reduction; the per-knot search only on failure
+        bad = ~np.isfinite(Xt).all(axis=(1, 2))
         return int(np.flatnonzero(bad)[-1])
     Q = ws.Q
     np.negative(Xt[:, :ndx, :].transpose(0, 2, 1), out=out.K)
     np.negative(Xt[:, ndx, :], out=out.k)
     out.Quu[:] = Q[:, :nu, :nu]
     out.Qu[:] = Q[:, :nu, -1]
-    np.add(V[:, :ndx, :ndx], V[:, :ndx, :ndx].transpose(0, 2, 1), out=out.Vxx)
-    out.Vxx *= 0.5  # symmetric, as Crocoddyl's
-    np.add(V[:, :ndx, ndx], np.einsum("tij,tj->ti", out.Vxx, fs), out=out.Vx)  # gap-aware
+    out.Vxx[:] = V[:, :ndx, :ndx]  # symmetric to round-off (the quadratic forms that read it see
+    # only its symmetric part)
+    if fs.any():  # gap-aware
+        np.add(V[:, :ndx, ndx], np.einsum("tij,tj->ti", out.Vxx, fs), out=out.Vx)
+    else:
+        out.Vx[:] = V[:, :ndx, ndx]
     if not (np.isfinite(out.Vx[0]).all() and np.isfinite(out.Vxx[0]).all()):
         return 0
     return -1

@@ -97,12 +97,14 @@ class Euler:
 
     def calc_diff(self, data: IntegratorData, state, dynamics, X, U, dt: float, on_knot=None,
                   evaluated: bool = False):
-        """evaluated: the dynamics and their derivatives at (X, U) are already in data.dyn
-        (and the frames gathered): a forward pass computed them (pinddp.rollout)."""
-        if not evaluated:
-            dynamics.evaluate(data.dyn, X, U, True, on_knot)
+        """evaluated: the dynamics and their derivatives at (X, U), the next states and the
+        frames are in data already: a forward pass computed them (pinddp.rollout)."""
         nq, nv = state.nq, state.nv
-        vnext = self._next(data, state, X, dt)
+        if evaluated:  # the forward pass left the next states too
+            vnext = data.xnext[:, nq:]
+        else:
+            dynamics.evaluate(data.dyn, X, U, True, on_knot)
+            vnext = self._next(data, state, X, dt)
         d = data.dyn
         Fx, Fu = data.Fx, data.Fu
         # velocity rows: d v+ = dt da + dv
