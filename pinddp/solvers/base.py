@@ -246,7 +246,7 @@ class ShootingSolver:
             dq = -float(np.einsum("ti,ti->", R.k, Quuk))
             if not feasible:
                 dg -= float(np.einsum("ti,ti->", R.Vx, fs))
-                dq += float(np.einsum("ti,tij,tj->", fs, R.Vxx, fs))
+                dq += float(np.vdot(fs, np.einsum("tij,tj->ti", R.Vxx, fs)))  # (3-operand einsum: 5x slower)
             stop = abs(dg + 0.5 * dq)
             accepted = False
             dV = dVexp = 0.0
@@ -263,7 +263,7 @@ class ShootingSolver:
                 dv = 0.0
                 if not feasible:
                     dx = self.problem.state.diff(xs, self.xs_try)
-                    dv = -float(np.einsum("ti,tij,tj->", fs, R.Vxx, dx))
+                    dv = -float(np.vdot(fs, np.einsum("tij,tj->ti", R.Vxx, dx)))
                 d1, d2 = dg + dv, dq - 2.0 * dv
                 dVexp = alpha * (d1 + 0.5 * alpha * d2)
                 dV = cost - cost_try
