@@ -220,7 +220,9 @@ class ShootingSolver:
             fs = data.fs if self.gaps else self.fs_zero
             max_gap = float(np.abs(data.fs).max())
             feasible = (max_gap <= o.th_gaptol) or not self.gaps
-            if not (np.isfinite(cost) and _finite_derivatives(data)):
+            # checked once: later iterates are checked when accepted (a rejected step keeps
+            # the checked one)
+            if it == 1 and not (np.isfinite(cost) and _finite_derivatives(data)):
                 status, message = "non_finite", "non-finite cost or derivatives at the current trajectory"
                 it -= 1
                 break
