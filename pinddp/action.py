@@ -127,9 +127,7 @@ class ActionModel:
 
     def calc_costs(self, data: ActionData, X, U=None) -> np.ndarray:
         """Costs of N knots whose dynamics/frames were computed by `step` or `_knots`."""
-        self.costs.calc(data.costs, data.kin, X, U)
-        if not self.terminal:
-            data.cost *= self.dt
+        self.costs.calc(data.costs, data.kin, X, U, 1.0 if self.terminal else self.dt)
         for p, pd in zip(self.penalties, data.penalties):
             p.calc(pd, data, X, U)
         return data.cost
@@ -139,10 +137,6 @@ class ActionModel:
         the dynamics derivatives and frames at (X, U) are in data already (a forward pass
         with derivatives, pinddp.rollout, left them)."""
         self._knots(data, X, U, True, dynamics_ready)
-        self.costs.calc_diff(data.costs, data.kin, X, U)
-        if not self.terminal:
-            dt = self.dt
-            for a in (data.cost, data.Lx, data.Lu, data.Lxx, data.Lxu, data.Luu):
-                a *= dt
+        self.costs.calc_diff(data.costs, data.kin, X, U, 1.0 if self.terminal else self.dt)
         for p, pd in zip(self.penalties, data.penalties):
             p.calc_diff(pd, data, X, U)

@@ -103,15 +103,18 @@ class CostSum:
     def _active(self):
         return [t for t in self.terms.values() if t.active and t.weight > 0]
 
-    def calc(self, data: CostData, kin, X, U) -> np.ndarray:
+    def calc(self, data: CostData, kin, X, U, scale: float = 1.0) -> np.ndarray:
+        """data.cost = scale * sum_i w_i |r_i|^2 / 2 (scale: dt at a running knot)."""
         data.cost[:] = 0.0
         for term in self._active():
             rd = data.residuals[term.name]
             term.residual.calc(rd, kin, X, U)
-            data.cost += (0.5 * term.weight) * np.einsum("nr,nr->n", rd.r, rd.r)
+            data.cost += (0.5 * term.weight * scale) * np.einsum("nr,nr->n", rd.r, rd.r)
         return data.cost
 
-    def calc_diff(self, data: CostData, kin, X, U) -> None:
+    def calc_diff(self, data: CostData, kin, X, U, scale: float = 1.0) -> None:
+        """The cost and its Gauss-Newton derivatives, all times scale (the weights carry it:
+        no pass over the stacks afterwards)."""
         data.cost[:] = 0.0
         data.Lx[:] = 0.0
         data.Lxx[:] = 0.0
@@ -122,5 +125,6 @@ class CostSum:
         for term in self._active():
             rd = data.residuals[term.name]
             term.residual.calc_diff(rd, kin, X, U)
-            data.cost += (0.5 * term.weight) * np.einsum("nr,nr->n", rd.r, rd.r)
-            term.residual.add_gauss_newton(rd, term.weight, data)
+            w = term.weight * scale
+            data.cost += (0.5 * w) * np.einsum("nr,nr->n", rd.r, rd.r)
+            term.residual.add_gauss_newton(rd, w, data)

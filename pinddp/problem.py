@@ -167,6 +167,10 @@ class ShootingProblem:
     # -- evaluation --------------------------------------------------------------------
     def _gaps(self, data: ProblemData, xs) -> None:
         st = self.state
+        if st.vector_space:  # two subtractions (state.diff's general set-up costs more)
+            np.subtract(self.x0, xs[0], out=data.fs[0])
+            np.subtract(data.xnext, xs[1:], out=data.fs[1:])
+            return
         data.fs[0] = st.diff(xs[0], self.x0)
         data.fs[1:] = st.diff(xs[1:], data.xnext)
 

@@ -73,6 +73,13 @@ def _frame_id(state, frame_id) -> int:
     return fid
 
 
+def _diagonals(A: np.ndarray) -> np.ndarray:
+    """The diagonals of a stack of square matrices (N, n, n) as a writable strided view
+    (a fancy-indexed += costs twice as much)."""
+    n = A.shape[-1]
+    return np.lib.stride_tricks.as_strided(A, (A.shape[0], n), (A.strides[0], A.strides[1] + A.strides[2]))
+
+
 class ResidualData:
     """r: (N, nr); Rq, Rv: (N, nr, nv) or None; Ru: (N, nr, nu) or None."""
 
@@ -274,8 +281,7 @@ class StateResidual(Residual):
         if not self.state.tangent_identity:
             return super().add_gauss_newton(data, w, L)
         L.Lx += w * data.r
-        idx = np.arange(2 * nv)
-        L.Lxx[:, idx, idx] += w
+        _diagonals(L.Lxx)[...] += w
 
 
 class ControlResidual(Residual):
@@ -302,8 +308,7 @@ class ControlResidual(Residual):
 
     def add_gauss_newton(self, data, w, L):
         L.Lu += w * data.r
-        idx = np.arange(self.nu)
-        L.Luu[:, idx, idx] += w
+        _diagonals(L.Luu)[...] += w
 
 
 class ControlGravityResidual(Residual):
