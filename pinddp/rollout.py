@@ -62,7 +62,8 @@ class Rollout:
     def _lean(self, model, a, b, d):
         """The lean path's per-knot views for the segment [a, b), or None."""
         st, dyn, kin = model.state, model.dynamics, d.kin
-        if not (st.tangent_identity and isinstance(model.integrator, Euler) and _dposv is not None
+        if not (st.tangent_identity and isinstance(model.integrator, Euler)
+                and (_BATCH_ABA or _dposv is not None)  # one of its two ways to get ABA's values
                 and isinstance(dyn, ForwardDynamics) and dyn.actuation.full
                 and not kin._velocity and kin.g is None):
             return None
