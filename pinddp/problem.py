@@ -174,7 +174,8 @@ class ShootingProblem:
         data.fs[0] = st.diff(xs[0], self.x0)
         data.fs[1:] = st.diff(xs[1:], data.xnext)
 
-    def _evaluate(self, data: ProblemData, xs, us, derivatives: bool, dynamics_ready: bool = False) -> float:
+    def _evaluate(self, data: ProblemData, xs, us, derivatives: bool, dynamics_ready: bool = False,
+                  gaps: bool = True) -> float:
         for m, a, b, d in data.segments:
             if derivatives:
                 m.calc_diff(d, xs[a:b], us[a:b], dynamics_ready)
@@ -183,18 +184,20 @@ class ShootingProblem:
         terminal = self.terminal_model
         (terminal.calc_diff if derivatives else terminal.calc)(data.terminal, xs[-1:])
         data.collect(derivatives)
-        self._gaps(data, xs)
+        if gaps:
+            self._gaps(data, xs)
         return float(data.cost.sum())
 
     def calc(self, data: ProblemData, xs, us) -> float:
         """Total cost of (xs, us) and the gaps data.fs. xs: (T+1, nx), us: (T, nu)."""
         return self._evaluate(data, xs, us, False)
 
-    def calc_diff(self, data: ProblemData, xs, us, dynamics_ready: bool = False) -> float:
+    def calc_diff(self, data: ProblemData, xs, us, dynamics_ready: bool = False, gaps: bool = True) -> float:
         """Values, gaps and derivatives of every knot at (xs, us); returns the total cost.
         dynamics_ready: the running knots' dynamics derivatives and frames at (xs, us) are
-        in data already (the solver's accepted forward pass computed them)."""
-        return self._evaluate(data, xs, us, True, dynamics_ready)
+        in data already (the solver's accepted forward pass computed them); gaps=False:
+        data.fs is left as it is (the caller knows the gaps: a rollout that closed them)."""
+        return self._evaluate(data, xs, us, True, dynamics_ready, gaps)
 
     def step(self, data: ProblemData, xs, us, t: int) -> np.ndarray:
         """f(xs[t], us[t]) for knot t alone (frames for its cost gathered on the way)."""

@@ -281,7 +281,7 @@ class ShootingSolver:
                 xs_prev, us_prev, fs_prev = xs.copy(), us.copy(), data.fs.copy()
                 xs[:], us[:] = self.xs_try, self.us_try
                 t0 = clock()
-                cost = problem.calc_diff(data, xs, us, dynamics_ready=self.trial_derivatives)
+                cost = problem.calc_diff(data, xs, us, dynamics_ready=self.trial_derivatives, gaps=not closed)
                 t_diff += clock() - t0
                 if not (np.isfinite(cost) and _finite_derivatives(data)):
                     # finite trial cost but non-finite derivatives there: reject the step
@@ -293,7 +293,7 @@ class ShootingSolver:
                     data.fs[:] = fs_prev
                     t_diff += clock() - t0
                 elif closed:  # the rollout closed every gap: they are zero, not round-off
-                    data.fs[:] = 0.0
+                    data.fs[:] = 0.0  # (and calc_diff did not compute them)
             full_step = accepted and alpha == 1.0
             if accepted and alpha > o.th_stepdec:
                 self._decrease_reg()
