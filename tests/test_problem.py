@@ -5,7 +5,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from _core_helpers import PANDA_FINGERS, direct_next, ee_frame, robot
+from _core_helpers import PANDA_FINGERS, arm_problem, direct_next, ee_frame, robot
 from pinddp import (ActionModel, ControlGravityResidual, ControlResidual, CostSum, ForwardDynamics,
                     FramePlacementResidual, FrameRotationResidual, FrameTranslationResidual,
                     FrameVelocityResidual, InputError, InverseDynamics, ShootingProblem, StateMultibody,
@@ -239,3 +239,19 @@ def test_input_errors():
 def test_panda_fingers_are_locked():
     r = robot("panda")
     assert r.model.nq == 7 and not any(j in r.model.names for j in PANDA_FINGERS)
+
+
+def test_calc_diff_without_gaps_leaves_them():
+    # gaps=False (the solver after a rollout that closed them): data.fs is not touched,
+    # everything else is as with the gaps computed
+    problem = arm_problem(T=8)
+    rng = np.random.default_rng(2)
+    xs = problem.state.integrate(np.tile(problem.x0, (9, 1)), 0.01 * rng.standard_normal((9, problem.state.ndx)))
+    us = np.tile(problem.quasi_static(), (8, 1))
+    full, part = problem.create_data(), problem.create_data()
+    c_full = problem.calc_diff(full, xs, us)
+    part.fs[:] = 7.0
+    c_part = problem.calc_diff(part, xs, us, gaps=False)
+    assert c_part == c_full and np.all(part.fs == 7.0) and np.abs(full.fs).max() > 1e-4
+    for name in ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu"):
+        assert np.array_equal(getattr(part, name), getattr(full, name)), name
