@@ -72,3 +72,19 @@ def test_bad_arguments():
         bench.main(["--only", "nosuchrobot"])
     with pytest.raises(SystemExit):
         bench.main(["--reps", "0"])
+
+
+def test_phases_script_runs(capsys):
+    # scripts/phases.py (the per-phase timings quoted in docs/benchmarks.md), at T = 5
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parent.parent / "scripts" / "phases.py"
+    spec = importlib.util.spec_from_file_location("pinddp_phases", path)
+    phases = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(phases)
+    assert phases.main(["kinova", "--T", "5", "--calls", "10"]) == 0
+    rows = [line.split() for line in capsys.readouterr().out.splitlines()[1:]]
+    assert len(rows) == 1 and rows[0][0] == "5"
+    times = [float(v) for v in rows[0][4:]]
+    assert len(times) == 6 and all(t > 0 for t in times)
