@@ -9,9 +9,10 @@ the number of Python-level calls per knot, not flops (PERF_NOTES). Two paths:
 - lean (symplectic Euler, fully actuated forward dynamics, frame placements only, and a
   state whose joints are revolute, prismatic or continuous: the common case): per knot,
   one product gives u = [K | us + alpha k] (x (-) xs, 1) (the difference taken exactly:
-  a tiny step length must reproduce xs, us to the last bit); the mass matrix (CRBA in
-  the WORLD convention, which also leaves the joint placements the costs read), the
-  nonlinear effects and one in-place LAPACK solve give a; one product with
+  a tiny step length must reproduce xs, us to the last bit); one call of
+  `pin.abaInParallel` on a batch of one gives a and leaves the joint placements the
+  costs read (without it: CRBA in the WORLD convention, the nonlinear effects and one
+  in-place LAPACK solve); one product with
   G = [[I, dt I, g_q, dt^2 I], [0, I, g_v, dt I]] on the row (q, v, 1, a) gives x_{t+1}
   with the gap (continuous joints: G without its first block gives the tangent step
   dq and v+, then q+ = q (+) dq; their group is abelian, so the gap's share adds to

@@ -157,3 +157,25 @@ def test_derivatives_from_the_rollout_equal_calc_diffs_own(name):
     # the generic path cannot: it says so, and the solver then runs calc_diff in full
     generic = Rollout(problem, problem.create_data(), lean=False)
     assert not generic(xs, us, K, k, 1.0, problem.x0, None, derivatives=True)
+
+
+def test_lean_path_without_batch_aba(monkeypatch):
+    # Pinocchio builds without pin.abaInParallel: the lean path takes CRBA + nonLinearEffects
+    # + LAPACK for the accelerations; same trajectory as the generic path
+    import pinddp.rollout as ro
+
+    monkeypatch.setattr(ro, "_BATCH_ABA", False)
+    rng = np.random.default_rng(4)
+    problem = arm_problem(T=10)
+    xs, us, K, k = _policy(problem, rng)
+    gaps = 0.01 * rng.standard_normal((problem.T + 1, problem.state.ndx))
+    lean = Rollout(problem, problem.create_data())
+    generic = Rollout(problem, problem.create_data(), lean=False)
+    for r in (lean, generic):
+        r(xs, us, K, k, 0.5, problem.x0, gaps)
+    assert lean.lean == [True] and lean.segments[0][4].pool is None
+    np.testing.assert_allclose(lean.xs_try, generic.xs_try, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(lean.us_try, generic.us_try, rtol=1e-12, atol=1e-12)
+    for f in lean.data.segments[0][3].kin.H:
+        np.testing.assert_allclose(lean.data.segments[0][3].kin.H[f], generic.data.segments[0][3].kin.H[f],
+                                   rtol=0, atol=1e-12)
