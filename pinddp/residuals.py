@@ -77,6 +77,8 @@ def _diagonals(A: np.ndarray) -> np.ndarray:
     """The diagonals of a stack of square matrices (N, n, n) as a writable strided view
     (a fancy-indexed += costs twice as much)."""
     n = A.shape[-1]
+    if A.flags.c_contiguous:  # a reshape view (as_strided's Python set-up costs ~5 us)
+        return A.reshape(A.shape[0], n * n)[:, ::n + 1]
     return np.lib.stride_tricks.as_strided(A, (A.shape[0], n), (A.strides[0], A.strides[1] + A.strides[2]))
 
 
@@ -164,12 +166,17 @@ class FramePlacementResidual(_FrameResidual):
         self.rotation = rotation
 
     def _relative(self, kin):
-        """M_ref^-1 oMf for the stack, (N, 4, 4): one batched product."""
-        Minv = np.eye(4)
-        Rt = self.rotation.T
-        Minv[:3, :3] = Rt
-        Minv[:3, 3] = -(Rt @ self.translation)
-        return np.matmul(Minv, kin.H[self.frame_id])
+        """M_ref^-1 oMf for the stack, (N, 4, 4): one batched product. M_ref^-1 is kept
+        while the reference's values stay the same (compared by value: a reference
+        changed in place is seen too)."""
+        key = (self.translation.tobytes(), self.rotation.tobytes())
+        if getattr(self, "_minv_key", None) != key:
+            Minv = np.eye(4)
+            Rt = self.rotation.T
+            Minv[:3, :3] = Rt
+            Minv[:3, 3] = -(Rt @ self.translation)
+            self._minv, self._minv_key = Minv, key
+        return np.matmul(self._minv, kin.H[self.frame_id])
 
     def calc(self, data, kin, X, U):
         se3.log6(self._relative(kin), out=data.r)

@@ -151,6 +151,11 @@ def _tangent_identity_layout(model: pin.Model):
     return lay
 
 
+# below this many knots Pinocchio per knot (0.3 us a call) beats the numpy formulas'
+# fixed cost (about 20 calls); the terminal knot and short horizons
+_SMALL_STACK = 16
+
+
 class StateMultibody:
     """State of a Pinocchio model. Shapes: x (nx,) or (N, nx); dx (ndx,) or (N, ndx)."""
 
@@ -224,7 +229,7 @@ class StateMultibody:
         a, b = np.atleast_2d(q0), np.atleast_2d(q1)
         n = max(a.shape[0], b.shape[0])
         res = np.empty((n, self.nv)) if out is None else out.reshape(n, self.nv)
-        if self._layout is not None:
+        if self._layout is not None and n >= _SMALL_STACK:
             return self._layout.difference(a, b, res)
         a = np.broadcast_to(a, (n, self.nq))
         b = np.broadcast_to(b, (n, self.nq))

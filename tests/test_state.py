@@ -125,28 +125,30 @@ def test_numpy_integrate_difference_match_pinocchio(name):
     Qa = _unit_angles(st, Q[:2], np.array([[np.pi] * m, [0.0] * m]))
     Qa[0, [j.idx_q + 1 for j in model.joints[1:] if j.nq == 2]] = 0.0  # (-1, 0) against (1, 0)
     Qb = Qa[::-1].copy()
+    Qa, Qb = np.tile(Qa, (8, 1)), np.tile(Qb, (8, 1))  # 16 rows: the numpy path (fewer go to Pinocchio)
     np.testing.assert_array_equal(st.difference_q(Qa, Qb), _pin_rows(pin.difference, model, Qa, Qb))
 
 
+@pytest.mark.parametrize("N", [5, 20])  # short stacks go to Pinocchio per knot, long ones to numpy
 @pytest.mark.parametrize("name", ["kinova", "unaligned"])
-def test_numpy_path_shapes_out_and_aliasing(name):
+def test_numpy_path_shapes_out_and_aliasing(name, N):
     st = _state(name)
     model, nq, nv = st.model, st.nq, st.nv
     rng = np.random.default_rng(12)
-    Q = random_states(st, 5, rng)[:, :nq]
-    DQ = rng.uniform(-3, 3, (5, nv))
+    Q = random_states(st, N, rng)[:, :nq]
+    DQ = rng.uniform(-3, 3, (N, nv))
     ref = _pin_rows(pin.integrate, model, Q, DQ)
     np.testing.assert_allclose(st.integrate_q(Q[0], DQ[0]), ref[0], rtol=0, atol=1e-15)  # (nq,)
     assert st.integrate_q(Q[0], DQ[0]).shape == (nq,) and st.difference_q(Q[0], ref[0]).shape == (nv,)
     # one q over a stack of dq, a stack of q with one dq
-    np.testing.assert_allclose(st.integrate_q(Q[0], DQ), _pin_rows(pin.integrate, model, [Q[0]] * 5, DQ),
+    np.testing.assert_allclose(st.integrate_q(Q[0], DQ), _pin_rows(pin.integrate, model, [Q[0]] * N, DQ),
                                rtol=0, atol=1e-15)
-    np.testing.assert_allclose(st.integrate_q(Q, DQ[0]), _pin_rows(pin.integrate, model, Q, [DQ[0]] * 5),
+    np.testing.assert_allclose(st.integrate_q(Q, DQ[0]), _pin_rows(pin.integrate, model, Q, [DQ[0]] * N),
                                rtol=0, atol=1e-15)
-    np.testing.assert_allclose(st.difference_q(Q[0], ref), _pin_rows(pin.difference, model, [Q[0]] * 5, ref),
+    np.testing.assert_allclose(st.difference_q(Q[0], ref), _pin_rows(pin.difference, model, [Q[0]] * N, ref),
                                rtol=0, atol=1e-15)
     # out=, in place over q, and a non-contiguous out (the q block of a state stack)
-    X = np.zeros((5, st.nx))
+    X = np.zeros((N, st.nx))
     assert st.integrate_q(Q, DQ, out=X[:, :nq]) is not None
     np.testing.assert_allclose(X[:, :nq], ref, rtol=0, atol=1e-15)
     Qc = Q.copy()
@@ -155,7 +157,7 @@ def test_numpy_path_shapes_out_and_aliasing(name):
     out1 = np.empty(nq)
     st.integrate_q(Q[1], DQ[1], out=out1)
     np.testing.assert_allclose(out1, ref[1], rtol=0, atol=1e-15)
-    D = np.zeros((5, st.ndx))
+    D = np.zeros((N, st.ndx))
     st.difference_q(Q, ref, out=D[:, :nv])
     np.testing.assert_allclose(D[:, :nv], _pin_rows(pin.difference, model, Q, ref), rtol=0, atol=1e-15)
 
