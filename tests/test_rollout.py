@@ -179,3 +179,19 @@ def test_lean_path_without_batch_aba(monkeypatch):
     for f in lean.data.segments[0][3].kin.H:
         np.testing.assert_allclose(lean.data.segments[0][3].kin.H[f], generic.data.segments[0][3].kin.H[f],
                                    rtol=0, atol=1e-12)
+
+
+def test_two_segments_solve_as_one():
+    # knots split between two model objects (two segments, each with its own lean views
+    # and data): the same solve, bit for bit, speculative full steps included
+    from pinddp import FDDP
+
+    problem = arm_problem(T=30)
+    m = problem.running_models[0]
+    other = ActionModel(m.dynamics, m.costs, m.dt)
+    split = ShootingProblem(problem.x0, [m] * 12 + [other] * 18, problem.terminal_model)
+    one, two = FDDP(problem).solve(), FDDP(split)
+    res = two.solve()
+    assert two.rollout.lean == [True, True]
+    assert res.iterations == one.iterations and res.cost == one.cost
+    assert np.array_equal(res.xs, one.xs) and np.array_equal(res.us, one.us)
