@@ -183,7 +183,8 @@ def test_lean_path_without_batch_aba(monkeypatch):
 
 def test_two_segments_solve_as_one():
     # knots split between two model objects (two segments, each with its own lean views
-    # and data): the same solve, bit for bit, speculative full steps included
+    # and data): the same solve, speculative full steps included (to round-off: numpy's
+    # batched kernels may sum stacks of other lengths in another order)
     from pinddp import FDDP
 
     problem = arm_problem(T=30)
@@ -193,5 +194,6 @@ def test_two_segments_solve_as_one():
     one, two = FDDP(problem).solve(), FDDP(split)
     res = two.solve()
     assert two.rollout.lean == [True, True]
-    assert res.iterations == one.iterations and res.cost == one.cost
-    assert np.array_equal(res.xs, one.xs) and np.array_equal(res.us, one.us)
+    assert res.iterations == one.iterations and res.cost == pytest.approx(one.cost, rel=1e-14)
+    np.testing.assert_allclose(res.xs, one.xs, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.us, one.us, rtol=0, atol=1e-10)
