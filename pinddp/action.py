@@ -69,6 +69,12 @@ class ActionModel:
         self.nu = dynamics.nu
         if costs.nu != self.nu or costs.state is not self.state:
             raise InputError("the cost sum was built for another state or control dimension")
+        if getattr(dynamics, "kind", "") == "inverse":
+            for name, term in costs.terms.items():
+                if term.residual.kind == "control_gravity":
+                    raise InputError(f"cost {name!r}: control_gravity compares the controls with the torques "
+                                     "g(q); with InverseDynamics the controls are accelerations: use a "
+                                     "ControlResidual")
         self.costs = costs
         self.terminal = bool(terminal)
         if terminal:

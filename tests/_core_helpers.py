@@ -122,7 +122,7 @@ def all_residuals(state, nu, fid, rng, with_control=True, dynamics="forward"):
     }
     if with_control:
         res["control"] = ControlResidual(state, nu, rng.uniform(-1, 1, nu))
-        if nu == state.nv:
+        if nu == state.nv and dynamics == "forward":  # u compared with torques: forward dynamics only
             res["gravity"] = ControlGravityResidual(state, nu)
     return res
 

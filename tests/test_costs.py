@@ -17,7 +17,8 @@ def _model(name, terminal, dynamics="forward", seed=40):
     dyn = ForwardDynamics(st) if dynamics == "forward" else InverseDynamics(st)
     costs = CostSum(st, dyn.nu)
     weights = {}
-    for kind, res in all_residuals(st, dyn.nu, ee_frame(name), rng, with_control=not terminal).items():
+    for kind, res in all_residuals(st, dyn.nu, ee_frame(name), rng, with_control=not terminal,
+                                   dynamics=dynamics).items():
         weights[kind] = float(rng.uniform(0.5, 3.0))
         costs.add(kind, res, weights[kind])
     return st, ActionModel(dyn, costs, dt=DT, terminal=terminal), weights, rng
@@ -118,3 +119,15 @@ def test_switching_reweighting_and_errors():
     term.add("u", ControlResidual(st, st.nv), 1.0)
     with pytest.raises(InputError, match="terminal"):
         ActionModel(ForwardDynamics(st), term, terminal=True).create_data(1)
+
+
+def test_control_gravity_needs_forward_dynamics():
+    # with inverse dynamics u is an acceleration: comparing it with g(q) is a unit error
+    from pinddp.residuals import ControlGravityResidual
+
+    st = StateMultibody(robot("talos_arm").model)
+    costs = CostSum(st, st.nv)
+    costs.add("gravity", ControlGravityResidual(st, st.nv), 1.0)
+    ActionModel(ForwardDynamics(st), costs, dt=DT)  # fine
+    with pytest.raises(InputError, match="control_gravity.*accelerations.*ControlResidual"):
+        ActionModel(InverseDynamics(st), costs, dt=DT)
