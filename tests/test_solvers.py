@@ -203,9 +203,10 @@ def test_failure_statuses():
         r = solver.solve(xs, bad)
         assert r.status == "non_finite" and not r.converged and r.iterations == 0
         assert "non-finite" in r.message
-    # no step length can pass the acceptance test and the regularization cannot grow
-    far = us.copy()
-    far[0] += 1e3
-    r = FDDP(problem, alphas=(1e-300,), reg_max=1e-9).solve(xs, far)
+    # no step length can pass the acceptance test and the regularization cannot grow: from
+    # the default guess the full Gauss-Newton step raises the cost by thousands where the
+    # model predicts a decrease (far from round-off, unlike a vanishing step length)
+    r = FDDP(problem, alphas=(1.0,), reg_max=1e-9).solve(xs, us)
     assert r.status == "line_search_failed" and not r.converged and r.iterations == 1
+    assert r.history[0]["dV"] < -100.0 < 0.0 < r.history[0]["dV_exp"]
     assert set(STATUSES) >= {"converged", "max_iter", "non_finite", "line_search_failed"}
