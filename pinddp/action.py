@@ -105,10 +105,10 @@ class ActionModel:
             for t in range(X.shape[0]):
                 gather(t, X[t, :nq], X[t, nq:], pdata, derivatives)
             return
-        on_knot = data.kin.gatherer(derivatives)
         if dynamics_ready:
             self.integrator.calc_diff(data.integ, self.state, self.dynamics, X, U, self.dt, evaluated=True)
             return
+        on_knot = data.kin.gatherer(derivatives)
         step = self.integrator.calc_diff if derivatives else self.integrator.calc
         step(data.integ, self.state, self.dynamics, X, U, self.dt, on_knot)
 

@@ -116,16 +116,12 @@ class Euler:
             np.multiply(Fx[:, nv:, :], dt, out=Fx[:, :nv, :])
             Fx += _euler_constant(nv, dt)
             return
-        # configuration rows: q+ = q (+) dt v+
+        # configuration rows: q+ = q (+) dt v+ (Lie-group Jacobians: free flyers, spherical joints)
         Fx[:, nv:, nv:] += np.eye(nv)
         Jq, Jdq = state.Jintegrate_q(X[:, :nq], dt * vnext)
-        if Jdq is None:
-            np.multiply(Fx[:, nv:, :], dt, out=Fx[:, :nv, :])
-            Fx[:, :nv, :nv] += np.eye(nv)
-        else:
-            np.matmul(Jdq, Fx[:, nv:, :] * dt, out=Fx[:, :nv, :])
-            Fx[:, :nv, :nv] += Jq
-            np.matmul(Jdq, Fu[:, nv:, :] * dt, out=Fu[:, :nv, :])
+        np.matmul(Jdq, Fx[:, nv:, :] * dt, out=Fx[:, :nv, :])
+        Fx[:, :nv, :nv] += Jq
+        np.matmul(Jdq, Fu[:, nv:, :] * dt, out=Fu[:, :nv, :])
 
 
 @functools.lru_cache(maxsize=64)
