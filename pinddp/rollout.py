@@ -21,12 +21,15 @@ the number of Python-level calls per knot, not flops (PERF_NOTES). Two paths:
 
 With derivatives=True the lean path calls Pinocchio's ABA derivatives instead of ABA and
 keeps them with the frame Jacobians: the solver asks for it on a full step when the last
-step was full, and calc_diff then skips its own pass over the knots.
+step was full, and `calc_diff(..., dynamics_ready=True)` then skips its pass over the
+knots (the solver runs it on the trial itself: an accepted step is then linearized).
 
 Afterwards each segment's data holds the knots' accelerations, next states and frames, so
 `ShootingProblem.costs_after_steps` evaluates the costs of the whole trial at once.
 """
 from __future__ import annotations
+
+from itertools import repeat
 
 import numpy as np
 import pinocchio as pin
@@ -153,56 +156,99 @@ class _Lean:
     def run(self, W, xs, us, K, k, alpha, gaps, derivatives):
         model, a, b, d = self.model, self.a, self.b, self.d
         st = model.state
-        pmodel, own = st.model, d.pin
-        pool, pdata = None, own  # pdata: where this pass leaves the joint placements
-        if _BATCH_ABA and not derivatives:
-            pool = self.pool
-            if pool is None or pool.getModel(0) != pmodel:  # (re)made when the model changed
-                pool = self.pool = pin.ModelPool(pmodel, 1)  # (1 us deep comparison per trial)
-            pdata = pool.getData(0)
-        nq, nx, nv, ndx, vec = st.nq, st.nx, st.nv, st.ndx, st.vector_space
-        Kc, G, gcol, dx1 = self.Kc, self.G, self.gcol, self.dx1
+        nq, nx, ndx = st.nq, st.nx, st.ndx
+        Kc, G, gcol = self.Kc, self.G, self.gcol
         Kc[:, :, :ndx] = K[a:b]
         np.add(us[a:b], alpha * k[a:b], out=Kc[:, :, ndx])
         G[:, :, gcol] = 0.0 if gaps is None else gaps[a + 1:b + 1]
+        # zip yields the rows of xs (vector space: whole; else its q and v parts) as views made in C
+        if st.vector_space:
+            rows = zip(xs[a:b], repeat(None), self.knots)
+        else:
+            rows = zip(xs[a:b, :nq], xs[a:b, nq:], self.knots)
+        if derivatives:
+            self._with_derivatives(rows)
+        else:
+            self._values(rows)
+        d.dyn.a[:] = W[a:b, nx + 1:]
+        if gaps is None:
+            d.xnext[:] = W[a + 1:b + 1, :nx]
+        elif st.vector_space:
+            np.subtract(W[a + 1:b + 1, :nx], G[:, :, gcol], out=d.xnext)
+        else:
+            d.xnext[:] = st.integrate(W[a + 1:b + 1, :nx], -gaps[a + 1:b + 1])
+
+    # One loop per mode and state kind, so that each knot runs only its own calls: the
+    # loops' cost is the number of Python-level calls per knot (PERF_NOTES).
+    def _with_derivatives(self, rows):
+        """ABA derivatives per knot; placements and joint Jacobians left in own data."""
+        st = self.model.state
+        pmodel, own, nx, nv, ndx = st.model, self.d.pin, st.nx, st.nv, st.ndx
+        dx1 = self.dx1
         dx, dxq, dxv = dx1[:ndx], dx1[:nv], dx1[nv:ndx]
-        dot, subtract, crba, nle, update, aba, abad, jac = (  # np.dot: see backward.py
-            np.dot, np.subtract, pin.crba, pin.nonLinearEffects, pin.updateFramePlacement, pin.aba,
-            pin.computeABADerivatives, pin.getFrameJacobian)
-        world, local, dposv, difference, integrate = (pin.Convention.WORLD, pin.ReferenceFrame.LOCAL,
-                                                      _dposv, pin.difference, pin.integrate)
-        batch_aba = getattr(pin, "abaInParallel", None)
-        for xr, (Kc_t, G_t, q, v, row, acc, out, qn, vn, dq, vplus, u, frames, ddq_dq, ddq_dv, minv) in \
-                zip(xs[a:b], self.knots):
-            if vec:
+        dot, subtract, update, abad, jac, difference, integrate = (  # np.dot: see backward.py
+            np.dot, np.subtract, pin.updateFramePlacement, pin.computeABADerivatives, pin.getFrameJacobian,
+            pin.difference, pin.integrate)
+        local = pin.ReferenceFrame.LOCAL
+        if st.vector_space:
+            for xr, _, (Kc_t, G_t, q, v, row, acc, out, _qn, _vn, _dq, _vplus, u, frames, ddq_dq, ddq_dv, minv) in rows:
                 subtract(row[:nx], xr, out=dx)
-            else:
-                dxq[:] = difference(pmodel, xr[:nq], q)
-                subtract(v, xr[nq:], out=dxv)
-            dot(Kc_t, dx1, out=u)
-            if derivatives:  # placements and joint Jacobians left in the segment's own data
+                dot(Kc_t, dx1, out=u)
                 ddq_dq[:], ddq_dv[:], minv[:] = abad(pmodel, own, q, v, u)
                 acc[:] = own.ddq
-            elif pool is not None:  # ABA in one call, the joint placements left in the pool's data
+                dot(G_t, row, out=out)
+                for f, H, J in frames:
+                    H[:] = update(pmodel, own, f).homogeneous
+                    J[:] = jac(pmodel, own, f, local)
+            return
+        for xq, xv, (Kc_t, G_t, q, v, row, acc, out, qn, vn, dq, vplus, u, frames, ddq_dq, ddq_dv, minv) in rows:
+            dxq[:] = difference(pmodel, xq, q)
+            subtract(v, xv, out=dxv)
+            dot(Kc_t, dx1, out=u)
+            ddq_dq[:], ddq_dv[:], minv[:] = abad(pmodel, own, q, v, u)
+            acc[:] = own.ddq
+            dot(G_t, row, out=out)
+            qn[:] = integrate(pmodel, q, dq)
+            vn[:] = vplus
+            for f, H, J in frames:
+                H[:] = update(pmodel, own, f).homogeneous
+                J[:] = jac(pmodel, own, f, local)
+
+    def _values(self, rows):
+        """ABA per knot (batch-of-one ABA, else CRBA + nle + LAPACK); placements only."""
+        st = self.model.state
+        pmodel, own, nq, nx, nv, ndx = st.model, self.d.pin, st.nq, st.nx, st.nv, st.ndx
+        dx1 = self.dx1
+        dx, dxq, dxv = dx1[:ndx], dx1[:nv], dx1[nv:ndx]
+        dot, subtract, update, difference, integrate = (
+            np.dot, np.subtract, pin.updateFramePlacement, pin.difference, pin.integrate)
+        vec = st.vector_space
+        if _BATCH_ABA:
+            pool = self.pool
+            if pool is None or pool.getModel(0) != pmodel:  # (re)made when the model changed
+                pool = self.pool = pin.ModelPool(pmodel, 1)  # (1 us deep comparison per trial)
+            pdata, batch_aba = pool.getData(0), pin.abaInParallel
+        else:
+            pdata, batch_aba = own, None
+        crba, nle, aba, world = pin.crba, pin.nonLinearEffects, pin.aba, pin.Convention.WORLD
+        for xq, xv, (Kc_t, G_t, q, v, row, acc, out, qn, vn, dq, vplus, u, frames, _, _, _) in rows:
+            if vec:
+                subtract(row[:nx], xq, out=dx)
+            else:
+                dxq[:] = difference(pmodel, xq, q)
+                subtract(v, xv, out=dxv)
+            dot(Kc_t, dx1, out=u)
+            if batch_aba is not None:  # ABA in one call, the joint placements left in the pool's data
                 batch_aba(1, pool, q, v, u, acc)
             else:
                 M = crba(pmodel, own, q, world)  # a fresh full symmetric array; also the placements
                 subtract(u, nle(pmodel, own, q, v), out=acc)
-                if dposv(M.T, acc, 1, 1, 1)[2] != 0:  # mass matrix not positive definite: ABA's answer
+                if _dposv(M.T, acc, 1, 1, 1)[2] != 0:  # mass matrix not positive definite: ABA's answer
                     acc[:] = aba(pmodel, own, q, v, u)
                     pin.forwardKinematics(pmodel, own, q)
             dot(G_t, row, out=out)
             if not vec:
                 qn[:] = integrate(pmodel, q, dq)
                 vn[:] = vplus
-            for f, H, J in frames:
+            for f, H, _J in frames:
                 H[:] = update(pmodel, pdata, f).homogeneous
-                if derivatives:
-                    J[:] = jac(pmodel, own, f, local)
-        d.dyn.a[:] = W[a:b, nx + 1:]
-        if gaps is None:
-            d.xnext[:] = W[a + 1:b + 1, :nx]
-        elif vec:
-            np.subtract(W[a + 1:b + 1, :nx], G[:, :, gcol], out=d.xnext)
-        else:
-            d.xnext[:] = st.integrate(W[a + 1:b + 1, :nx], -gaps[a + 1:b + 1])

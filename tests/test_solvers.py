@@ -210,3 +210,29 @@ def test_failure_statuses():
     assert r.status == "line_search_failed" and not r.converged and r.iterations == 1
     assert r.history[0]["dV"] < -100.0 < 0.0 < r.history[0]["dV_exp"]
     assert set(STATUSES) >= {"converged", "max_iter", "non_finite", "line_search_failed"}
+
+
+def test_linearization_is_the_iterates_after_every_iteration():
+    """A full-step trial linearizes its own trajectory on the way (speculation: most are
+    accepted). When it is rejected, whether a shorter step is then accepted or none is,
+    the derivatives the next backward pass reads must be those of the iterate: checked
+    after every iteration against a fresh calc_diff. Step lengths (1, 1/2) only, from the
+    default guess, give all three cases within a few iterations."""
+    problem = arm_problem(T=30)
+    seen = []
+
+    def check(solver, record):
+        fresh = problem.create_data()
+        problem.calc_diff(fresh, solver.xs, solver.us)
+        for name in ("Lx", "Lxx", "Lu", "Luu", "Lxu", "Fx", "Fu"):
+            np.testing.assert_allclose(getattr(solver.data, name), getattr(fresh, name), rtol=1e-9, atol=1e-9,
+                                       err_msg=f"{name} after iteration {record['iter']}")
+        assert fresh.cost.sum() == pytest.approx(record["cost"], rel=1e-12)
+        seen.append(record["step"])
+
+    res = FDDP(problem, alphas=(1.0, 0.5), callbacks=[check], max_iter=60).solve()
+    assert res.converged
+    pairs = list(zip(seen, seen[1:]))
+    assert (1.0, 1.0) in pairs  # a speculative step accepted
+    assert (1.0, 0.5) in pairs or (1.0, 0.0) in pairs  # a speculative trial rejected
+    assert 0.0 in seen  # an iteration in which no step was accepted

@@ -148,6 +148,8 @@ class ShootingSolver:
         self.fs_zero = np.zeros((T + 1, ndx))
         self.reg = self.options.reg_init
         self.trial_derivatives = False
+        self.stale = False  # data holds a rejected trial's linearization, not the iterate's
+        self.xs = self.us = None  # the current iterate during `solve`
 
     # -- hooks for subclasses ------------------------------------------------------------
     def prepare(self, xs, us):
@@ -179,8 +181,10 @@ class ShootingSolver:
     def forward_pass(self, xs, us, fs, alpha: float, feasible: bool, derivatives: bool = False) -> float:
         """Roll out u = us + alpha k + K (x (-) xs) with the gaps closed by the fraction
         alpha (FDDP); returns the trial cost, inf when anything is non-finite.
-        derivatives: also compute the dynamics derivatives on the way (`Rollout`);
-        self.trial_derivatives says whether they were."""
+        derivatives: linearize the trial too (the dynamics derivatives on the way, see
+        `Rollout`, then the cost derivatives), into self.data: accepted, nothing is left
+        to compute; rejected, self.stale says the data no longer hold the iterate's.
+        self.trial_derivatives says whether it was done."""
         problem, st, R = self.problem, self.problem.state, self.riccati
         close = feasible or alpha == 1.0 or not self.gaps
         x0 = problem.x0 if close else st.integrate(xs[0], alpha * fs[0])
@@ -189,7 +193,12 @@ class ShootingSolver:
         xt, ut = self.xs_try, self.us_try
         if not (np.isfinite(xt).all() and np.isfinite(ut).all()):
             return np.inf
-        cost = problem.costs_after_steps(self.data, xt, ut)
+        if self.trial_derivatives:  # the whole linearization at the trial: nothing left to
+            # compute if it is accepted (most are); the current iterate's is then overwritten
+            self.stale = True
+            cost = problem.calc_diff(self.data, xt, ut, dynamics_ready=True, gaps=False)
+        else:
+            cost = problem.costs_after_steps(self.data, xt, ut)
         return cost if np.isfinite(cost) else np.inf
 
     # -- the loop ------------------------------------------------------------------------
@@ -203,6 +212,7 @@ class ShootingSolver:
         clock = time.process_time
         cpu_start = clock()
         xs, us = self.prepare(xs, us)
+        self.xs, self.us = xs, us  # the current iterate (updated in place), for callbacks
         data, R = self.data, self.riccati
         history = []
         self.reg = o.reg_init
@@ -255,8 +265,9 @@ class ShootingSolver:
             for alpha in o.alphas:
                 t0 = clock()
                 # a full step taken last time is likely taken again (Newton's method near a
-                # solution, MPC): then its trial also computes the dynamics derivatives
-                # (~6 us more per knot) that calc_diff would otherwise recompute (~10 us)
+                # solution, MPC): then its trial is linearized on the way (the dynamics
+                # derivatives cost ~6 us more per knot than the values; calc_diff
+                # afterwards would cost ~13)
                 cost_try = self.forward_pass(xs, us, fs, alpha, feasible, alpha == 1.0 and full_step)
                 t_fw += clock() - t0
                 n_fw += 1
@@ -280,9 +291,13 @@ class ShootingSolver:
                 closed = feasible or alpha == 1.0
                 xs_prev, us_prev, fs_prev = xs.copy(), us.copy(), data.fs.copy()
                 xs[:], us[:] = self.xs_try, self.us_try
-                t0 = clock()
-                cost = problem.calc_diff(data, xs, us, dynamics_ready=self.trial_derivatives, gaps=not closed)
-                t_diff += clock() - t0
+                if self.trial_derivatives:  # forward_pass linearized the trial already
+                    cost = cost_try
+                else:
+                    t0 = clock()
+                    cost = problem.calc_diff(data, xs, us, gaps=not closed)
+                    t_diff += clock() - t0
+                self.stale = False
                 if not (np.isfinite(cost) and _finite_derivatives(data)):
                     # finite trial cost but non-finite derivatives there: reject the step
                     # (back to the previous iterate) and raise the regularization
@@ -294,6 +309,11 @@ class ShootingSolver:
                     t_diff += clock() - t0
                 elif closed:  # the rollout closed every gap: they are zero, not round-off
                     data.fs[:] = 0.0  # (and calc_diff did not compute them)
+            if self.stale:  # a rejected speculative trial overwrote the linearization at xs
+                t0 = clock()
+                problem.calc_diff(data, xs, us, gaps=False)
+                t_diff += clock() - t0
+                self.stale = False
             full_step = accepted and alpha == 1.0
             if accepted and alpha > o.th_stepdec:
                 self._decrease_reg()
