@@ -44,7 +44,8 @@ class RiccatiBuffers:
 
     Vx (T+1, ndx), Vxx (T+1, ndx, ndx): gap-aware value expansion;
     Qu (T, nu), Quu (T, nu, nu) (regularized), k (T, nu), K (T, nu, ndx).
-    `ws` is the pass's stacked workspace (`_Workspace`, made on first use).
+    `ws` is the pass's stacked workspace (`_Workspace`); Vxx, Qu and Quu are views into
+    it (no copies: each pass overwrites them, as it overwrites the others).
     """
 
     Vx: np.ndarray
@@ -57,10 +58,9 @@ class RiccatiBuffers:
 
     @classmethod
     def allocate(cls, T: int, ndx: int, nu: int) -> "RiccatiBuffers":
-        return cls(
-            np.zeros((T + 1, ndx)), np.zeros((T + 1, ndx, ndx)), np.zeros((T, nu)),
-            np.zeros((T, nu, nu)), np.zeros((T, nu)), np.zeros((T, nu, ndx)),
-        )
+        ws = _Workspace(T, ndx, nu)
+        return cls(np.zeros((T + 1, ndx)), ws.V[:, :ndx, :ndx], ws.Q[:, :nu, -1], ws.Q[:, :nu, :nu],
+                   np.zeros((T, nu)), np.zeros((T, nu, ndx)), ws)
 
 
 class _Workspace:
@@ -124,7 +124,8 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
     x_ = slice(nu, nu + ndx)
     ws = out.ws
     if ws is None or ws.shape != (T, ndx, nu):
-        ws = out.ws = _Workspace(T, ndx, nu)
+        raise ValueError(f"RiccatiBuffers for (T, ndx, nu) = {None if ws is None else ws.shape}, "
+                         f"the pass has {(T, ndx, nu)}: use RiccatiBuffers.allocate(T, ndx, nu)")
     F, L, V, Xt = ws.F, ws.L, ws.V, ws.Xt
     F[:, :ndx, :nu] = Fu
     F[:, :ndx, x_] = Fx
@@ -171,20 +172,17 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
         # round-off asymmetry only propagates, as V itself does
         negative(X, out=Ytop)
         dot(Qbot, Y, out=Vt)
-    if not np.isfinite(Xt.sum()):  # one reduction; the per-knot search only on failure
-        bad = ~np.isfinite(Xt).all(axis=(1, 2))
-        return int(np.flatnonzero(bad)[-1])
-    Q = ws.Q
+    # a non-finite value at any knot spreads through V[t] into every entry of Q at t - 1
+    # (0 * nan is nan) and so on down to V[0]: one check, the search only on failure
+    if not np.isfinite(V[0].sum()):
+        bad = np.flatnonzero(~np.isfinite(Xt).all(axis=(1, 2)))
+        return int(bad[-1]) if bad.size else 0
     np.negative(Xt[:, :ndx, :].transpose(0, 2, 1), out=out.K)
     np.negative(Xt[:, ndx, :], out=out.k)
-    out.Quu[:] = Q[:, :nu, :nu]
-    out.Qu[:] = Q[:, :nu, -1]
-    out.Vxx[:] = V[:, :ndx, :ndx]  # symmetric to round-off (the quadratic forms that read it see
-    # only its symmetric part)
+    # out.Vxx, Qu, Quu are views of V and Q; Vxx is symmetric to round-off (the quadratic
+    # forms that read it see only its symmetric part)
     if fs.any():  # gap-aware
         np.add(V[:, :ndx, ndx], np.einsum("tij,tj->ti", out.Vxx, fs), out=out.Vx)
     else:
         out.Vx[:] = V[:, :ndx, ndx]
-    if not (np.isfinite(out.Vx[0]).all() and np.isfinite(out.Vxx[0]).all()):
-        return 0
     return -1

@@ -190,12 +190,13 @@ class _Lean:
             np.dot, np.subtract, pin.updateFramePlacement, pin.computeABADerivatives, pin.getFrameJacobian,
             pin.difference, pin.integrate)
         local = pin.ReferenceFrame.LOCAL
+        ddq = own.ddq  # a view of Pinocchio's buffer, which each call overwrites in place
         if st.vector_space:
             for xr, _, (Kc_t, G_t, q, v, row, acc, out, _qn, _vn, _dq, _vplus, u, frames, ddq_dq, ddq_dv, minv) in rows:
                 subtract(row[:nx], xr, out=dx)
                 dot(Kc_t, dx1, out=u)
                 ddq_dq[:], ddq_dv[:], minv[:] = abad(pmodel, own, q, v, u)
-                acc[:] = own.ddq
+                acc[:] = ddq
                 dot(G_t, row, out=out)
                 for f, H, J in frames:
                     H[:] = update(pmodel, own, f).homogeneous
@@ -206,7 +207,7 @@ class _Lean:
             subtract(v, xv, out=dxv)
             dot(Kc_t, dx1, out=u)
             ddq_dq[:], ddq_dv[:], minv[:] = abad(pmodel, own, q, v, u)
-            acc[:] = own.ddq
+            acc[:] = ddq
             dot(G_t, row, out=out)
             qn[:] = integrate(pmodel, q, dq)
             vn[:] = vplus

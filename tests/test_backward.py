@@ -105,6 +105,26 @@ def test_backward_pass_reports_the_failing_knot(arm10):
         newton_step(arm10, arm10.rollout(us), us, reg=-1e6)
 
 
+@pytest.mark.parametrize("knot, where, fails", [(6, "Lxx", 5), (0, "Lx", 0), (9, "Fx", 9), (3, "Lu", 3)])
+def test_backward_pass_reports_the_knot_of_a_non_finite_value(arm10, knot, where, fails):
+    """nan in one knot's inputs: the pass fails at the first knot whose policy it reaches
+    (the Cholesky factorization or the check after the sweep, whichever LAPACK's
+    factorization does with a nan). A nan in Lxx[0, 0] reaches it through V, one knot
+    earlier; anywhere else it reaches the knot's own Quu or Qu."""
+    us = _random_controls(arm10, np.random.default_rng(66))
+    data = arm10.create_data()
+    arm10.calc_diff(data, arm10.rollout(us), us)
+    args = {name: getattr(data, name).copy() for name in ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu")}
+    args[where][knot].flat[0] = np.nan
+    R = RiccatiBuffers.allocate(10, 14, 7)
+    fail = backward_pass(args["Fx"], args["Fu"], args["Lx"], args["Lu"], args["Lxx"], args["Lxu"], args["Luu"],
+                         data.fs, 0.0, R)
+    assert fail == fails
+    args[where][knot].flat[0] = 0.0
+    assert backward_pass(args["Fx"], args["Fu"], args["Lx"], args["Lu"], args["Lxx"], args["Lxu"], args["Luu"],
+                         data.fs, 0.0, R) == -1
+
+
 def test_fd_helper_sanity():
     """The FD helper differentiates a known linear map exactly (guards the other tests)."""
     problem = arm_problem(T=2)
