@@ -29,6 +29,10 @@ __all__ = ["SolverOptions", "SolverResult", "ShootingSolver", "STATUSES"]
 
 log = logging.getLogger("pinddp.solver")
 
+# speculate on a full step (see `solve`) when the expected improvement of the last full
+# step is below this fraction of the cost
+SPECULATE_BELOW = 0.5
+
 STATUSES = ("converged", "max_iter", "regularization_ceiling", "line_search_failed", "non_finite")
 
 
@@ -253,22 +257,23 @@ class ShootingSolver:
                 it -= 1  # this iteration did not complete: iterations == len(history)
                 break
             # expected improvement (Mastalli et al. 2020), gap terms vanish when feasible
-            dg = -float(np.einsum("ti,ti->", R.Qu, R.k))
-            Quuk = np.einsum("tij,tj->ti", R.Quu, R.k)
-            dq = -float(np.einsum("ti,ti->", R.k, Quuk))
+            dg = -float(np.vdot(R.Qu, R.k))
+            dq = -float(np.vdot(R.k, np.einsum("tij,tj->ti", R.Quu, R.k)))
             if not feasible:
                 dg -= float(np.einsum("ti,ti->", R.Vx, fs))
                 dq += float(np.vdot(fs, np.einsum("tij,tj->ti", R.Vxx, fs)))  # (3-operand einsum: 5x slower)
             stop = abs(dg + 0.5 * dq)
+            # a full step taken last time is likely taken again (Newton's method near a
+            # solution, MPC), unless the model expects it to remove most of the cost (far
+            # from a solution, e.g. from a static guess): then the full-step trial is
+            # linearized on the way (the dynamics derivatives cost ~6 us more per knot than
+            # the values; calc_diff afterwards would cost ~13)
+            speculate = full_step and stop < SPECULATE_BELOW * cost
             accepted = False
             dV = dVexp = 0.0
             for alpha in o.alphas:
                 t0 = clock()
-                # a full step taken last time is likely taken again (Newton's method near a
-                # solution, MPC): then its trial is linearized on the way (the dynamics
-                # derivatives cost ~6 us more per knot than the values; calc_diff
-                # afterwards would cost ~13)
-                cost_try = self.forward_pass(xs, us, fs, alpha, feasible, alpha == 1.0 and full_step)
+                cost_try = self.forward_pass(xs, us, fs, alpha, feasible, alpha == 1.0 and speculate)
                 t_fw += clock() - t0
                 n_fw += 1
                 if not np.isfinite(cost_try):
