@@ -267,8 +267,9 @@ class ShootingSolver:
             # solution, MPC), unless the model expects it to remove most of the cost (far
             # from a solution, e.g. from a static guess): then the full-step trial is
             # linearized on the way (the dynamics derivatives cost ~6 us more per knot than
-            # the values; calc_diff afterwards would cost ~13)
-            speculate = full_step and stop < SPECULATE_BELOW * cost
+            # the values; calc_diff afterwards would cost ~13). Not in the last iteration
+            # (stop < th_stop: the solver stops after this step), which needs no derivatives.
+            speculate = full_step and o.th_stop <= stop < SPECULATE_BELOW * cost
             accepted = False
             dV = dVexp = 0.0
             for alpha in o.alphas:
