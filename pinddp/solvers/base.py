@@ -29,8 +29,8 @@ __all__ = ["SolverOptions", "SolverResult", "ShootingSolver", "STATUSES"]
 
 log = logging.getLogger("pinddp.solver")
 
-# speculate on a full step (see `solve`) when the expected improvement of the last full
-# step is below this fraction of the cost
+# speculate on a full step (see `solve`) only while the LQ model's expected improvement
+# for it is below this fraction of the cost
 SPECULATE_BELOW = 0.5
 
 STATUSES = ("converged", "max_iter", "regularization_ceiling", "line_search_failed", "non_finite")
