@@ -218,7 +218,7 @@ class _Lean:
     def _values(self, rows):
         """ABA per knot (batch-of-one ABA, else CRBA + nle + LAPACK); placements only."""
         st = self.model.state
-        pmodel, own, nq, nx, nv, ndx = st.model, self.d.pin, st.nq, st.nx, st.nv, st.ndx
+        pmodel, own, nx, nv, ndx = st.model, self.d.pin, st.nx, st.nv, st.ndx
         dx1 = self.dx1
         dx, dxq, dxv = dx1[:ndx], dx1[:nv], dx1[nv:ndx]
         dot, subtract, update, difference, integrate = (
