@@ -236,3 +236,43 @@ def test_linearization_is_the_iterates_after_every_iteration():
     assert (1.0, 1.0) in pairs  # a speculative step accepted
     assert (1.0, 0.5) in pairs or (1.0, 0.0) in pairs  # a speculative trial rejected
     assert 0.0 in seen  # an iteration in which no step was accepted
+
+
+def test_speculation_policy():
+    """The full-step trial is linearized on the way (speculation) after a full step, while
+    the model expects it to remove less than half the cost, and never in the last
+    iteration: from the static default guess (expected: about 90% of the cost) the first
+    trial is not; from near the solution it is. The results do not depend on it."""
+    import pinddp.solvers.base as base
+
+    problem = arm_problem(T=30)
+
+    def solve(xs=None, us=None):
+        solver, speculated = FDDP(problem), []  # per iteration: whether its full-step trial was
+        forward = solver.forward_pass
+
+        def spy(xs, us, fs, alpha, feasible, derivatives=False):
+            if alpha == 1.0:
+                speculated.append(derivatives)
+            return forward(xs, us, fs, alpha, feasible, derivatives)
+
+        solver.forward_pass = spy
+        res = solver.solve(xs, us)
+        assert res.converged and len(speculated) == res.iterations
+        return res, speculated
+
+    cold, spec = solve()
+    assert not spec[0] and any(spec)
+    us = cold.us + 1e-4 * np.random.default_rng(8).standard_normal(cold.us.shape)  # near the solution
+    warm, spec = solve(problem.rollout(us), us)
+    assert spec[0] and not spec[-1]
+    assert warm.history[-2]["step"] == 1.0  # so only the last-iteration rule kept it off
+    old = base.SPECULATE_BELOW
+    try:
+        base.SPECULATE_BELOW = 0.0  # never speculate: the same iterates
+        plain, spec = solve()
+    finally:
+        base.SPECULATE_BELOW = old
+    assert not any(spec)
+    assert plain.iterations == cold.iterations
+    np.testing.assert_allclose(plain.us, cold.us, rtol=0, atol=1e-9)
