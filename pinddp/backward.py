@@ -145,13 +145,14 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
     FtV, Y = ws.FtV, ws.Y
     Ytop = Y[:nu]
     # np.dot, not np.matmul: for 2-D operands it skips the gufunc machinery (0.25 us less
-    # per call here, three calls per knot); every `out` is C-contiguous, as dot requires
+    # per call here, three calls per knot); every `out` is C-contiguous, as dot requires,
+    # and passed by position (keyword parsing costs 10-20 ns a call)
     dot, add, negative = np.dot, np.add, np.negative
     for t in range(T - 1, -1, -1):
         Ft, FtT, Qt, Qtop, Qbot, Lt, Vt, Vn, AX, A, X = ws.knots[t]
-        dot(FtT, Vn, out=FtV)
-        dot(FtV, Ft, out=Qt)
-        add(Qt, Lt, out=Qt)
+        dot(FtT, Vn, FtV)
+        dot(FtV, Ft, Qt)
+        add(Qt, Lt, Qt)
         if second_order is not None:
             lam = Vn[:ndx, ndx] + Vn[:ndx, :ndx] @ fs[t + 1]
             Hxx, Hxu, Huu = second_order(t, lam)
@@ -170,8 +171,8 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
             return t
         # not symmetrized (2 more calls per knot): LAPACK reads one triangle of Quu, and the
         # round-off asymmetry only propagates, as V itself does
-        negative(X, out=Ytop)
-        dot(Qbot, Y, out=Vt)
+        negative(X, Ytop)
+        dot(Qbot, Y, Vt)
     # a non-finite value at any knot spreads through V[t] into every entry of Q at t - 1
     # (0 * nan is nan) and so on down to V[0]: one check, the search only on failure
     if not np.isfinite(V[0].sum()):

@@ -179,7 +179,8 @@ class _Lean:
             d.xnext[:] = st.integrate(W[a + 1:b + 1, :nx], -gaps[a + 1:b + 1])
 
     # One loop per mode and state kind, so that each knot runs only its own calls: the
-    # loops' cost is the number of Python-level calls per knot (PERF_NOTES).
+    # loops' cost is the number of Python-level calls per knot (PERF_NOTES). Outputs are
+    # passed by position (keyword parsing costs 10-20 ns a call).
     def _with_derivatives(self, rows):
         """ABA derivatives per knot; placements and joint Jacobians left in own data."""
         st = self.model.state
@@ -193,22 +194,22 @@ class _Lean:
         ddq = own.ddq  # a view of Pinocchio's buffer, which each call overwrites in place
         if st.vector_space:
             for xr, _, (Kc_t, G_t, q, v, row, acc, out, _qn, _vn, _dq, _vplus, u, frames, ddq_dq, ddq_dv, minv) in rows:
-                subtract(row[:nx], xr, out=dx)
-                dot(Kc_t, dx1, out=u)
+                subtract(row[:nx], xr, dx)
+                dot(Kc_t, dx1, u)
                 ddq_dq[:], ddq_dv[:], minv[:] = abad(pmodel, own, q, v, u)
                 acc[:] = ddq
-                dot(G_t, row, out=out)
+                dot(G_t, row, out)
                 for f, H, J in frames:
                     H[:] = update(pmodel, own, f).homogeneous
                     J[:] = jac(pmodel, own, f, local)
             return
         for xq, xv, (Kc_t, G_t, q, v, row, acc, out, qn, vn, dq, vplus, u, frames, ddq_dq, ddq_dv, minv) in rows:
             dxq[:] = difference(pmodel, xq, q)
-            subtract(v, xv, out=dxv)
-            dot(Kc_t, dx1, out=u)
+            subtract(v, xv, dxv)
+            dot(Kc_t, dx1, u)
             ddq_dq[:], ddq_dv[:], minv[:] = abad(pmodel, own, q, v, u)
             acc[:] = ddq
-            dot(G_t, row, out=out)
+            dot(G_t, row, out)
             qn[:] = integrate(pmodel, q, dq)
             vn[:] = vplus
             for f, H, J in frames:
@@ -234,20 +235,20 @@ class _Lean:
         crba, nle, aba, world = pin.crba, pin.nonLinearEffects, pin.aba, pin.Convention.WORLD
         for xq, xv, (Kc_t, G_t, q, v, row, acc, out, qn, vn, dq, vplus, u, frames, _, _, _) in rows:
             if vec:
-                subtract(row[:nx], xq, out=dx)
+                subtract(row[:nx], xq, dx)
             else:
                 dxq[:] = difference(pmodel, xq, q)
-                subtract(v, xv, out=dxv)
-            dot(Kc_t, dx1, out=u)
+                subtract(v, xv, dxv)
+            dot(Kc_t, dx1, u)
             if batch_aba is not None:  # ABA in one call, the joint placements left in the pool's data
                 batch_aba(1, pool, q, v, u, acc)
             else:
                 M = crba(pmodel, own, q, world)  # a fresh full symmetric array; also the placements
-                subtract(u, nle(pmodel, own, q, v), out=acc)
+                subtract(u, nle(pmodel, own, q, v), acc)
                 if _dposv(M.T, acc, 1, 1, 1)[2] != 0:  # mass matrix not positive definite: ABA's answer
                     acc[:] = aba(pmodel, own, q, v, u)
                     pin.forwardKinematics(pmodel, own, q)
-            dot(G_t, row, out=out)
+            dot(G_t, row, out)
             if not vec:
                 qn[:] = integrate(pmodel, q, dq)
                 vn[:] = vplus
