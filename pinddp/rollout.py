@@ -13,10 +13,10 @@ the number of Python-level calls per knot, not flops (PERF_NOTES). Two paths:
   `pin.abaInParallel` on a batch of one gives a and leaves the joint placements the
   costs read (without it: CRBA in the WORLD convention, the nonlinear effects and one
   in-place LAPACK solve); one product with
-  G = [[I, dt I, g_q, dt^2 I], [0, I, g_v, dt I]] on the row (q, v, 1, a) gives x_{t+1}
-  with the gap (continuous joints: G without its first block gives the tangent step
-  dq and v+, then q+ = q (+) dq; their group is abelian, so the gap's share adds to
-  dq). About a dozen calls per knot instead of thirty.
+  G = [[I, dt I, dt^2 I, g_q], [0, I, dt I, g_v]] on the row (q, v, a, 1) gives x_{t+1}
+  with the gap (continuous joints: G without its q column, rows swapped, gives v+ and
+  the tangent step dq, then q+ = q (+) dq; their group is abelian, so the gap's share
+  adds to dq). About a dozen calls per knot instead of thirty.
 - generic (any state, integrator, actuation, kinematics): the integrator's `stepper`.
 
 With derivatives=True the lean path calls Pinocchio's ABA derivatives instead of ABA and
@@ -55,9 +55,9 @@ class Rollout:
         T, st, nu = problem.T, problem.state, problem.nu
         nx, nv = st.nx, st.nv
         self.problem, self.data = problem, data
-        # rows (x, 1, a): x the trial state, 1 for the affine terms, a the acceleration
-        self.W = np.zeros((T + 1, nx + 1 + nv))
-        self.W[:, nx] = 1.0
+        # rows (x, a, 1): x the trial state, a the acceleration, 1 for the affine terms
+        self.W = np.zeros((T + 1, nx + nv + 1))
+        self.W[:, nx + nv] = 1.0
         self.xs_try = self.W[:, :nx]
         self.us_try = np.zeros((T, nu))
         self.segments = [(m, a, b, d, self._lean(m, a, b, d) if lean else None) for m, a, b, d in data.segments]
@@ -128,28 +128,29 @@ class _Lean:
         self.Kc = np.zeros((n, model.nu, ndx + 1))  # [K | us + alpha k]
         self.dx1 = np.ones(ndx + 1)  # (x (-) xs, 1)
         eye = np.eye(nv)
-        # G maps the row (q, v, 1, a) to x+ (vector space), or (v, 1, a) to the tangent
-        # step (dq, v+) of q+ = q (+) dq (continuous joints: an abelian group, so the gap's
-        # q part adds to dq)
+        # G maps the row (q, v, a, 1) to x+ = (q+, v+) (vector space), or (v, a, 1) to
+        # (v+, dq), dq the tangent step of q+ = q (+) dq (continuous joints: an abelian
+        # group, so the gap's q part adds to dq). dq lands in the next row's a slot, which
+        # the next knot's ABA overwrites after q+ is made: no copy of v+.
+        G = self.G = np.zeros((n, 2 * nv, (nq if st.vector_space else 0) + 2 * nv + 1))
+        vrows, qrows = (slice(nv, None), slice(0, nv)) if st.vector_space else (slice(0, nv), slice(nv, None))
         off = nq if st.vector_space else 0  # the column of v in the row
-        G = self.G = np.zeros((n, 2 * nv, off + 2 * nv + 1))
         if st.vector_space:
-            G[:, :nv, :nq] = eye
-        G[:, :nv, off:off + nv] = dt * eye
-        G[:, :nv, off + nv + 1:] = dt * dt * eye
-        G[:, nv:, off:off + nv] = eye
-        G[:, nv:, off + nv + 1:] = dt * eye
-        self.gcol = off + nv
+            G[:, qrows, :nq] = eye
+        G[:, qrows, off:off + nv] = dt * eye
+        G[:, qrows, off + nv:off + 2 * nv] = dt * dt * eye
+        G[:, vrows, off:off + nv] = eye
+        G[:, vrows, off + nv:off + 2 * nv] = dt * eye
+        self.gcol, self.qrows, self.vrows = off + 2 * nv, qrows, vrows
         W, ut = rollout.W, rollout.us_try
-        step = np.zeros((n, 2 * nv))  # (dq, v+) on the continuous-joint path
         dyn, kin = d.dyn, d.kin
         self.knots = []
         for i, t in enumerate(range(a, b)):
             row = W[t] if st.vector_space else W[t, nq:]
-            out = W[t + 1, :nx] if st.vector_space else step[i]
+            out = W[t + 1, :nx] if st.vector_space else W[t + 1, nq:nx + nv]
             frames = [(f, kin.H[f][i], kin.J[f][i]) for f in kin._placement]
-            self.knots.append((self.Kc[i], G[i], W[t, :nq], W[t, nq:nx], row, W[t, nx + 1:], out,
-                               W[t + 1, :nq], W[t + 1, nq:nx], step[i, :nv], step[i, nv:], ut[t], frames,
+            self.knots.append((self.Kc[i], G[i], W[t, :nq], W[t, nq:nx], row, W[t, nx:nx + nv], out,
+                               W[t + 1, :nq], W[t + 1, nx:nx + nv], ut[t], frames,
                                dyn.da_dx[i, :, :nv], dyn.da_dx[i, :, nv:], dyn.da_du[i]))
         self.pool = None  # pin.ModelPool: ABA's own copy of the model, made on first use
 
@@ -160,7 +161,11 @@ class _Lean:
         Kc, G, gcol = self.Kc, self.G, self.gcol
         Kc[:, :, :ndx] = K[a:b]
         np.add(us[a:b], alpha * k[a:b], out=Kc[:, :, ndx])
-        G[:, :, gcol] = 0.0 if gaps is None else gaps[a + 1:b + 1]
+        if gaps is None:
+            G[:, :, gcol] = 0.0
+        else:  # in G's row order: (q, v) parts of the tangent gap to the q+ / dq and v+ rows
+            G[:, self.qrows, gcol] = gaps[a + 1:b + 1, :st.nv]
+            G[:, self.vrows, gcol] = gaps[a + 1:b + 1, st.nv:]
         # zip yields the rows of xs (vector space: whole; else its q and v parts) as views made in C
         if st.vector_space:
             rows = zip(xs[a:b], repeat(None), self.knots)
@@ -170,11 +175,11 @@ class _Lean:
             self._with_derivatives(rows)
         else:
             self._values(rows)
-        d.dyn.a[:] = W[a:b, nx + 1:]
+        d.dyn.a[:] = W[a:b, nx:nx + st.nv]
         if gaps is None:
             d.xnext[:] = W[a + 1:b + 1, :nx]
         elif st.vector_space:
-            np.subtract(W[a + 1:b + 1, :nx], G[:, :, gcol], out=d.xnext)
+            np.subtract(W[a + 1:b + 1, :nx], gaps[a + 1:b + 1], out=d.xnext)
         else:
             d.xnext[:] = st.integrate(W[a + 1:b + 1, :nx], -gaps[a + 1:b + 1])
 
@@ -193,7 +198,7 @@ class _Lean:
         local = pin.ReferenceFrame.LOCAL
         ddq = own.ddq  # a view of Pinocchio's buffer, which each call overwrites in place
         if st.vector_space:
-            for xr, _, (Kc_t, G_t, q, v, row, acc, out, _qn, _vn, _dq, _vplus, u, frames, ddq_dq, ddq_dv, minv) in rows:
+            for xr, _, (Kc_t, G_t, q, v, row, acc, out, _qn, _dq, u, frames, ddq_dq, ddq_dv, minv) in rows:
                 subtract(row[:nx], xr, dx)
                 dot(Kc_t, dx1, u)
                 ddq_dq[:], ddq_dv[:], minv[:] = abad(pmodel, own, q, v, u)
@@ -203,15 +208,14 @@ class _Lean:
                     H[:] = update(pmodel, own, f).homogeneous
                     J[:] = jac(pmodel, own, f, local)
             return
-        for xq, xv, (Kc_t, G_t, q, v, row, acc, out, qn, vn, dq, vplus, u, frames, ddq_dq, ddq_dv, minv) in rows:
+        for xq, xv, (Kc_t, G_t, q, v, row, acc, out, qn, dq, u, frames, ddq_dq, ddq_dv, minv) in rows:
             dxq[:] = difference(pmodel, xq, q)
             subtract(v, xv, dxv)
             dot(Kc_t, dx1, u)
             ddq_dq[:], ddq_dv[:], minv[:] = abad(pmodel, own, q, v, u)
             acc[:] = ddq
             dot(G_t, row, out)
-            qn[:] = integrate(pmodel, q, dq)
-            vn[:] = vplus
+            qn[:] = integrate(pmodel, q, dq)  # dq: the next row's a slot (see _Lean)
             for f, H, J in frames:
                 H[:] = update(pmodel, own, f).homogeneous
                 J[:] = jac(pmodel, own, f, local)
@@ -233,7 +237,7 @@ class _Lean:
         else:
             pdata, batch_aba = own, None
         crba, nle, aba, world = pin.crba, pin.nonLinearEffects, pin.aba, pin.Convention.WORLD
-        for xq, xv, (Kc_t, G_t, q, v, row, acc, out, qn, vn, dq, vplus, u, frames, _, _, _) in rows:
+        for xq, xv, (Kc_t, G_t, q, v, row, acc, out, qn, dq, u, frames, _, _, _) in rows:
             if vec:
                 subtract(row[:nx], xq, dx)
             else:
@@ -251,6 +255,5 @@ class _Lean:
             dot(G_t, row, out)
             if not vec:
                 qn[:] = integrate(pmodel, q, dq)
-                vn[:] = vplus
             for f, H, _J in frames:
                 H[:] = update(pmodel, pdata, f).homogeneous
