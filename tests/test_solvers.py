@@ -217,21 +217,24 @@ def test_linearization_is_the_iterates_after_every_iteration():
     accepted). When it is rejected, whether a shorter step is then accepted or none is,
     the derivatives the next backward pass reads must be those of the iterate: checked
     after every iteration against a fresh calc_diff. Step lengths (1, 1/2) only, from the
-    default guess, give all three cases within a few iterations."""
+    default guess, give all three cases within a few iterations. (After the converged
+    iteration no backward pass follows, and the solver does not linearize there.)"""
     problem = arm_problem(T=30)
-    seen = []
+    seen, mismatches = [], []
 
     def check(solver, record):
         fresh = problem.create_data()
         problem.calc_diff(fresh, solver.xs, solver.us)
-        for name in ("Lx", "Lxx", "Lu", "Luu", "Lxu", "Fx", "Fu"):
-            np.testing.assert_allclose(getattr(solver.data, name), getattr(fresh, name), rtol=1e-9, atol=1e-9,
-                                       err_msg=f"{name} after iteration {record['iter']}")
+        bad = [name for name in ("Lx", "Lxx", "Lu", "Luu", "Lxu", "Fx", "Fu")
+               if not np.allclose(getattr(solver.data, name), getattr(fresh, name), rtol=1e-9, atol=1e-9)]
+        mismatches.append(bad)
         assert fresh.cost.sum() == pytest.approx(record["cost"], rel=1e-12)
         seen.append(record["step"])
 
     res = FDDP(problem, alphas=(1.0, 0.5), callbacks=[check], max_iter=60).solve()
     assert res.converged
+    assert all(not bad for bad in mismatches[:-1]), [(i + 1, bad) for i, bad in enumerate(mismatches) if bad]
+    assert mismatches[-1]  # the converged iteration's step was not linearized (nothing reads it)
     pairs = list(zip(seen, seen[1:]))
     assert (1.0, 1.0) in pairs  # a speculative step accepted
     assert (1.0, 0.5) in pairs or (1.0, 0.0) in pairs  # a speculative trial rejected

@@ -299,6 +299,9 @@ class ShootingSolver:
                 xs[:], us[:] = self.xs_try, self.us_try
                 if self.trial_derivatives:  # forward_pass linearized the trial already
                     cost = cost_try
+                elif closed and stop < o.th_stop:  # converged below: the solver stops at this
+                    cost = cost_try  # iterate, so its derivatives would go unread (the values
+                    # are the trial's, which costs_after_steps left in data)
                 else:
                     t0 = clock()
                     cost = problem.calc_diff(data, xs, us, gaps=not closed)
