@@ -132,9 +132,9 @@ class _Lean:
         # (v+, dq), dq the tangent step of q+ = q (+) dq (continuous joints: an abelian
         # group, so the gap's q part adds to dq). dq lands in the next row's a slot, which
         # the next knot's ABA overwrites after q+ is made: no copy of v+.
-        G = self.G = np.zeros((n, 2 * nv, (nq if st.vector_space else 0) + 2 * nv + 1))
-        vrows, qrows = (slice(nv, None), slice(0, nv)) if st.vector_space else (slice(0, nv), slice(nv, None))
         off = nq if st.vector_space else 0  # the column of v in the row
+        G = self.G = np.zeros((n, 2 * nv, off + 2 * nv + 1))
+        vrows, qrows = (slice(nv, None), slice(0, nv)) if st.vector_space else (slice(0, nv), slice(nv, None))
         if st.vector_space:
             G[:, qrows, :nq] = eye
         G[:, qrows, off:off + nv] = dt * eye

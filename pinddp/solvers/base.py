@@ -263,13 +263,14 @@ class ShootingSolver:
                 dg -= float(np.einsum("ti,ti->", R.Vx, fs))
                 dq += float(np.vdot(fs, np.einsum("tij,tj->ti", R.Vxx, fs)))  # (3-operand einsum: 5x slower)
             stop = abs(dg + 0.5 * dq)
+            converging = stop < o.th_stop  # then the solver stops after this iteration if feasible
             # a full step taken last time is likely taken again (Newton's method near a
             # solution, MPC), unless the model expects it to remove most of the cost (far
             # from a solution, e.g. from a static guess): then the full-step trial is
             # linearized on the way (the dynamics derivatives cost ~6 us more per knot than
             # the values; calc_diff afterwards would cost ~13). Not in the last iteration
             # (stop < th_stop: the solver stops after this step), which needs no derivatives.
-            speculate = full_step and o.th_stop <= stop < SPECULATE_BELOW * cost
+            speculate = full_step and not converging and stop < SPECULATE_BELOW * cost
             accepted = False
             dV = dVexp = 0.0
             for alpha in o.alphas:
@@ -299,7 +300,7 @@ class ShootingSolver:
                 xs[:], us[:] = self.xs_try, self.us_try
                 if self.trial_derivatives:  # forward_pass linearized the trial already
                     cost = cost_try
-                elif closed and stop < o.th_stop:  # converged below: the solver stops at this
+                elif closed and converging:  # converged below: the solver stops at this
                     cost = cost_try  # iterate, so its derivatives would go unread (the values
                     # are the trial's, which costs_after_steps left in data)
                 else:
@@ -339,7 +340,7 @@ class ShootingSolver:
             for cb in self.callbacks:
                 cb(self, record)
             was_feasible = feasible or (accepted and alpha == 1.0)
-            if was_feasible and stop < o.th_stop:
+            if was_feasible and converging:
                 status = "converged"
                 break
             if not accepted and self.reg >= o.reg_max:
