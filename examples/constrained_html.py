@@ -4,7 +4,7 @@
 
 The bundled panda_collision reaching task (robots/panda_collision.toml) with a sphere
 obstacle placed where the unconstrained optimum swings link 6 through, plus the URDF joint
-position limits. The Augmented Lagrangian loop (pinddp.al) around FDDP keeps every
+position limits. The Augmented Lagrangian loop (pinddp.solvers.al) around FDDP keeps every
 collision primitive of the robot (spheres and capsules) outside the sphere at every knot.
 The trajectory is written as one self-contained MeshCat HTML page with the obstacle drawn
 semi-transparent red, the hand's path and a report panel (cost, violation per iteration,
@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
 from pinddp.errors import PinddpError  # noqa: E402
-from pinddp.task import load_task, solve_task  # noqa: E402
+from pinddp.tasks.loader import load_task, solve_task  # noqa: E402
 
 OBSTACLE = {"kind": "obstacle", "shape": "sphere", "center": [0.15, 0.02, 1.0], "radius": 0.06, "margin": 0.0}
 
@@ -102,7 +102,7 @@ def main(argv=None) -> int:
                    multipliers={k: v.tolist() for k, v in (res.multipliers or {}).items()})
         pathlib.Path(args.json).write_text(json.dumps(doc, indent=1))
     if args.html:
-        from pinddp.visualization import export_html
+        from pinddp.viz.html import export_html
 
         m = robot.model
         report = {"history": res.history, "q": res.xs[:, : m.nq], "q_lower": m.lowerPositionLimit,

@@ -5,11 +5,11 @@
 On the bundled talos_arm task (horizon cut to T = 10 knots) each step is computed twice,
 at the iterate after --point-iters Gauss-Newton DDP iterations from the default guess
 (feasible, not optimal, exact Newton model convex): by the shared Riccati backward pass
-(`pinddp.backward.backward_pass`, regularization 0, then the linear rollout of
+(`pinddp.core.backward.backward_pass`, regularization 0, then the linear rollout of
 du = k + K dx) and densely, by assembling and solving the whole stacked problem:
 
 1. Gauss-Newton DDP (iLQR) vs the Newton step of the stacked quadratic model in the
-   controls (`pinddp.dense.ddp_step` vs `pinddp.dense.newton_step`), and vs the KKT
+   controls (`pinddp.bench.dense.ddp_step` vs `pinddp.bench.dense.newton_step`), and vs the KKT
    system over all (dx_0..dx_T, du_0..du_T-1) with the linearized dynamics as
    equalities (the multiple-shooting form, built here). Same numbers up to round-off.
 2. FDDP at a trajectory with gaps (the states perturbed) vs the same two dense steps,
@@ -24,8 +24,8 @@ du = k + K dx) and densely, by assembling and solving the whole stacked problem:
 Second derivatives (f'' and the full cost Hessians) are the central differences of the
 analytic first derivatives (`pinddp.solvers.ddp.SecondOrderModel`, as DDP's second-order
 mode uses them), the same on both sides. Sections 1-2 use the Gauss-Newton cost Hessians
-the models provide. Finally, the three solvers run on the same task from DESIGN's
-default guess and their iteration counts are printed.
+the models provide. Finally, the three solvers run on the same task from the
+default initial guess and their iteration counts are printed.
 """
 from __future__ import annotations
 
@@ -45,10 +45,10 @@ except ImportError:  # run from a checkout without installing
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 import pinddp  # noqa: E402
-from pinddp import dense  # noqa: E402
-from pinddp.backward import RiccatiBuffers, backward_pass  # noqa: E402
+from pinddp.bench import dense  # noqa: E402
+from pinddp.core.backward import RiccatiBuffers, backward_pass  # noqa: E402
 from pinddp.solvers.ddp import SecondOrderModel  # noqa: E402
-from pinddp.task import load_task  # noqa: E402
+from pinddp.tasks.loader import load_task  # noqa: E402
 
 log = logging.getLogger("ddp_is_newton")
 
@@ -57,7 +57,7 @@ log = logging.getLogger("ddp_is_newton")
 def riccati_step(data, second_order=None) -> np.ndarray:
     """dU (T, nu) of one backward pass at regularization 0 on the derivatives in `data`
     (a feasible point: no gaps), rolled out on the linearized dynamics from dx_0 = 0.
-    `pinddp.dense.ddp_step` does this with the problem's own (Gauss-Newton) derivatives;
+    `pinddp.bench.dense.ddp_step` does this with the problem's own (Gauss-Newton) derivatives;
     here `data` may carry other Hessians and `second_order` a contraction callback
     (t, lam) -> (Hxx, Hxu, Huu), which ddp_step does not take."""
     T, ndx, nu = data.Fu.shape
@@ -78,7 +78,7 @@ def riccati_step(data, second_order=None) -> np.ndarray:
 # ----------------------------------------------------------------------------- dense side
 def kkt_step(data, gaps: bool = False) -> np.ndarray:
     """dU (T, nu) from the dense KKT system of the stacked LQ problem, states kept as
-    unknowns (the multiple-shooting form; `pinddp.dense` eliminates them instead).
+    unknowns (the multiple-shooting form; `pinddp.bench.dense` eliminates them instead).
 
     Unknowns w = (dx_0..dx_T, du_0..du_T-1); minimize sum_t 1/2 z_t^T [[Lxx Lxu] [Lux Luu]]
     z_t + [Lx Lu] z_t + terminal, z_t = (dx_t, du_t), subject to dx_0 = fs_0 and
@@ -130,7 +130,7 @@ def costates(data) -> np.ndarray:
 
 def exact_newton_lq(problem, data, so, xs, us):
     """(dU (T, nu), gradient (T nu,), Hessian (T nu, T nu)) of the exact Newton step on
-    J(U) at the rollout (xs, us): the dense Gauss-Newton model of `pinddp.dense` plus, at
+    J(U) at the rollout (xs, us): the dense Gauss-Newton model of `pinddp.bench.dense` plus, at
     every knot, Z_t^T (full - Gauss-Newton cost Hessian + lam_t+1 . f''_t) Z_t, with
     Z_t = d(dx_t, du_t)/dU. `data` holds the problem's derivatives at (xs, us), `so` a
     `SecondOrderModel` computed there."""
@@ -199,7 +199,7 @@ def compare_steps(T: int = 10, seed: int = 0, point_iters: int = 2, table_iters=
     xs, us = iterate(point_iters)
     out = {"T": T, "nu": nu, "ndx": st.ndx, "point_iters": point_iters, "cost_at_point": float(data.cost.sum())}
 
-    # 1. Gauss-Newton DDP vs the dense Newton step (pinddp.dense) and the KKT system
+    # 1. Gauss-Newton DDP vs the dense Newton step (pinddp.bench.dense) and the KKT system
     d_ric = dense.ddp_step(problem, xs, us)
     d_newton = dense.newton_step(problem, xs, us)
     d_kkt = kkt_step(data)

@@ -36,7 +36,7 @@ except ImportError:  # run from a checkout without installing
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 import pinddp  # noqa: E402
-from pinddp.mpc import MPC  # noqa: E402
+from pinddp.control.mpc import MPC  # noqa: E402
 
 log = logging.getLogger("mpc_reach")
 
@@ -86,14 +86,14 @@ def build_problem(robot, s: Settings):
 
 
 class CrocoddylTwin:
-    """The same OCP built natively in Crocoddyl 3.2.1 (`pinddp.oracle`), solved at every
+    """The same OCP built natively in Crocoddyl 3.2.1 (`pinddp.bench.oracle`), solved at every
     control step from the same warm start and budget as pinddp, for a side-by-side time
-    (DESIGN section 6: speed is a ratio measured in one run) and a check of the control."""
+    (docs/design.md section 6: speed is a ratio measured in one run) and a check of the control."""
 
     GOAL = "0_frame_translation"  # oracle's cost naming: index_kind
 
     def __init__(self, robot, s: Settings, x0):
-        from pinddp import oracle
+        from pinddp.bench import oracle
 
         if not oracle.available():
             raise pinddp.InputError("--crocoddyl needs crocoddyl 3.2.1 and mim_solvers (the 'bench' extra)")
@@ -291,7 +291,7 @@ def main(argv=None) -> int:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(m, indent=1))
     if args.html:
-        from pinddp.visualization import export_html
+        from pinddp.viz.html import export_html
 
         robot = res["robot"]
         summary = {k: m[k] for k in ("iterations_mean", "iterations_max", "solve_time_mean_s",

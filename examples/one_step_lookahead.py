@@ -4,7 +4,7 @@
                                           [--no-variants] [--html OUT.html] [--json OUT.json]
                                           [--quiet]
 
-Both laws drive the same operational-space computed-torque loop (pinddp.reaching.
+Both laws drive the same operational-space computed-torque loop (pinddp.bench.reaching.
 simulate_reaching: DLS Jacobian inverse, nullspace posture term, rnea, torque clipping,
 aba, 1 ms semi-implicit Euler) from the same seeded random starting states. The lookahead
 law uses the documented defaults (SmoothDistance(0.1 m), h = 0.2 s, lam = 0.002); the PD
@@ -25,12 +25,12 @@ import pathlib
 import sys
 
 try:
-    import pinddp.lookahead  # noqa: F401
+    import pinddp.control.lookahead  # noqa: F401
 except ImportError:  # run from a checkout without installing
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from pinddp import lookahead as la  # noqa: E402
-from pinddp import reaching  # noqa: E402
+from pinddp.control import lookahead as la  # noqa: E402
+from pinddp.bench import reaching  # noqa: E402
 
 log = logging.getLogger("one_step_lookahead")
 
@@ -163,10 +163,10 @@ def write_svg_html(path: pathlib.Path, comparison: reaching.Comparison, text: st
 
 def write_html(path: pathlib.Path, setup: reaching.ReachingSetup, comparison: reaching.Comparison,
                text: str) -> list[pathlib.Path]:
-    """MeshCat pages via pinddp.visualization.export_html when it exists (lookahead to
+    """MeshCat pages via pinddp.viz.html.export_html when it exists (lookahead to
     PATH, PD to PATH with a `_pd` suffix, first start), else one inline-SVG page."""
     try:
-        from pinddp.visualization import export_html
+        from pinddp.viz.html import export_html
     except ImportError:
         export_html = None
     if export_html is not None:

@@ -6,7 +6,7 @@ residual costs, action models, shooting problem, solver), the way one would in C
     python examples/reach_forward.py                       # prints the result
     python examples/reach_forward.py --html reach.html --json reach.json
 
-Costs (DESIGN section 1): running dt * (w_goal/2 |log6(M_ref^-1 oMf)|^2
+Costs (docs/design.md section 1): running dt * (w_goal/2 |log6(M_ref^-1 oMf)|^2
 + w_x/2 |x (-) x0|^2 + w_u/2 |u - g(q)|^2), terminal w_T/2 |log6(M_ref^-1 oMf)|^2, where
 the goal pose keeps the hand's orientation at q0. Exit status 0 when the solver converged.
 """
@@ -73,7 +73,7 @@ def joint_torques(robot, problem, xs, us) -> np.ndarray:
 def run(args, dynamics: str) -> int:
     robot, problem = build_problem(dynamics, args.target, args.T, args.dt)
     solver_cls = pinddp.SOLVERS[args.solver]
-    result = solver_cls(problem, max_iter=args.max_iter).solve()  # DESIGN's default guess
+    result = solver_cls(problem, max_iter=args.max_iter).solve()  # the default initial guess (docs/design.md section 1)
 
     model, data = robot.model, robot.model.createData()
     nq = model.nq
@@ -94,7 +94,7 @@ def run(args, dynamics: str) -> int:
     if args.json:
         pathlib.Path(args.json).write_text(json.dumps(summary, indent=1) + "\n")
     if args.html:
-        from pinddp.visualization import export_html
+        from pinddp.viz.html import export_html
 
         report = {"history": result.history, "q": result.xs[:, :nq], "q_lower": model.lowerPositionLimit,
                   "q_upper": model.upperPositionLimit, "tau": tau, "tau_limit": model.effortLimit,

@@ -2,22 +2,23 @@
 
 DDP/FDDP (and an Augmented Lagrangian outer loop for hard constraints) in Python on top
 of Pinocchio's analytic dynamics derivatives. Conventions follow Crocoddyl's (see
-DESIGN): x = (q, v), running cost dt * sum w/2 |r|^2, symplectic Euler or RK4.
+docs/design.md): x = (q, v), running cost dt * sum w/2 |r|^2, symplectic Euler or RK4.
 """
-from .action import ActionData, ActionModel
-from .costs import CostSum, CostTerm
-from .dynamics import Actuation, ForwardDynamics, InverseDynamics
+from .core.action import ActionData, ActionModel
+from .core.costs import CostSum, CostTerm
+from .multibody.dynamics import Actuation, ForwardDynamics, InverseDynamics
 from .errors import (FrameNotFound, InputError, JointNotFound, PinddpError, RobotNotFound,
                      SolverError, TaskError)
-from .integrators import RK4, Euler
-from .problem import ProblemData, ShootingProblem
-from .residuals import (ControlGravityResidual, ControlResidual, FramePlacementResidual,
+from .core.integrators import RK4, Euler
+from .core.problem import ProblemData, ShootingProblem
+from .multibody.residuals import (ControlGravityResidual, ControlResidual, FramePlacementResidual,
                         FrameRotationResidual, FrameTranslationResidual, FrameVelocityResidual,
                         StateResidual)
-from .robots import Robot, bundled_tasks, load_robot
+from .multibody.robots import Robot, load_robot
+from .tasks.catalogue import bundled_tasks
 from .solvers import DDP, FDDP, SOLVERS, SolverOptions, SolverResult
-from .state import StateMultibody
-from .task import Task, TaskResult, load_task, solve_task
+from .multibody.state import StateMultibody
+from .tasks.loader import Task, TaskResult, load_task, solve_task
 
 __version__ = "0.1.0"
 

@@ -1,4 +1,4 @@
-"""The `pinddp` command (DESIGN section 3).
+"""The `pinddp` command (docs/design.md section 3).
 
     pinddp solve TASK [--solver ddp|fddp] [--max-iter N] [--json FILE|-] [--save FILE.npz]
                       [--html FILE.html] [--quiet]
@@ -140,7 +140,7 @@ def _report(task, result) -> dict:
 
 
 def _export_html(path: str, task, result) -> None:
-    from .visualization import export_html
+    from .viz.html import export_html
 
     robot = task.robot
     target = task.target()
@@ -152,7 +152,7 @@ def _export_html(path: str, task, result) -> None:
 
 # -- commands ----------------------------------------------------------------------------------
 def _solve(args) -> int:
-    from .task import load_task, solve_task
+    from .tasks.loader import load_task, solve_task
 
     task = load_task(args.task)
     for option, path in (("--json", args.json), ("--save", args.save), ("--html", args.html)):
@@ -179,7 +179,7 @@ def _solve(args) -> int:
 
 
 def _robots(args) -> int:
-    from .robots import bundled_tasks
+    from .tasks.catalogue import bundled_tasks
 
     for name in bundled_tasks():
         print(name)
@@ -187,9 +187,9 @@ def _robots(args) -> int:
 
 
 def _bench(argv) -> int:
-    if importlib.util.find_spec("pinddp.bench") is None:
-        raise _BadInput("'pinddp bench' needs the pinddp.bench module, which this installation lacks")
-    bench = importlib.import_module("pinddp.bench")
+    if importlib.util.find_spec("pinddp.bench.arms") is None:
+        raise _BadInput("'pinddp bench' needs the pinddp.bench.arms module, which this installation lacks")
+    bench = importlib.import_module("pinddp.bench.arms")
     rc = bench.main(argv)
     return int(rc or 0)
 

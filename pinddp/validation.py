@@ -3,7 +3,7 @@ out, so that no TypeError/ValueError from numpy or float() leaks.
 
 - API arguments (`as_float`, `as_int`, `as_array`): InputError.
 - Task-file tables (`TaskTable` and `table_number`, `table_vector`, `table_rotation`, used
-  by pinddp.task): TaskError, every message starting with the location in the file.
+  by pinddp.tasks.loader): TaskError, every message starting with the location in the file.
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
     python scripts/phases.py [talos_arm|panda|kinova] [--T 100 ...] [--calls 300]
 
-For each horizon: solve the bench's arm task (pinddp.bench.ARM_TASKS), then time, at the
+For each horizon: solve the bench's arm task (pinddp.bench.arms.ARM_TASKS), then time, at the
 solution, one `calc_diff` (full, and after a speculative full step: `dynamics_ready`),
 one backward pass, one rollout of a trial (plain, and with the dynamics derivatives) and
 the trial's cost evaluation; best of 3 rounds of `--calls` calls. Also the solve's own
@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from pinddp.bench import ARM_TASKS, build_pinddp
+from pinddp.bench.arms import ARM_TASKS, build_pinddp
 from pinddp.solvers.fddp import FDDP
 
 

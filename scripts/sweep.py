@@ -31,7 +31,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import pinddp  # noqa: E402
-from pinddp.robots import catalogue_dir  # noqa: E402
+from pinddp.tasks.catalogue import catalogue_dir  # noqa: E402
 
 # robot -> (locked joints, end-effector frame); q0 and weights come from robots/NAME.toml
 ROBOTS = {

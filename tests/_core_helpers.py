@@ -144,7 +144,7 @@ def arm_problem(T: int = 100, dt: float = 0.01, integrator: str = "euler", dynam
     return ShootingProblem(x0, running, terminal, T)
 
 
-ARM_COSTS_SPEC = [  # the same problem in the task-file format of pinddp.oracle
+ARM_COSTS_SPEC = [  # the same problem in the task-file format of pinddp.bench.oracle
     {"kind": "frame_placement", "frame": ARM_FRAME, "translation": list(ARM_TARGET),
      "rotation": np.eye(3).tolist(), "weight": 1.0, "terminal_weight": 1e3},
     {"kind": "state", "weight": 1e-1},

@@ -9,8 +9,9 @@ import pytest
 
 from pinddp import (FDDP, ActionModel, ControlResidual, CostSum, ForwardDynamics, FrameTranslationResidual,
                     ShootingProblem, StateMultibody, StateResidual, load_robot)
-from pinddp.al import AugmentedLagrangian
-from pinddp.constraints import JointPositionLimits, ResidualEquality
+from pinddp.solvers.al import AugmentedLagrangian
+from pinddp.core.constraints import ResidualEquality
+from pinddp.multibody.limits import JointPositionLimits
 
 LOCK = ["panda_finger_joint1", "panda_finger_joint2"]
 TARGET = np.array([0.8, 0.0, 0.3])  # far forward: the unconstrained optimum overextends joint 4
@@ -22,7 +23,7 @@ def panda():
 
 
 def reach_problem(robot, target, running=(), terminal=(), T=100, dt=0.01, dynamics="forward"):
-    """DESIGN-style reaching: frame translation (1 / 1000 terminal), state 0.1, control 0.1
+    """Reaching as in docs/design.md section 2: frame translation (1 / 1000 terminal), state 0.1, control 0.1
     (0.01 on the accelerations of inverse dynamics)."""
     from pinddp import InverseDynamics
 
@@ -108,7 +109,7 @@ def test_joint_limits_vs_csqp(panda, joint_limit_solution):
     pytest.importorskip("mim_solvers")
     import mim_solvers
 
-    from pinddp import oracle
+    from pinddp.bench import oracle
 
     _, problem, _ = joint_limit_solution
     model = panda.model
@@ -241,7 +242,7 @@ def tcp_error(robot, x, target):
 def test_sphere_obstacle_is_avoided_and_target_reached():
     import tomllib
 
-    from pinddp.task import load_task, solve_task
+    from pinddp.tasks.loader import load_task, solve_task
 
     doc = tomllib.loads((DATA / "constrained_obstacle.toml").read_text())
     obstacle = doc["constraint"][0]
@@ -299,7 +300,7 @@ def _rnea(model, xs, us):
 def test_torque_limits(panda, dynamics):
     """Limits at 70 % of the unconstrained peak torques (above gravity): the constrained
     torques (u, or RNEA recomputed from the trajectory for inverse dynamics) stay inside."""
-    from pinddp.constraints import TorqueLimits
+    from pinddp.multibody.limits import TorqueLimits
 
     m = panda.model
     free = FDDP(_generic_problem(panda, dynamics), max_iter=200).solve()
@@ -317,7 +318,7 @@ def test_torque_limits(panda, dynamics):
 
 
 def test_velocity_limits(panda):
-    from pinddp.constraints import JointVelocityLimits
+    from pinddp.multibody.limits import JointVelocityLimits
 
     free = FDDP(_generic_problem(panda, "forward"), max_iter=200).solve()
     vl = 0.6 * np.abs(free.xs[:, 7:]).max(0)
@@ -331,8 +332,8 @@ def test_velocity_limits(panda):
 def test_target_inside_obstacle_is_infeasible():
     """A terminal equality that puts the hand at an obstacle's centre cannot hold with the
     hand's collision spheres kept outside: the solve ends non-converged, finite, in budget."""
-    from pinddp.collision import Obstacle
-    from pinddp.constraints import FrameSpheresObstacle
+    from pinddp.multibody.collision import Obstacle
+    from pinddp.multibody.obstacles import FrameSpheresObstacle
 
     robot = load_robot("panda_collision", locked_joints=LOCK)
     robot.q0 = np.array([0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398])
@@ -359,9 +360,10 @@ def test_target_inside_obstacle_is_infeasible():
 # -- the penalty installed in the action models ----------------------------------------------
 def _penalised_problem():
     from pinddp import InverseDynamics
-    from pinddp.al import ALPenalty
-    from pinddp.collision import Obstacle
-    from pinddp.constraints import FrameSpheresObstacle, TorqueLimits
+    from pinddp.solvers.al import ALPenalty
+    from pinddp.multibody.collision import Obstacle
+    from pinddp.multibody.limits import TorqueLimits
+    from pinddp.multibody.obstacles import FrameSpheresObstacle
 
     robot = load_robot("panda", locked_joints=LOCK)
     state = StateMultibody(robot.model)
@@ -443,7 +445,7 @@ def test_penalty_gradient_matches_finite_differences():
 # -- task files, options ------------------------------------------------------------------------
 def test_task_file_terminal_equality_and_torque_limits():
     """tests/data/constrained_terminal.toml through the task API (what `pinddp solve` runs)."""
-    from pinddp.task import load_task, solve_task
+    from pinddp.tasks.loader import load_task, solve_task
 
     task = load_task(DATA / "constrained_terminal.toml")
     res = solve_task(task)
@@ -492,7 +494,7 @@ def test_box_and_capsule_obstacles(obstacle):
     horizontal capsule: clearance recomputed with Pinocchio's collision pairs."""
     import tomllib
 
-    from pinddp.task import load_task, solve_task
+    from pinddp.tasks.loader import load_task, solve_task
 
     doc = tomllib.loads((DATA / "constrained_obstacle.toml").read_text())
     doc["constraint"] = [obstacle]

@@ -1,13 +1,13 @@
 """The Riccati backward pass against dense linear algebra on the stacked controls
-(pinddp.dense): the DDP step is the Gauss-Newton step, with or without gaps; the dense
+(pinddp.bench.dense): the DDP step is the Gauss-Newton step, with or without gaps; the dense
 gradient is the gradient of J(U); with exact Hessians and costates it is Newton's step."""
 import numpy as np
 import pytest
 
 from _core_helpers import arm_problem, fd_jacobian
 from pinddp import FDDP, SolverError
-from pinddp.backward import RiccatiBuffers, backward_pass
-from pinddp.dense import ddp_step, exact_hessian, newton_step, single_shooting_lq
+from pinddp.core.backward import RiccatiBuffers, backward_pass
+from pinddp.bench.dense import ddp_step, exact_hessian, newton_step, single_shooting_lq
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""pinddp.bench in quick mode: it runs, reports the same optimum as Crocoddyl, and the
+"""pinddp.bench.arms in quick mode: it runs, reports the same optimum as Crocoddyl, and the
 solver's timing split adds up."""
 import json
 import time
@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from pinddp import bench
+from pinddp.bench import arms as bench
 from pinddp.solvers import FDDP
 
 
@@ -51,7 +51,7 @@ def test_timings_split_the_solve_time():
 
 def test_bench_problem_is_the_crocoddyl_problem():
     """The two builders make the same problem: same cost of the same trajectory."""
-    oracle = pytest.importorskip("pinddp.oracle")
+    oracle = pytest.importorskip("pinddp.bench.oracle")
     if not oracle.available():
         pytest.skip("crocoddyl not importable")
     for name in ("panda", "kinova"):

@@ -12,8 +12,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 import pytest
 
-from pinddp.robots import bundled_tasks
-from pinddp.task import load_task, solve_task
+from pinddp.tasks.catalogue import bundled_tasks
+from pinddp.tasks.loader import load_task, solve_task
 
 SURVEY = pathlib.Path(__file__).resolve().parents[1] / "robots" / "_survey.json"
 

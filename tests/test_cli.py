@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from pinddp.robots import bundled_tasks
+from pinddp.tasks.catalogue import bundled_tasks
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -75,7 +75,7 @@ def test_solve_panda_writes_json_and_npz(tmp_path):
         xs, us = z["xs"], z["us"]
     assert xs.shape == (101, 14) and us.shape == (100, 7)
     # the saved trajectory is a rollout from x0 (no gaps) of the saved controls, and its cost is the reported one
-    from pinddp.task import load_task
+    from pinddp.tasks.loader import load_task
 
     problem, _ = load_task("panda").build()
     np.testing.assert_allclose(problem.rollout(us), xs, atol=1e-9)
@@ -239,7 +239,7 @@ def test_help_version_and_bench_dispatch(tmp_path):
     assert r.returncode == 0 and r.stdout.split()[0] == "pinddp"
     assert r.stdout.split()[1] == __import__("pinddp").__version__
     r = runs["bench"]
-    if importlib.util.find_spec("pinddp.bench") is None:
-        assert r.returncode == 2 and "needs the pinddp.bench module" in r.stderr
-    else:  # the options are pinddp.bench's own
+    if importlib.util.find_spec("pinddp.bench.arms") is None:
+        assert r.returncode == 2 and "needs the pinddp.bench.arms module" in r.stderr
+    else:  # the options are pinddp.bench.arms's own
         assert r.returncode == 0 and "usage: pinddp bench" in r.stdout and "--quick" in r.stdout

@@ -10,12 +10,13 @@ import pytest
 
 from pinddp import (ActionModel, CostSum, ControlResidual, ForwardDynamics, InverseDynamics,
                     StateMultibody, TaskError, load_robot)
-from pinddp.collision import Obstacle
-from pinddp.constraints import PythonConstraint, ResidualEquality, build_constraints
-from pinddp.limits import FrameBox, JointPositionLimits, JointVelocityLimits, TorqueLimits
-from pinddp.obstacles import FrameSpheresObstacle, ObstacleAvoidance
+from pinddp.multibody.collision import Obstacle
+from pinddp.core.constraints import PythonConstraint, ResidualEquality
+from pinddp.tasks.constraints import build_constraints
+from pinddp.multibody.limits import FrameBox, JointPositionLimits, JointVelocityLimits, TorqueLimits
+from pinddp.multibody.obstacles import FrameSpheresObstacle, ObstacleAvoidance
 from pinddp.errors import FrameNotFound, InputError
-from pinddp.residuals import FramePlacementResidual, FrameTranslationResidual
+from pinddp.multibody.residuals import FramePlacementResidual, FrameTranslationResidual
 
 LOCK = ["panda_finger_joint1", "panda_finger_joint2"]
 
@@ -97,20 +98,6 @@ def check_fd(state, dyn, constraint, terminal=False, n=3, seed=0, eps=1e-6, rtol
 
 
 # -- joint, velocity, torque limits ---------------------------------------------------------
-def test_limit_and_obstacle_classes_stay_importable_from_constraints():
-    import pinddp.constraints as constraints
-
-    for cls in (FrameBox, JointPositionLimits, JointVelocityLimits, TorqueLimits,
-                FrameSpheresObstacle, ObstacleAvoidance):
-        assert getattr(constraints, cls.__name__) is cls
-    with pytest.raises(AttributeError, match="NoSuchLimits"):
-        constraints.NoSuchLimits  # noqa: B018
-    # either import order works (pinddp.limits / pinddp.obstacles import the base from constraints)
-    code = ("import pinddp.limits, pinddp.obstacles, pinddp.constraints as c; "
-            "assert c.TorqueLimits is pinddp.limits.TorqueLimits")
-    subprocess.run([sys.executable, "-c", code], check=True, cwd=pathlib.Path(__file__).resolve().parents[1])
-
-
 def test_joint_position_limits_values_and_jacobian(panda):
     state = StateMultibody(panda.model)
     dyn = ForwardDynamics(state)

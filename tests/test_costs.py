@@ -6,7 +6,7 @@ import pytest
 from _core_helpers import (ROBOTS, all_residuals, assert_jacobian, ee_frame, fd_jacobian, random_states,
                            random_torques, robot)
 from pinddp import ActionModel, CostSum, ForwardDynamics, InputError, InverseDynamics, StateMultibody
-from pinddp.residuals import ControlResidual, StateResidual
+from pinddp.multibody.residuals import ControlResidual, StateResidual
 
 N, DT = 4, 0.02
 
@@ -123,7 +123,7 @@ def test_switching_reweighting_and_errors():
 
 def test_control_gravity_needs_forward_dynamics():
     # with inverse dynamics u is an acceleration: comparing it with g(q) is a unit error
-    from pinddp.residuals import ControlGravityResidual
+    from pinddp.multibody.residuals import ControlGravityResidual
 
     st = StateMultibody(robot("talos_arm").model)
     costs = CostSum(st, st.nv)

@@ -30,7 +30,7 @@ def steps(ex):
 def test_gauss_newton_ddp_step_is_the_dense_newton_step(steps):
     gn = steps["gauss_newton"]
     assert gn["max_abs_dU"] > 0.1  # a real step, not a converged point
-    assert gn["ddp_vs_newton"] < 1e-8  # pinddp.dense: states eliminated
+    assert gn["ddp_vs_newton"] < 1e-8  # pinddp.bench.dense: states eliminated
     assert gn["ddp_vs_kkt"] < 1e-8  # the KKT system with the states kept
 
 

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from pinddp.task import load_task, solve_task
+from pinddp.tasks.loader import load_task, solve_task
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 DATA = pathlib.Path(__file__).resolve().parent / "data"

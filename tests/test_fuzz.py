@@ -27,9 +27,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pinddp.errors import PinddpError
-from pinddp.robots import bundled_tasks
+from pinddp.tasks.catalogue import bundled_tasks
 from pinddp.solvers import STATUSES
-from pinddp.task import load_task, solve_task
+from pinddp.tasks.loader import load_task, solve_task
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 DATA = pathlib.Path(__file__).resolve().parent / "data"

@@ -50,7 +50,7 @@ def venv(tmp_path_factory):
 
 def test_installed_package_is_not_the_source_tree(venv, tmp_path):
     r = run([venv / "bin" / "python", "-c",
-             "import pinddp, pinddp.robots as r; print(pinddp.__file__); print(r.catalogue_dir())"], cwd=tmp_path)
+             "import pinddp, pinddp.tasks.catalogue as r; print(pinddp.__file__); print(r.catalogue_dir())"], cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     module, catalogue = r.stdout.split()
     assert pathlib.Path(module).is_relative_to(venv) and not pathlib.Path(module).is_relative_to(ROOT)

@@ -1,11 +1,11 @@
 """Euler (symplectic) and RK4 on the Lie group: next states against a direct Pinocchio
-computation (DESIGN section 1), Fx / Fu against manifold finite differences."""
+computation (docs/design.md section 1), Fx / Fu against manifold finite differences."""
 import numpy as np
 import pytest
 
 from _core_helpers import ROBOTS, assert_jacobian, direct_next, fd_jacobian, random_states, random_torques, robot
 from pinddp import ForwardDynamics, InverseDynamics, StateMultibody
-from pinddp.integrators import INTEGRATORS
+from pinddp.core.integrators import INTEGRATORS
 
 N, DT = 4, 0.05
 

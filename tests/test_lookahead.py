@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from pinddp.errors import InputError
-from pinddp import lookahead as la
-from pinddp import reaching
+from pinddp.control import lookahead as la
+from pinddp.bench import reaching
 
 EXAMPLE = pathlib.Path(__file__).resolve().parents[1] / "examples" / "one_step_lookahead.py"
 
@@ -177,7 +177,7 @@ def test_bad_input_raises_input_error():
 
 
 def test_bench_names_stay_importable_from_lookahead():
-    from pinddp.lookahead import ReachingMetrics
+    from pinddp.control.lookahead import ReachingMetrics
 
     assert ReachingMetrics is reaching.ReachingMetrics
     assert la.compare_controllers is reaching.compare_controllers

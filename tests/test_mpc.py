@@ -11,7 +11,7 @@ import pytest
 
 import pinddp
 from pinddp.errors import InputError
-from pinddp.mpc import MPC
+from pinddp.control.mpc import MPC
 
 EXAMPLE = pathlib.Path(__file__).resolve().parents[1] / "examples" / "mpc_reach.py"
 
@@ -160,9 +160,9 @@ def test_example_html_and_bad_input(ex, tmp_path, capsys):
 
 def test_example_solves_match_crocoddyl_from_the_same_warm_starts(ex, tmp_path):
     """Every warm-started solve is repeated by Crocoddyl's native FDDP on the same OCP
-    (pinddp.oracle) from the same warm start and budget: where both ran the same number of
+    (pinddp.bench.oracle) from the same warm start and budget: where both ran the same number of
     iterations the first controls agree to round-off."""
-    from pinddp import oracle
+    from pinddp.bench import oracle
 
     if not oracle.available():
         pytest.skip("crocoddyl / mim_solvers not installed (bench extra)")

@@ -1,4 +1,4 @@
-"""Tests of pinddp.oracle: the Crocoddyl problem it builds equals DESIGN section 1.
+"""Tests of pinddp.bench.oracle: the Crocoddyl problem it builds equals docs/design.md section 1.
 
 The reference cost is computed here directly with Pinocchio (aba, symplectic Euler,
 log6, ...), independently of both Crocoddyl and pinddp's own models.
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 pin = pytest.importorskip("pinocchio")
-oracle = importlib.import_module("pinddp.oracle")
+oracle = importlib.import_module("pinddp.bench.oracle")
 if not oracle.available():  # pragma: no cover
     pytest.skip("crocoddyl / mim_solvers not available", allow_module_level=True)
 erd = pytest.importorskip("example_robot_data")
@@ -48,7 +48,7 @@ def panda():
 
 
 # ----------------------------------------------------------------------------------
-# Independent, hand-written DESIGN-section-1 cost (Pinocchio only)
+# Independent, hand-written docs/design.md section 1 cost (Pinocchio only)
 # ----------------------------------------------------------------------------------
 def _residual(model, data, spec, x, u, x0):
     nq = model.nq
@@ -79,7 +79,7 @@ def _residual(model, data, spec, x, u, x0):
 
 
 def direct_cost(model, x0, costs, xs, us, dt):
-    """(total cost, gaps) from DESIGN section 1 with Pinocchio only."""
+    """(total cost, gaps) from docs/design.md section 1 with Pinocchio only."""
     data = model.createData()
     nq, nv = model.nq, model.nv
     total = 0.0
@@ -288,7 +288,7 @@ def test_import_without_crocoddyl():
 
     code = (
         "import sys; sys.modules['crocoddyl'] = None; sys.modules['mim_solvers'] = None\n"
-        "import pinddp.oracle as o\n"
+        "import pinddp.bench.oracle as o\n"
         "assert o.available() is False\n"
     )
     from pathlib import Path

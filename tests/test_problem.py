@@ -1,5 +1,5 @@
 """ShootingProblem.calc against two oracles on a fixed, gapped, non-optimal trajectory:
-a direct computation with Pinocchio only (DESIGN section 1), and Crocoddyl's native
+a direct computation with Pinocchio only (docs/design.md section 1), and Crocoddyl's native
 ShootingProblem.calc (when installed). Plus rollout, segments and input checks."""
 import numpy as np
 import pinocchio as pin
@@ -16,7 +16,7 @@ ROBOT_NAMES = ["talos_arm", "kinova", "panda"]
 
 
 def _spec(name):
-    """Costs in the task-file format of pinddp.oracle (and DESIGN section 2)."""
+    """Costs in the task-file format of pinddp.bench.oracle (and docs/design.md section 2)."""
     model = robot(name).model
     fid = ee_frame(name)
     frame = model.frames[fid].name
@@ -106,7 +106,7 @@ def _direct_residual(model, data, spec, x, u, x0):
 
 
 def _direct(name, spec, xs, us, integrator, dynamics):
-    """Total cost and gaps of (xs, us) with Pinocchio only (DESIGN section 1)."""
+    """Total cost and gaps of (xs, us) with Pinocchio only (docs/design.md section 1)."""
     model = robot(name).model
     data = model.createData()
     x0 = _x0(name)
@@ -153,9 +153,9 @@ def test_calc_matches_direct_pinocchio(name, integrator, dynamics):
 def test_calc_matches_crocoddyl(name, integrator):
     """Forward dynamics: next states and gaps equal Crocoddyl's; the total cost too with
     Euler. Crocoddyl's RK4 integrates the cost over the stages, pinddp takes it at the
-    knot (DESIGN section 1), so with rk4 only the dynamics are compared here."""
+    knot (docs/design.md section 1), so with rk4 only the dynamics are compared here."""
     pytest.importorskip("crocoddyl")
-    from pinddp import oracle
+    from pinddp.bench import oracle
 
     spec = _spec(name)
     problem = _pinddp_problem(name, integrator, "forward", spec)

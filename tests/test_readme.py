@@ -11,7 +11,7 @@ import pytest
 
 import pinddp
 from pinddp.cli import _parser
-from pinddp.task import load_task, solve_task
+from pinddp.tasks.loader import load_task, solve_task
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()

@@ -1,4 +1,4 @@
-"""Residuals: values against a direct Pinocchio computation of DESIGN section 1, and
+"""Residuals: values against a direct Pinocchio computation of docs/design.md section 1, and
 Jacobians (via Residual.calc_diff on the KinematicsData an ActionModel fills) against
 manifold finite differences, running and terminal knots, on four robots."""
 import numpy as np
@@ -8,7 +8,7 @@ import pytest
 from _core_helpers import (ROBOTS, all_residuals, assert_jacobian, ee_frame, fd_jacobian, random_states,
                            random_torques, robot)
 from pinddp import ActionModel, CostSum, ForwardDynamics, InputError, StateMultibody
-from pinddp.residuals import FramePlacementResidual, FrameRotationResidual
+from pinddp.multibody.residuals import FramePlacementResidual, FrameRotationResidual
 
 N, DT = 4, 0.01
 KINDS = ["placement", "translation", "rotation", "velocity", "state", "control", "gravity"]

@@ -7,7 +7,7 @@ import pytest
 from _core_helpers import arm_problem, direct_next, robot
 from pinddp import (ActionModel, ControlResidual, CostSum, ForwardDynamics, FramePlacementResidual,
                     ShootingProblem, StateMultibody)
-from pinddp.rollout import Rollout
+from pinddp.solvers.rollout import Rollout
 
 
 def _kinova_problem(T):
@@ -99,7 +99,7 @@ def test_tiny_step_reproduces_the_trajectory_exactly():
 
 def test_generic_path_where_the_lean_one_does_not_apply():
     # RK4 and an under-actuated talos_arm
-    from pinddp.dynamics import Actuation
+    from pinddp.multibody.dynamics import Actuation
 
     rk4 = arm_problem(T=5, integrator="rk4")
     assert Rollout(rk4, rk4.create_data()).lean == [False]
@@ -162,7 +162,7 @@ def test_derivatives_from_the_rollout_equal_calc_diffs_own(name):
 def test_lean_path_without_batch_aba(monkeypatch):
     # Pinocchio builds without pin.abaInParallel: the lean path takes CRBA + nonLinearEffects
     # + LAPACK for the accelerations; same trajectory as the generic path
-    import pinddp.rollout as ro
+    import pinddp.solvers.rollout as ro
 
     monkeypatch.setattr(ro, "_BATCH_ABA", False)
     rng = np.random.default_rng(4)

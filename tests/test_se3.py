@@ -1,4 +1,4 @@
-"""pinddp.se3 (stacked log3 / Jlog3 / log6 / Jlog6) against two independent sources:
+"""pinddp.multibody.se3 (stacked log3 / Jlog3 / log6 / Jlog6) against two independent sources:
 Pinocchio, where its own formulas are well conditioned, and everywhere (including the
 angle bands where Pinocchio's closed forms lose digits) the exponential map: scipy's expm
 for the value and the inverse of its Frechet derivative (the right Jacobian of exp) for
@@ -10,7 +10,7 @@ import scipy.linalg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pinddp import se3
+from pinddp.multibody import se3
 
 PI = np.pi
 # Angles where Pinocchio's formulas are accurate to ~1e-13: exactly 0, its Taylor regime,

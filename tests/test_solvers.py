@@ -7,7 +7,7 @@ import pytest
 
 from _core_helpers import ARM_COSTS_SPEC, arm_problem, robot
 from pinddp import DDP, FDDP, InputError, SolverOptions
-from pinddp.dense import single_shooting_lq
+from pinddp.bench.dense import single_shooting_lq
 from pinddp.solvers import STATUSES
 
 HISTORY_KEYS = {"iter", "cost", "stop", "step", "reg", "max_gap", "dV", "dV_exp", "time_s"}
@@ -20,7 +20,7 @@ def arm():
 
 @pytest.fixture(scope="module")
 def solved(arm):
-    """pinddp's three solvers from DESIGN's default guess (solved once for the module)."""
+    """pinddp's three solvers from the default initial guess (docs/design.md section 1) (solved once for the module)."""
     return {
         "fddp": FDDP(arm).solve(),
         "ddp": DDP(arm).solve(),
@@ -31,7 +31,7 @@ def solved(arm):
 @pytest.fixture(scope="module")
 def crocoddyl_optimum(arm):
     pytest.importorskip("crocoddyl")
-    from pinddp import oracle
+    from pinddp.bench import oracle
 
     xs0, us0 = arm.initial_guess()
     problem = oracle.build_crocoddyl_problem(robot("talos_arm").model, arm.x0, arm.T, 0.01, ARM_COSTS_SPEC)
@@ -165,7 +165,8 @@ def test_reaching_other_robots_matches_crocoddyl(name):
 
     from _core_helpers import ee_frame
     from pinddp import (ActionModel, ControlResidual, CostSum, ForwardDynamics, FramePlacementResidual,
-                        ShootingProblem, StateMultibody, StateResidual, oracle)
+                        ShootingProblem, StateMultibody, StateResidual)
+    from pinddp.bench import oracle
 
     r = robot(name)
     model, st = r.model, StateMultibody(r.model)

@@ -13,19 +13,19 @@ import pinocchio as pin
 import pytest
 
 import pinddp
-import pinddp.task
+import pinddp.tasks.loader
 from pinddp.errors import FrameNotFound, InputError, JointNotFound, RobotNotFound, TaskError
-from pinddp.robots import bundled_tasks
-from pinddp.task import COST_KINDS, Task, load_task, solve_task
+from pinddp.tasks.catalogue import bundled_tasks
+from pinddp.tasks.loader import COST_KINDS, Task, load_task, solve_task
 
 PANDA = bundled_tasks()["panda"]
-_load_robot = functools.cache(pinddp.task.load_robot)
+_load_robot = functools.cache(pinddp.tasks.loader.load_robot)
 
 
 @pytest.fixture(autouse=True)
 def cached_robots(monkeypatch):
     """Each robot is parsed once for this file (the loads, not the checks, are slow)."""
-    monkeypatch.setattr(pinddp.task, "load_robot", _load_robot)
+    monkeypatch.setattr(pinddp.tasks.loader, "load_robot", _load_robot)
 
 
 @pytest.fixture
@@ -403,14 +403,7 @@ def test_every_error_is_an_input_error(doc):
 
 
 # -- constraints ---------------------------------------------------------------------------
-HAVE_AL = importlib.util.find_spec("pinddp.al") is not None and importlib.util.find_spec("pinddp.constraints") is not None
-
-
 def test_constraint_tables_reach_the_action_models(doc):
-    if importlib.util.find_spec("pinddp.constraints") is None:
-        doc["constraint"] = [{"kind": "joint_position_limits"}]
-        assert "need pinddp.constraints" in error(doc)
-        return
     doc["constraint"] = [{"kind": "joint_position_limits"},
                          {"kind": "terminal_frame_translation", "frame": "panda_hand_tcp",
                           "translation": [0.4, 0.1, 0.5]}]
@@ -428,9 +421,7 @@ def test_constraint_tables_reach_the_action_models(doc):
 
 
 def test_al_options_table(doc):
-    if not HAVE_AL:
-        pytest.skip("pinddp.al is not in this tree")
-    from pinddp.al import AugmentedLagrangian
+    from pinddp.solvers.al import AugmentedLagrangian
 
     doc["constraint"] = [{"kind": "joint_position_limits"}]
     doc["solver"]["al"] = {"tol_violation": 1e-5, "max_rounds": 20, "mu_init": 100}

@@ -1,4 +1,4 @@
-"""pinddp.visualization: one offline HTML page, checked by decoding it and in real Chromium."""
+"""pinddp.viz.html: one offline HTML page, checked by decoding it and in real Chromium."""
 from __future__ import annotations
 
 import base64
@@ -16,7 +16,7 @@ import umsgpack
 from PIL import Image  # test dependency (Pillow, also a meshcat dependency)
 
 from pinddp.errors import FrameNotFound, InputError
-from pinddp.visualization import export_html
+from pinddp.viz.html import export_html
 
 CHROMIUM = "/usr/bin/chromium"
 N, DT = 50, 0.04

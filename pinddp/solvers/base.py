@@ -20,9 +20,9 @@ from typing import Callable
 
 import numpy as np
 
-from ..backward import RiccatiBuffers, backward_pass
+from ..core.backward import RiccatiBuffers, backward_pass
 from ..errors import InputError, SolverError, closest, names_list
-from ..rollout import Rollout
+from .rollout import Rollout
 from ..validation import as_float, as_int
 
 __all__ = ["SolverOptions", "SolverResult", "ShootingSolver", "STATUSES"]
@@ -207,7 +207,7 @@ class ShootingSolver:
 
     # -- the loop ------------------------------------------------------------------------
     def solve(self, xs=None, us=None, max_iter: int | None = None) -> SolverResult:
-        """Solve from the warm start (xs, us) (default: DESIGN's initial guess)."""
+        """Solve from the warm start (xs, us) (default: the default initial guess (docs/design.md section 1))."""
         problem, o = self.problem, self.options
         max_iter = o.max_iter if max_iter is None else max_iter
         max_iter = as_int(max_iter, "max_iter", low=0)

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..backward import backward_pass
+from ..core.backward import backward_pass
 from .base import ShootingSolver
 
 __all__ = ["DDP", "SecondOrderModel"]

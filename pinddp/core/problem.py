@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from .action import ActionModel
-from .errors import InputError
-from .validation import as_array, as_int
+from ..errors import InputError
+from ..validation import as_array, as_int
 
 __all__ = ["ShootingProblem", "ProblemData"]
 
@@ -161,7 +161,7 @@ class ShootingProblem:
         return np.linalg.lstsq(dyn.actuation.S, tau, rcond=None)[0]
 
     def initial_guess(self):
-        """DESIGN section 1: xs = [x0] * (T+1), us = [g(q0)] * T."""
+        """docs/design.md section 1: xs = [x0] * (T+1), us = [g(q0)] * T."""
         return np.tile(self.x0, (self.T + 1, 1)), np.tile(self.quasi_static(), (self.T, 1))
 
     # -- evaluation --------------------------------------------------------------------

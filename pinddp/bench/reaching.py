@@ -1,4 +1,4 @@
-"""The arm reaching bench for the one-step lookahead law (pinddp.lookahead).
+"""The arm reaching bench for the one-step lookahead law (pinddp.control.lookahead).
 
 Operational-space computed torque on a Pinocchio arm (`simulate_reaching`), the Panda
 setup and seeded starts, the measures (`ReachingMetrics`), the fair gain rule that tunes
@@ -15,8 +15,8 @@ from typing import Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .errors import FrameNotFound, InputError, closest, names_list
-from .lookahead import CartesianPD, LookaheadLaw, _positive, _vector
+from ..errors import FrameNotFound, InputError, closest, names_list
+from ..control.lookahead import CartesianPD, LookaheadLaw, _positive, _vector
 
 __all__ = [
     "ReachingSetup",

@@ -4,7 +4,7 @@
     pinddp bench ...                      (the same options)
 
 Every problem is built twice from one specification, once with pinddp and once with
-Crocoddyl (`pinddp.oracle`), and both solvers start from the SAME initial guess (DESIGN's
+Crocoddyl (`pinddp.bench.oracle`), and both solvers start from the SAME initial guess (the default
 default: xs = [x0] * (T+1), us = [g(q0)] * T; Crocoddyl's own default guess differs and
 leads elsewhere). Runs are interleaved (pinddp, Crocoddyl, pinddp, ...; the order flips
 every repetition) so that the load of a shared machine hits both alike, and the report
@@ -21,7 +21,7 @@ The suite (see docs/benchmarks.md for the choice of targets):
   1e-1) on talos_arm, panda (fingers locked) and kinova (nq = 9, nv = 6);
 - a horizon sweep T = 50, 100, 200, 400 on talos_arm (per-iteration time should grow
   linearly in T);
-- when the AL loop (`pinddp.al`) and the task files tests/data/constrained_*.toml exist:
+- when the AL loop (`pinddp.solvers.al`) and the task files tests/data/constrained_*.toml exist:
   the constrained tasks with pinddp's AL, and the joint-limit one against mim_solvers'
   SolverCSQP.
 
@@ -71,7 +71,7 @@ class ArmTask:
     w_control: float = 1e-1
 
     def costs(self) -> list[dict]:
-        """The cost terms in the task-file format (DESIGN section 2), for both builders."""
+        """The cost terms in the task-file format (docs/design.md section 2), for both builders."""
         rot = None if self.rotation is None else [list(r) for r in self.rotation]
         return [
             dict(kind="frame_placement", frame=self.frame, translation=list(self.translation),
@@ -106,7 +106,7 @@ HORIZONS = (50, 100, 200, 400)
 
 # -- building ------------------------------------------------------------------------------
 def _robot_and_x0(task: ArmTask):
-    from .robots import load_robot
+    from ..multibody.robots import load_robot
 
     robot = load_robot(task.robot, locked_joints=task.locked_joints)
     q0 = robot.q0 if task.q0 is None else np.asarray(task.q0, float)
@@ -115,12 +115,12 @@ def _robot_and_x0(task: ArmTask):
 
 def build_pinddp(task: ArmTask, robot=None, x0=None):
     """The pinddp ShootingProblem of `task`."""
-    from .action import ActionModel
-    from .costs import CostSum
-    from .dynamics import ForwardDynamics
-    from .problem import ShootingProblem
-    from .residuals import ControlResidual, FramePlacementResidual, StateResidual
-    from .state import StateMultibody
+    from ..core.action import ActionModel
+    from ..core.costs import CostSum
+    from ..multibody.dynamics import ForwardDynamics
+    from ..core.problem import ShootingProblem
+    from ..multibody.residuals import ControlResidual, FramePlacementResidual, StateResidual
+    from ..multibody.state import StateMultibody
 
     if robot is None:
         robot, x0 = _robot_and_x0(task)
@@ -161,7 +161,7 @@ def crocoddyl_available() -> bool:
 # -- timing --------------------------------------------------------------------------------
 def _time_pinddp(problem, xs0, us0, max_iter):
     """(cpu_s, wall_s, result) of one pinddp FDDP solve."""
-    from .solvers import FDDP
+    from ..solvers import FDDP
 
     solver = FDDP(problem, max_iter=max_iter)
     c0, t0 = time.process_time(), time.perf_counter()
@@ -271,8 +271,8 @@ def _constrained_files() -> list[pathlib.Path]:
 def _bench_constrained(path: pathlib.Path, reps: int, with_croc: bool) -> dict | None:
     """pinddp's AL on a constrained task file; for joint limits only, mim_solvers CSQP."""
     try:
-        from . import al  # noqa: F401
-        from .task import load_task
+        from ..solvers import al  # noqa: F401
+        from ..tasks.loader import load_task
     except ImportError:
         return None
     task = load_task(str(path))

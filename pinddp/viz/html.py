@@ -1,5 +1,5 @@
 """Export a trajectory as one self-contained, offline HTML page: the MeshCat scene (the
-SVG report panel beside it comes from pinddp.report).
+SVG report panel beside it comes from pinddp.viz.report).
 
 The page holds MeshCat's viewer JavaScript, the robot's visual meshes and the whole scene
 as base64 msgpack MeshCat commands (the way ``meshcat-server``'s static scene does), so it
@@ -26,8 +26,8 @@ import pinocchio as pin
 import umsgpack
 from meshcat.path import Path as ScenePath
 
-from pinddp.errors import FrameNotFound, InputError, closest, names_list
-from pinddp.report import _num, report_html
+from ..errors import FrameNotFound, InputError, closest, names_list
+from .report import _num, report_html
 
 try:  # coal ships with the pin wheels; without it only mesh files are drawn
     import coal

@@ -31,7 +31,7 @@ Behaviour that follows from the formula (no tuning changes it):
 
 `CartesianPD` is the critically damped PD it is compared with. The arm bench that runs
 both (operational-space computed torque, the fair gain rule, the measures) is
-pinddp.reaching; its names stay importable from here.
+pinddp.bench.reaching; its names stay importable from here.
 """
 from __future__ import annotations
 
@@ -40,7 +40,7 @@ import math
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = [
     "SmoothDistance",
@@ -313,8 +313,8 @@ class CartesianPD:
         return f"CartesianPD(kp={self.kp:.4g}, kd={self.kd:.4g})"
 
 
-# The arm bench moved to pinddp.reaching; its names are still served from here, lazily
-# (pinddp.reaching imports this module, so an eager import would be circular).
+# The arm bench moved to pinddp.bench.reaching; its names are still served from here, lazily
+# (pinddp.bench.reaching imports this module, so an eager import would be circular).
 _REACHING = frozenset({"ReachingSetup", "panda_setup", "random_starts", "ReachingMetrics", "Reaching",
                        "simulate_reaching", "reaching_metrics", "match_pd_gain", "Comparison",
                        "compare_controllers"})
@@ -322,7 +322,7 @@ _REACHING = frozenset({"ReachingSetup", "panda_setup", "random_starts", "Reachin
 
 def __getattr__(name):
     if name in _REACHING:
-        from . import reaching
+        from ..bench import reaching
 
         return getattr(reaching, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

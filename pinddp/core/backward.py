@@ -18,7 +18,7 @@ import dataclasses
 
 import numpy as np
 
-try:  # LAPACK directly: ~3x less overhead than numpy.linalg on 7x7 (PERF_NOTES)
+try:  # LAPACK directly: ~3x less overhead than numpy.linalg on 7x7 (docs/benchmarks.md)
     from scipy.linalg.lapack import dposv as _dposv
 except ImportError:  # pragma: no cover - scipy is optional
     _dposv = None

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from pinddp.errors import InputError
+from ..errors import InputError
 
 __all__ = ["report_html"]
 

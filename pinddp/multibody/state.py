@@ -1,7 +1,7 @@
 """The multibody state x = (q, v) on the configuration Lie group.
 
 `nx = nq + nv` coordinates, `ndx = 2 nv` tangent directions. Configurations combine only
-through `pin.integrate` / `pin.difference` (DESIGN section 1). Every operation accepts one
+through `pin.integrate` / `pin.difference` (docs/design.md section 1). Every operation accepts one
 state `(nx,)` or a stack of knots `(N, nx)`; when every joint is a vector space (revolute,
 prismatic: `q (+) dq = q + dq` exactly) the stack is handled with plain numpy. When every
 joint is a vector space or an unbounded revolute joint (q = (cos, sin), nq 2, nv 1) the
@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = ["StateMultibody"]
 
@@ -187,7 +187,7 @@ class StateMultibody:
     def check(self, x, name: str = "x") -> np.ndarray:
         """x as a float array of shape (nx,), finite, q on the configuration manifold
         (unit quaternions / unit complex numbers); InputError otherwise."""
-        from .validation import as_array
+        from ..validation import as_array
 
         x = as_array(x, name, (self.nx,), shape_text=f"({self.nx},) = (nq + nv,)")
         if not self.vector_space and not pin.isNormalized(self.model, x[: self.nq], 1e-4):

@@ -1,6 +1,6 @@
 """Task files: TOML (or a dict) -> validated `Task` -> pinddp problem and solver.
 
-The format is DESIGN section 2. Everything a task names is checked by `load_task` before
+The format is docs/design.md section 2. Everything a task names is checked by `load_task` before
 any solve: unknown keys (with the closest valid one), types, lengths, finiteness, signs,
 and the names the robot must know (frames, joints, reference configurations). Errors are
 `TaskError` (or the more precise `RobotNotFound` / `FrameNotFound` / `JointNotFound`),
@@ -25,18 +25,20 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .action import ActionModel
-from .costs import CostSum
-from .dynamics import ForwardDynamics, InverseDynamics
-from .errors import InputError, TaskError, closest, names_list
-from .integrators import INTEGRATORS
-from .problem import ShootingProblem
-from .residuals import (ControlGravityResidual, ControlResidual, FramePlacementResidual,
+from ..core.action import ActionModel
+from ..core.costs import CostSum
+from ..multibody.dynamics import ForwardDynamics, InverseDynamics
+from ..errors import InputError, TaskError, closest, names_list
+from ..core.integrators import INTEGRATORS
+from ..core.problem import ShootingProblem
+from ..multibody.residuals import (ControlGravityResidual, ControlResidual, FramePlacementResidual,
                         FrameRotationResidual, FrameTranslationResidual, FrameVelocityResidual,
                         StateResidual)
-from .robots import Robot, bundled_tasks, load_robot
-from .solvers import SOLVERS, SolverOptions
-from .validation import TaskTable, table_rotation, table_vector, type_name
+from ..multibody.robots import Robot, load_robot
+from .catalogue import bundled_tasks
+from ..solvers import SOLVERS, SolverOptions
+from ..validation import TaskTable, table_rotation, table_vector, type_name
+from .constraints import build_constraints
 
 __all__ = ["Task", "TaskResult", "load_task", "solve_task", "COST_KINDS", "DYNAMICS"]
 
@@ -75,10 +77,10 @@ class CostSpec:
 
 @dataclasses.dataclass
 class Task:
-    """A validated task (DESIGN section 2). `robot` is loaded on first use and cached.
+    """A validated task (docs/design.md section 2). `robot` is loaded on first use and cached.
 
     model / urdf: robot source; q0: SRDF name or (nq,) list; T: knots; dt: [s];
-    costs: CostSpec list; constraints: the [[constraint]] tables (pinddp.constraints
+    costs: CostSpec list; constraints: the [[constraint]] tables (pinddp.core.constraints
     validates them); solver: "ddp" | "fddp"; max_iter: iteration budget of the whole solve.
     """
 
@@ -128,7 +130,7 @@ class Task:
     # -- building ------------------------------------------------------------------------
     def build_problem(self) -> ShootingProblem:
         """A fresh ShootingProblem (its models carry the constraints, if any)."""
-        from .state import StateMultibody
+        from ..multibody.state import StateMultibody
 
         robot = self.robot
         state = StateMultibody(robot.model)
@@ -145,11 +147,6 @@ class Task:
     def _constraints(self, robot, state, dyn, x0):
         if not self.constraints:
             return [], []
-        try:
-            from .constraints import build_constraints
-        except ImportError as exc:
-            raise TaskError(f"{self.source}: [[constraint]] tables need pinddp.constraints and pinddp.al, "
-                            f"which this installation lacks ({exc})") from None
         try:
             running, terminal = build_constraints(robot, state, dyn, [dict(c) for c in self.constraints], x0=x0)
         except TaskError as exc:
@@ -222,9 +219,9 @@ class Task:
         extra = {"second_order": True} if (self.second_order and name == "ddp") else {}
         if self.constraints:
             try:
-                from .al import AugmentedLagrangian
+                from ..solvers.al import AugmentedLagrangian
             except ImportError as exc:
-                raise TaskError(f"{self.source}: [[constraint]] tables need pinddp.al, which this "
+                raise TaskError(f"{self.source}: [[constraint]] tables need pinddp.solvers.al, which this "
                                 f"installation lacks ({exc})") from None
             return AugmentedLagrangian(problem, name, options=SolverOptions(**opts),
                                        callbacks=list(callbacks), **extra, **self.al_options)
@@ -363,13 +360,13 @@ def _parse(doc: dict, src: str, name: str, base: pathlib.Path | None) -> Task:
 
 
 def _parse_al(value, where: str, constrained: bool) -> dict:
-    """[solver.al]: options of the Augmented Lagrangian loop (pinddp.al.ALOptions fields)."""
+    """[solver.al]: options of the Augmented Lagrangian loop (pinddp.solvers.al.ALOptions fields)."""
     if not constrained:
         raise TaskError(f"{where}: Augmented Lagrangian options need [[constraint]] tables, and the task has none")
     try:
-        from .al import ALOptions
+        from ..solvers.al import ALOptions
     except ImportError as exc:
-        raise TaskError(f"{where}: needs pinddp.al, which this installation lacks ({exc})") from None
+        raise TaskError(f"{where}: needs pinddp.solvers.al, which this installation lacks ({exc})") from None
     fields = {f.name: f.default for f in dataclasses.fields(ALOptions)}
     t = TaskTable(value, where, tuple(fields))
     out = {}
@@ -438,7 +435,7 @@ def load_task(task, validate: bool = True) -> Task:
 # -- solving -----------------------------------------------------------------------------
 @dataclasses.dataclass
 class TaskResult:
-    """The outcome of `solve_task`. xs (T+1, nx), us (T, nu); cost: DESIGN section-1 cost
+    """The outcome of `solve_task`. xs (T+1, nx), us (T, nu); cost: docs/design.md section 1 cost
     of (xs, us); max_violation: largest constraint violation (0 without constraints);
     multipliers: the AL multipliers (None without constraints); raw: the solver's result."""
 
@@ -460,7 +457,7 @@ class TaskResult:
     raw: Any = dataclasses.field(default=None, repr=False)
 
     def to_json(self) -> dict:
-        """The --json document (DESIGN section 3)."""
+        """The --json document (docs/design.md section 3)."""
         return {
             "task": self.task, "robot": self.robot, "solver": self.solver,
             "converged": bool(self.converged), "status": self.status,
@@ -489,7 +486,7 @@ def _jsonable(v):
 
 def solve_task(task, solver: str | None = None, max_iter: int | None = None,
                callbacks: Sequence[Callable] = ()) -> TaskResult:
-    """Load (if needed), build and solve a task from the default guess (DESIGN section 1).
+    """Load (if needed), build and solve a task from the default guess (docs/design.md section 1).
 
     solver / max_iter override the task's [solver] table; callbacks: `cb(solver, record)`
     called after every iteration with the iteration's history record.

@@ -4,7 +4,7 @@
 solves; residual references are changed through the term's residual (e.g.
 `costs["goal"].residual.translation = p`), nothing is rebuilt. Its data holds the cost
 and its Gauss-Newton derivatives for a stack of knots; the dt scaling of running knots
-is the action model's business (DESIGN section 1).
+is the action model's business (docs/design.md section 1).
 """
 from __future__ import annotations
 
@@ -12,10 +12,10 @@ import dataclasses
 
 import numpy as np
 
-from .errors import InputError, closest, names_list
-from .kinematics import KinematicsRequest
-from .residuals import Residual
-from .validation import as_float
+from ..errors import InputError, closest, names_list
+from ..multibody.kinematics import KinematicsRequest
+from ..multibody.residuals import Residual
+from ..validation import as_float
 
 __all__ = ["CostTerm", "CostSum", "CostData"]
 

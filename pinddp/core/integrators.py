@@ -4,7 +4,7 @@
 - `RK4` is classic Runge-Kutta 4 with every stage increment applied at x on the Lie group:
   y1 = x, y(i+1) = x (+) c_i k_i with k_i = (v(y_i), a(y_i, u)), c = (dt/2, dt/2, dt), and
   x+ = x (+) dt/6 (k1 + 2 k2 + 2 k3 + k4) (Crocoddyl's IntegratedActionModelRK4).
-Controls are held constant over the step. Costs are not integrated here (DESIGN section 1:
+Controls are held constant over the step. Costs are not integrated here (docs/design.md section 1:
 the action model scales the knot's cost by dt).
 """
 from __future__ import annotations
@@ -98,7 +98,7 @@ class Euler:
     def calc_diff(self, data: IntegratorData, state, dynamics, X, U, dt: float, on_knot=None,
                   evaluated: bool = False):
         """evaluated: the dynamics and their derivatives at (X, U), the next states and the
-        frames are in data already: a forward pass computed them (pinddp.rollout)."""
+        frames are in data already: a forward pass computed them (pinddp.solvers.rollout)."""
         nq, nv = state.nq, state.nv
         if evaluated:  # the forward pass left the next states too
             vnext = data.xnext[:, nq:]

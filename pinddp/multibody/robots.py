@@ -14,7 +14,7 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
-from .errors import InputError, JointNotFound, RobotNotFound, closest, names_list
+from ..errors import InputError, JointNotFound, RobotNotFound, closest, names_list
 
 __all__ = ["Robot", "load_robot", "example_robot_names", "catalogue_dir", "bundled_tasks"]
 
@@ -41,7 +41,7 @@ class Robot:
 
     def frame_id(self, name: str) -> int:
         """Index of frame `name`; FrameNotFound listing the valid names otherwise."""
-        from .errors import FrameNotFound
+        from ..errors import FrameNotFound
 
         if not isinstance(name, str) or not self.model.existFrame(name):
             valid = [f.name for f in self.model.frames]
@@ -184,17 +184,3 @@ def _kept_q_indices(model: pin.Model, locked_ids) -> np.ndarray:
         j = model.joints[jid]
         drop.update(range(j.idx_q, j.idx_q + j.nq))
     return np.array([i for i in range(model.nq) if i not in drop], dtype=int)
-
-
-def catalogue_dir() -> pathlib.Path:
-    """The bundled task catalogue: inside the installed package, or the source tree's robots/."""
-    here = pathlib.Path(__file__).resolve().parent
-    for candidate in (here / "robots", here.parent / "robots"):
-        if candidate.is_dir() and any(candidate.glob("*.toml")):
-            return candidate
-    raise InputError("the bundled robot catalogue (robots/*.toml) is missing from this installation")
-
-
-def bundled_tasks() -> dict[str, pathlib.Path]:
-    """Bundled robot name -> its default task file."""
-    return {p.stem: p for p in sorted(catalogue_dir().glob("*.toml")) if not p.stem.startswith("_")}

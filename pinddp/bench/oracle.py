@@ -1,10 +1,10 @@
 """Crocoddyl / mim_solvers oracle: build the *same* problem natively and solve it.
 
 This module is optional.  Crocoddyl and mim_solvers are imported lazily inside the
-functions, so ``import pinddp.oracle`` works without them; :func:`available` says
-whether they can be used.  (They need pinocchio 4.0.0: see DESIGN section 6.)
+functions, so ``import pinddp.bench.oracle`` works without them; :func:`available` says
+whether they can be used.  (They need pinocchio 4.0.0: see docs/design.md section 6.)
 
-Conventions are those of DESIGN section 1, realised with Crocoddyl 3.2.1 classes:
+Conventions are those of docs/design.md section 1, realised with Crocoddyl 3.2.1 classes:
 
 * forward dynamics: ``DifferentialActionModelFreeFwdDynamics`` + ``ActuationModelFull``.
   Crocoddyl calls ``pinocchio.aba`` / ``computeABADerivatives`` on the model, and
@@ -198,7 +198,7 @@ def build_crocoddyl_problem(
 ):
     """Build the Crocoddyl ``ShootingProblem`` equivalent to a pinddp problem.
 
-    ``costs`` is a list of dicts in the task-file format (DESIGN section 2); a term
+    ``costs`` is a list of dicts in the task-file format (docs/design.md section 2); a term
     with ``weight`` != 0 is a running term, one with ``terminal_weight`` != 0 a
     terminal term.  All ``T`` running knots share one action model (as in
     Crocoddyl's examples: the datas are still distinct per knot).
@@ -215,7 +215,7 @@ def build_crocoddyl_problem(
 # Solving / evaluating
 # --------------------------------------------------------------------------- #
 def default_initial_guess(problem):
-    """DESIGN default: xs = [x0] * (T + 1), us = quasi-static controls at x0.
+    """The default guess (docs/design.md section 1): xs = [x0] * (T + 1), us = quasi-static controls at x0.
 
     For forward dynamics Crocoddyl's quasiStatic gives g(q0) (v = 0, a = 0), for
     inverse dynamics it gives a = 0.

@@ -5,7 +5,7 @@ solvers read `problem.x0` for the first gap, the rollouts and the forward passes
 re-solves warm-started from the previous solution shifted one knot ahead
 (`SolverResult.shifted()`, its first knot replaced by x), and returns the feedback
 `Policy` u = us[0] + K[0] (x (-) xs[0]) of the new solution. Only the first solve starts
-cold (DESIGN's initial guess) and gets its own, larger iteration budget.
+cold (the default initial guess (docs/design.md section 1)) and gets its own, larger iteration budget.
 
 Targets move between solves by changing a residual's reference in place, nothing is
 rebuilt: `mpc.set_reference("goal", "translation", p)` does
@@ -19,8 +19,8 @@ import time
 
 import numpy as np
 
-from .errors import InputError, names_list
-from .solvers import SOLVERS, SolverResult
+from ..errors import InputError, names_list
+from ..solvers import SOLVERS, SolverResult
 
 __all__ = ["MPC", "Policy", "MPCStep"]
 
@@ -110,7 +110,7 @@ class MPC:
     # -- one control step ----------------------------------------------------------------
     def warm_start(self, x):
         """(xs, us) for a solve from x: the previous solution shifted by one knot with its
-        first state replaced by x, or DESIGN's initial guess before the first solve."""
+        first state replaced by x, or the default initial guess (docs/design.md section 1) before the first solve."""
         if self.result is None:
             return self.problem.initial_guess()
         xs, us = self.result.shifted()

@@ -1,5 +1,5 @@
 """Dense references for small problems: the Newton step on the stacked controls, and the
-same step computed the DDP way, so the two can be compared (DESIGN section 4).
+same step computed the DDP way, so the two can be compared (docs/design.md section 4).
 
 Both work on the LQ model of a `ShootingProblem` at a trajectory (xs, us): dynamics
 linearized as dx[t+1] = Fx[t] dx[t] + Fu[t] du[t] + fs[t+1], dx[0] = fs[0] (fs the gaps,
@@ -10,7 +10,7 @@ zero for a rollout), and the cost expanded to second order with the problem's
   Fx, Fu), and returns the dense gradient g and Hessian H of the cost in the stacked
   controls dU ((T nu,)).
 - `newton_step` solves H dU = -g densely (numpy, O((T nu)^3): keep T nu small).
-- `ddp_step` runs one Riccati backward pass (`pinddp.backward.backward_pass`) and the
+- `ddp_step` runs one Riccati backward pass (`pinddp.core.backward.backward_pass`) and the
   *linear* forward rollout du[t] = k[t] + K[t] dx[t], dx[t+1] = Fx dx + Fu du + fs[t+1].
 
 At reg = 0 the two minimize the same strictly convex quadratic, so they agree to round-off.
@@ -25,8 +25,8 @@ import dataclasses
 
 import numpy as np
 
-from .backward import RiccatiBuffers, backward_pass
-from .errors import InputError, SolverError
+from ..core.backward import RiccatiBuffers, backward_pass
+from ..errors import InputError, SolverError
 
 __all__ = ["DenseLQ", "single_shooting_lq", "exact_hessian", "newton_step", "ddp_step"]
 
@@ -152,7 +152,7 @@ def ddp_step(problem, xs, us, reg: float = 0.0, return_states: bool = False, sec
     R = RiccatiBuffers.allocate(T, ndx, nu)
     Lxx, Lxu, Luu, contraction = data.Lxx, data.Lxu, data.Luu, None
     if second_order:
-        from .solvers.ddp import SecondOrderModel
+        from ..solvers.ddp import SecondOrderModel
 
         so = SecondOrderModel(problem)
         so.compute(np.asarray(xs, dtype=float), np.asarray(us, dtype=float))

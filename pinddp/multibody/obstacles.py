@@ -1,6 +1,6 @@
 """Obstacle-avoidance constraints: the signed distance from the robot to an Obstacle
-(pinddp.collision, which holds the distance maths) kept >= margin, as Constraint models
-(pinddp.constraints).
+(pinddp.multibody.collision, which holds the distance maths) kept >= margin, as Constraint models
+(pinddp.core.constraints).
 
 - `ObstacleAvoidance` (kind "obstacle"): signed distance between each robot collision
   geometry (robot.collision_model) and a sphere / box / capsule obstacle >= margin; closed
@@ -14,8 +14,8 @@ import numpy as np
 import pinocchio as pin
 
 from .collision import Obstacle, closest_segments
-from .constraints import Constraint
-from .errors import InputError, closest, names_list
+from ..core.constraints import Constraint
+from ..errors import InputError, closest, names_list
 from .kinematics import KinematicsRequest
 
 __all__ = ["ObstacleAvoidance", "FrameSpheresObstacle"]

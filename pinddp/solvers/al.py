@@ -1,4 +1,4 @@
-"""Augmented Lagrangian outer loop around the unchanged FDDP / DDP (DESIGN section 0).
+"""Augmented Lagrangian outer loop around the unchanged FDDP / DDP (docs/design.md section 0).
 
 The constraint models on the problem's action models (`ActionModel.constraints`) are
 turned into one penalty per action model, installed in `ActionModel.penalties`, so the
@@ -36,15 +36,15 @@ from typing import Callable
 
 import numpy as np
 
-from .constraints import violation
-from .errors import InputError, SolverError
-from .kinematics import KinematicsRequest
-from .solvers import SOLVERS, SolverOptions, SolverResult
-from .validation import as_int
+from ..core.constraints import violation
+from ..errors import InputError, SolverError
+from ..multibody.kinematics import KinematicsRequest
+from . import SOLVERS, SolverOptions, SolverResult
+from ..validation import as_int
 
 __all__ = ["AugmentedLagrangian", "ALResult", "ALPenalty", "ALOptions"]
 
-log = logging.getLogger("pinddp.al")
+log = logging.getLogger("pinddp.solvers.al")
 
 
 @dataclasses.dataclass

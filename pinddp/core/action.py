@@ -4,7 +4,7 @@ One `ActionModel` serves a whole run of knots that share it: `create_data(N)` al
 every buffer for N knots once, and `calc` / `calc_diff` evaluate all N knots in one
 Pinocchio loop (dynamics, then the frames the costs need, read from the same Pinocchio
 data) followed by stacked numpy algebra. `U=None` marks the terminal knot: no dynamics,
-cost not scaled by dt (DESIGN section 1).
+cost not scaled by dt (docs/design.md section 1).
 
 Constraints (`constraints`) are evaluated by the solvers that handle them; `penalties`
 are objects that add to the cost and its derivatives after the cost sum (the Augmented
@@ -15,10 +15,10 @@ from __future__ import annotations
 import numpy as np
 
 from .costs import CostSum
-from .errors import InputError, names_list
+from ..errors import InputError, names_list
 from .integrators import INTEGRATORS
-from .kinematics import KinematicsData
-from .validation import as_float
+from ..multibody.kinematics import KinematicsData
+from ..validation import as_float
 
 __all__ = ["ActionModel", "ActionData"]
 
@@ -141,7 +141,7 @@ class ActionModel:
     def calc_diff(self, data: ActionData, X, U=None, dynamics_ready: bool = False) -> None:
         """Values and first-order (Gauss-Newton) derivatives of N knots. dynamics_ready:
         the dynamics derivatives and frames at (X, U) are in data already (a forward pass
-        with derivatives, pinddp.rollout, left them)."""
+        with derivatives, pinddp.solvers.rollout, left them)."""
         self._knots(data, X, U, True, dynamics_ready)
         self.costs.calc_diff(data.costs, data.kin, X, U, 1.0 if self.terminal else self.dt)
         for p, pd in zip(self.penalties, data.penalties):

@@ -4,7 +4,7 @@
 
 with g the fraction of the gaps left open (FDDP, zero when they close). The knots are
 sequential, so this loop runs in Python once per knot and trial step length: its cost is
-the number of Python-level calls per knot, not flops (PERF_NOTES). Two paths:
+the number of Python-level calls per knot, not flops (docs/benchmarks.md). Two paths:
 
 - lean (symplectic Euler, fully actuated forward dynamics, frame placements only, and a
   state whose joints are revolute, prismatic or continuous: the common case): per knot,
@@ -34,8 +34,8 @@ from itertools import repeat
 import numpy as np
 import pinocchio as pin
 
-from .dynamics import ForwardDynamics, _dposv
-from .integrators import Euler
+from ..multibody.dynamics import ForwardDynamics, _dposv
+from ..core.integrators import Euler
 
 __all__ = ["Rollout"]
 
@@ -184,7 +184,7 @@ class _Lean:
             d.xnext[:] = st.integrate(W[a + 1:b + 1, :nx], -gaps[a + 1:b + 1])
 
     # One loop per mode and state kind, so that each knot runs only its own calls: the
-    # loops' cost is the number of Python-level calls per knot (PERF_NOTES). Outputs are
+    # loops' cost is the number of Python-level calls per knot (docs/benchmarks.md). Outputs are
     # passed by position (keyword parsing costs 10-20 ns a call).
     def _with_derivatives(self, rows):
         """ABA derivatives per knot; placements and joint Jacobians left in own data."""

@@ -1,6 +1,6 @@
 """Box limits on the state and controls: joint positions, joint velocities, torques, and
 a frame's world position inside a box (`FrameBox`), as Constraint models
-(pinddp.constraints) with constant Jacobians or the inverse-dynamics torque Jacobians.
+(pinddp.core.constraints) with constant Jacobians or the inverse-dynamics torque Jacobians.
 
 - `JointPositionLimits`: lower <= q <= upper on joints with nq == nv (revolute,
   prismatic, ...); joints whose configuration is not a plain vector (continuous joints
@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .constraints import Constraint, _bound_vector, _finite
-from .errors import InputError, JointNotFound, closest, names_list
+from ..core.constraints import Constraint, _bound_vector, _finite
+from ..errors import InputError, JointNotFound, closest, names_list
 from .kinematics import KinematicsRequest
 
 __all__ = ["JointPositionLimits", "JointVelocityLimits", "TorqueLimits", "FrameBox"]

@@ -1,173 +1,18 @@
-"""Hard constraints g(x, u) >= 0 (inequalities) or h(x, u) = 0 (equalities), batched over knots:
-the Constraint base, the constraints built on residuals or user functions, and the parser
-of DESIGN's [[constraint]] task-file tables.
-
-A constraint model is like a residual: `create_data(N)` allocates, `calc(data, ad, X, U)`
-fills `data.g` (N, nc) and `calc_diff` also the analytic Jacobians `data.Gx` (N, nc, ndx)
-(tangent space: [d/dq, d/dv]) and `data.Gu` (N, nc, nu). `ad` is the knot's ActionData,
-whose `kin` holds the frames requested through `request()` and whose `dyn` holds the
-inverse-dynamics torques. `U=None` marks the terminal knot. The solvers never see these
-models directly: `pinddp.al.AugmentedLagrangian` turns them into a penalty on the cost.
-
-Kinds (`build_constraints` parses the [[constraint]] tables into them):
-
-- here: `ResidualEquality`: h = r(x, u) for any residual: terminal frame
-  translation/placement; `PythonConstraint`: user functions g(x, u) and their Jacobians,
-  per knot;
-- pinddp.limits: `JointPositionLimits`, `JointVelocityLimits`, `TorqueLimits`, `FrameBox`;
-- pinddp.obstacles: `ObstacleAvoidance` (kind "obstacle"), `FrameSpheresObstacle`.
-
-The limit and obstacle classes stay importable from this module.
-"""
+"""The [[constraint]] task-file tables, parsed into constraint models (`build_constraints`)."""
 from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
 
-from .collision import SHAPES, Obstacle
-from .errors import FrameNotFound, InputError, JointNotFound, TaskError, closest, names_list
-from .kinematics import KinematicsRequest
-from .residuals import FramePlacementResidual, FrameTranslationResidual
+from ..core.constraints import ResidualEquality
+from ..errors import FrameNotFound, InputError, JointNotFound, TaskError, closest, names_list
+from ..multibody.collision import SHAPES, Obstacle
+from ..multibody.limits import FrameBox, JointPositionLimits, JointVelocityLimits, TorqueLimits
+from ..multibody.obstacles import FrameSpheresObstacle, ObstacleAvoidance
+from ..multibody.residuals import FramePlacementResidual, FrameTranslationResidual
 
-__all__ = [
-    "Constraint", "ConstraintData", "ResidualEquality", "PythonConstraint",
-    "build_constraints", "CONSTRAINT_KINDS", "violation",
-]
+__all__ = ["build_constraints", "CONSTRAINT_KINDS"]
 
-_BIG = 1e10
-
-
-def violation(constraint, g) -> np.ndarray:
-    """Per-entry violation of g (N, nc): |h| for equalities, max(0, -g) for inequalities."""
-    return np.abs(g) if constraint.equality else np.maximum(-g, 0.0)
-
-
-class ConstraintData:
-    """g: (N, nc); Gx: (N, nc, ndx) or None (no state dependence); Gu: (N, nc, nu) or None."""
-
-    def __init__(self, c: "Constraint", N: int):
-        self.g = np.zeros((N, c.nc))
-        self.Gx = np.zeros((N, c.nc, c.state.ndx)) if c.uses_x else None
-        self.Gu = np.zeros((N, c.nc, c.nu)) if c.uses_u else None
-
-
-class Constraint:
-    """Base. Subclasses set nc, equality, uses_x, uses_u and fill g (and Gx, Gu)."""
-
-    kind = ""
-    equality = False
-    uses_x = True
-    uses_u = False
-
-    def __init__(self, state, nu: int, nc: int, name: str | None = None):
-        self.state, self.nu, self.nc = state, int(nu), int(nc)
-        self.name = name or self.kind
-
-    def request(self) -> KinematicsRequest:
-        return KinematicsRequest()
-
-    def create_data(self, N: int) -> ConstraintData:
-        return ConstraintData(self, N)
-
-    def calc(self, data, ad, X, U=None):  # pragma: no cover - interface
-        raise NotImplementedError
-
-    def calc_diff(self, data, ad, X, U=None):  # pragma: no cover - interface
-        raise NotImplementedError
-
-    def __repr__(self):
-        return f"{type(self).__name__}({self.name!r}, nc={self.nc})"
-
-
-def _bound_vector(value, n, default, name):
-    if value is None:
-        return np.array(default, dtype=float)
-    a = np.asarray(value, dtype=float).reshape(-1)
-    if a.shape != (n,):
-        raise InputError(f"{name} must have {n} entries, got {a.size}")
-    if np.any(np.isnan(a)):
-        raise InputError(f"{name} has NaN entries")
-    return a
-
-
-def _finite(b):
-    return np.isfinite(b) & (np.abs(b) < _BIG)
-
-
-class ResidualEquality(Constraint):
-    """h(x, u) = r(x, u) = 0 for a residual (pinddp.residuals), e.g. a terminal frame
-    translation (`FrameTranslationResidual`) or placement (`FramePlacementResidual`)."""
-
-    equality = True
-
-    def __init__(self, residual, name=None, kind=None):
-        self.kind = kind or f"{residual.kind}_equality"
-        super().__init__(residual.state, residual.nu, residual.nr, name)
-        self.residual = residual
-        self.uses_x = residual.uses_q or residual.uses_v
-        self.uses_u = residual.uses_u
-
-    def request(self):
-        return self.residual.request()
-
-    def create_data(self, N):
-        d = super().create_data(N)
-        d.res = self.residual.create_data(N)
-        return d
-
-    def calc(self, data, ad, X, U=None):
-        self.residual.calc(data.res, ad.kin, X, U)
-        data.g[:] = data.res.r
-
-    def calc_diff(self, data, ad, X, U=None):
-        rd = data.res
-        self.residual.calc_diff(rd, ad.kin, X, U)
-        data.g[:] = rd.r
-        nv = self.state.nv
-        if data.Gx is not None:
-            data.Gx[:] = 0.0
-            if rd.Rq is not None:
-                data.Gx[:, :, :nv] = rd.Rq
-            if rd.Rv is not None:
-                data.Gx[:, :, nv:] = rd.Rv
-        if data.Gu is not None:
-            data.Gu[:] = rd.Ru
-
-
-class PythonConstraint(Constraint):
-    """A user constraint, evaluated knot by knot.
-
-    fn(x, u) -> (nc,) values (u is None at the terminal knot); jac(x, u) -> (Gx (nc, ndx),
-    Gu (nc, nu) or None) on the tangent space (perturb q through pin.integrate);
-    equality: h = fn = 0, else g = fn >= 0."""
-
-    kind = "python"
-
-    def __init__(self, state, nu, nc, fn, jac, equality=False, uses_u=False, name=None):
-        super().__init__(state, nu, nc, name or "python")
-        if not callable(fn) or not callable(jac):
-            raise InputError("PythonConstraint needs callables fn(x, u) and jac(x, u)")
-        self.fn, self.jac = fn, jac
-        self.equality, self.uses_u = bool(equality), bool(uses_u)
-
-    def _u(self, U, t):
-        return None if U is None else U[t]
-
-    def calc(self, data, ad, X, U=None):
-        for t in range(X.shape[0]):
-            data.g[t] = np.asarray(self.fn(X[t], self._u(U, t)), float).reshape(self.nc)
-
-    def calc_diff(self, data, ad, X, U=None):
-        for t in range(X.shape[0]):
-            u = self._u(U, t)
-            data.g[t] = np.asarray(self.fn(X[t], u), float).reshape(self.nc)
-            Gx, Gu = self.jac(X[t], u)
-            data.Gx[t] = np.asarray(Gx, float).reshape(self.nc, self.state.ndx)
-            if data.Gu is not None and u is not None:
-                data.Gu[t] = np.asarray(Gu, float).reshape(self.nc, self.nu)
-
-
-# -- task-file tables -------------------------------------------------------------------------
 
 
 # -- task-file tables -------------------------------------------------------------------------
@@ -283,9 +128,6 @@ def _string_list(spec, key, where):
 
 
 def _maker(kind, spec, robot, state, dyn, nu, name, where, x0=None):
-    from .limits import FrameBox, JointPositionLimits, JointVelocityLimits, TorqueLimits
-    from .obstacles import FrameSpheresObstacle, ObstacleAvoidance
-
     model = state.model
     if kind in ("joint_position_limits", "joint_velocity_limits", "torque_limits"):
         n = model.nq if kind == "joint_position_limits" else (model.nv if (kind != "torque_limits" or dyn.kind == "inverse") else nu)
@@ -376,17 +218,3 @@ def _spheres(value, robot, where):
         off = _get_vector(s, "offset", 3, w)
         out.append((fid, r, np.zeros(3) if off is None else off))
     return out
-
-
-# The limit and obstacle constraints live in pinddp.limits and pinddp.obstacles, which
-# import the base class from here; served lazily so that either import order works.
-_MOVED = {"JointPositionLimits": "limits", "JointVelocityLimits": "limits", "TorqueLimits": "limits",
-          "FrameBox": "limits", "ObstacleAvoidance": "obstacles", "FrameSpheresObstacle": "obstacles"}
-
-
-def __getattr__(name):
-    if name in _MOVED:
-        import importlib
-
-        return getattr(importlib.import_module(f"{__package__}.{_MOVED[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .errors import InputError
+from ..errors import InputError
 from .state import StateMultibody
 
 try:  # LAPACK directly (numpy.linalg costs more per call than the 7x7 solve itself)

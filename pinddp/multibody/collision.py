@@ -11,7 +11,7 @@ robot is from it:
   unit normal; d(distance)/d(witness point motion) = -normal (coal's normal points from
   the robot geometry to the obstacle).
 
-Shapes follow `pinddp.visualization.export_html`'s obstacle dicts: `size` = the box's full
+Shapes follow `pinddp.viz.html.export_html`'s obstacle dicts: `size` = the box's full
 side lengths, `length` = the capsule's segment length along its local z axis, `rotation`
 = 3x3 world orientation.
 """
@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = ["Obstacle", "SHAPES", "closest_segments"]
 

@@ -1,4 +1,4 @@
-"""Residuals r(x, u) and their Jacobians over a stack of knots (DESIGN section 1).
+"""Residuals r(x, u) and their Jacobians over a stack of knots (docs/design.md section 1).
 
 Each residual writes, for N knots, `r` (N, nr) and the Jacobian blocks `Rq`, `Rv`
 (N, nr, nv) and `Ru` (N, nr, nu); a block the residual does not depend on stays None.
@@ -11,9 +11,9 @@ import numpy as np
 import pinocchio as pin
 
 from . import se3
-from .errors import InputError
+from ..errors import InputError
 from .kinematics import KinematicsRequest
-from .validation import as_array, as_int
+from ..validation import as_array, as_int
 
 __all__ = [
     "Residual",

@@ -1,0 +1,1 @@
+"""Self-contained MeshCat HTML animations and their SVG report panel."""
