@@ -18,7 +18,7 @@ from pinddp import (DDP, FDDP, ActionModel, ControlResidual, CostSum, ForwardDyn
                     InputError, PinddpError, ShootingProblem, SolverOptions, StateMultibody,
                     StateResidual)
 from pinddp.errors import FrameNotFound, JointNotFound, RobotNotFound
-from pinddp.multibody.residuals import Residual
+from pinddp.core.residuals import Residual
 from pinddp.solvers import STATUSES
 
 T_SHORT = 10

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import InputError, closest, names_list
 from ..multibody.kinematics import KinematicsRequest
-from ..multibody.residuals import Residual
+from .residuals import Residual
 from ..validation import as_float
 
 __all__ = ["CostTerm", "CostSum", "CostData"]

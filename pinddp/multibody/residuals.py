@@ -10,14 +10,13 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from . import se3
+from ..core.residuals import Residual, ResidualData, diagonals
 from ..errors import InputError
-from .kinematics import KinematicsRequest
 from ..validation import as_array, as_int
+from . import se3
+from .kinematics import KinematicsRequest
 
 __all__ = [
-    "Residual",
-    "ResidualData",
     "FramePlacementResidual",
     "FrameTranslationResidual",
     "FrameRotationResidual",
@@ -71,73 +70,6 @@ def _frame_id(state, frame_id) -> int:
     if not (0 <= fid < state.model.nframes):
         raise InputError(f"frame id {frame_id} out of range [0, {state.model.nframes})")
     return fid
-
-
-def _diagonals(A: np.ndarray) -> np.ndarray:
-    """The diagonals of a stack of square matrices (N, n, n) as a writable strided view
-    (a fancy-indexed += costs twice as much)."""
-    n = A.shape[-1]
-    if A.flags.c_contiguous:  # a reshape view (as_strided's Python set-up costs ~5 us)
-        return A.reshape(A.shape[0], n * n)[:, ::n + 1]
-    return np.lib.stride_tricks.as_strided(A, (A.shape[0], n), (A.strides[0], A.strides[1] + A.strides[2]))
-
-
-class ResidualData:
-    """r: (N, nr); Rq, Rv: (N, nr, nv) or None; Ru: (N, nr, nu) or None."""
-
-    def __init__(self, residual: "Residual", N: int):
-        nr, nv, nu = residual.nr, residual.nv, residual.nu
-        self.r = np.zeros((N, nr))
-        self.Rq = np.zeros((N, nr, nv)) if residual.uses_q else None
-        self.Rv = np.zeros((N, nr, nv)) if residual.uses_v else None
-        self.Ru = np.zeros((N, nr, nu)) if residual.uses_u else None
-
-
-class Residual:
-    """Base: `calc` fills r, `calc_diff` fills r and the Jacobian blocks."""
-
-    kind = ""
-    uses_q = uses_v = uses_u = False
-
-    def __init__(self, state, nu: int, nr: int):
-        self.state, self.nu, self.nr, self.nv = state, nu, nr, state.nv
-
-    def request(self) -> KinematicsRequest:
-        return KinematicsRequest()
-
-    def create_data(self, N: int) -> ResidualData:
-        return ResidualData(self, N)
-
-    def calc(self, data, kin, X, U):  # pragma: no cover - interface
-        raise NotImplementedError
-
-    def calc_diff(self, data, kin, X, U):  # pragma: no cover - interface
-        raise NotImplementedError
-
-    def add_gauss_newton(self, data, w: float, L):
-        """L.Lx += w Rx^T r, L.Lxx += w Rx^T Rx (and the u blocks): the Gauss-Newton
-        terms of w/2 |r|^2. Subclasses with identity Jacobians override it."""
-        r = data.r
-        nv = self.nv
-        # transposes as contiguous copies: numpy's batched matmul on a transposed view
-        # takes a slow loop (16 us against 4 for (100, 7, 6) @ (100, 6, 7))
-        blocks = [(B, np.ascontiguousarray(B.transpose(0, 2, 1)), sl)
-                  for B, sl in ((data.Rq, slice(0, nv)), (data.Rv, slice(nv, 2 * nv))) if B is not None]
-        for B, _, sl in blocks:
-            L.Lx[:, sl] += w * np.einsum("nri,nr->ni", B, r)
-        for i, (_, Bti, si) in enumerate(blocks):
-            for Bj, _, sj in blocks[i:]:
-                H = np.matmul(Bti, Bj)
-                H *= w
-                L.Lxx[:, si, sj] += H
-                if si != sj:
-                    L.Lxx[:, sj, si] += H.transpose(0, 2, 1)
-        if data.Ru is not None and L.Lu is not None:
-            Ru = data.Ru
-            L.Lu += w * np.einsum("nri,nr->ni", Ru, r)
-            L.Luu += w * np.matmul(np.ascontiguousarray(Ru.transpose(0, 2, 1)), Ru)
-            for _, Bt, sl in blocks:
-                L.Lxu[:, sl, :] += w * np.matmul(Bt, Ru)
 
 
 class _FrameResidual(Residual):
@@ -288,7 +220,7 @@ class StateResidual(Residual):
         if not self.state.tangent_identity:
             return super().add_gauss_newton(data, w, L)
         L.Lx += w * data.r
-        _diagonals(L.Lxx)[...] += w
+        diagonals(L.Lxx)[...] += w
 
 
 class ControlResidual(Residual):
@@ -315,7 +247,7 @@ class ControlResidual(Residual):
 
     def add_gauss_newton(self, data, w, L):
         L.Lu += w * data.r
-        _diagonals(L.Luu)[...] += w
+        diagonals(L.Luu)[...] += w
 
 
 class ControlGravityResidual(Residual):
