@@ -18,24 +18,10 @@ import dataclasses
 
 import numpy as np
 
-try:  # LAPACK directly: ~3x less overhead than numpy.linalg on 7x7 (docs/benchmarks.md)
-    from scipy.linalg.lapack import dposv as _dposv
-except ImportError:  # pragma: no cover - scipy is optional
-    _dposv = None
+from ..errors import InputError
+from .linalg import cholesky_solve, dposv
 
-__all__ = ["RiccatiBuffers", "backward_pass", "cholesky_solve"]
-
-
-def cholesky_solve(A: np.ndarray, B: np.ndarray):
-    """Solve A X = B for symmetric positive definite A; returns X or None if A is not PD."""
-    if _dposv is not None:
-        _, X, info = _dposv(A, B, lower=0, overwrite_a=1, overwrite_b=0)
-        return X if info == 0 else None
-    try:
-        L = np.linalg.cholesky(A)
-    except np.linalg.LinAlgError:
-        return None
-    return np.linalg.solve(L.T, np.linalg.solve(L, B))
+__all__ = ["RiccatiBuffers", "backward_pass"]
 
 
 @dataclasses.dataclass
@@ -119,14 +105,38 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
     x block gives Vxx and vx in one matmul; reg on the Luu and Lxx diagonals of L puts it
     on Quu and Vxx.
     """
-    T, ndx = Fx.shape[0], Fx.shape[1]
-    nu = Fu.shape[2]
-    x_ = slice(nu, nu + ndx)
+    T, ndx, nu = Fx.shape[0], Fx.shape[1], Fu.shape[2]
     ws = out.ws
     if ws is None or ws.shape != (T, ndx, nu):
-        raise ValueError(f"RiccatiBuffers for (T, ndx, nu) = {None if ws is None else ws.shape}, "
+        raise InputError(f"RiccatiBuffers for (T, ndx, nu) = {None if ws is None else ws.shape}, "
                          f"the pass has {(T, ndx, nu)}: use RiccatiBuffers.allocate(T, ndx, nu)")
-    F, L, V, Xt = ws.F, ws.L, ws.V, ws.Xt
+    _load(ws, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg)
+    fail = _recursion(ws, fs, second_order)
+    if fail >= 0:
+        return fail
+    # a non-finite value at any knot spreads through V[t] into every entry of Q at t - 1
+    # (0 * nan is nan) and so on down to V[0]: one check, the search only on failure
+    V, Xt = ws.V, ws.Xt
+    if not np.isfinite(V[0].sum()):
+        bad = np.flatnonzero(~np.isfinite(Xt).all(axis=(1, 2)))
+        return int(bad[-1]) if bad.size else 0
+    np.negative(Xt[:, :ndx, :].transpose(0, 2, 1), out=out.K)
+    np.negative(Xt[:, ndx, :], out=out.k)
+    # out.Vxx, Qu, Quu are views of V and Q; Vxx is symmetric to round-off (the quadratic
+    # forms that read it see only its symmetric part)
+    if fs.any():  # gap-aware
+        np.add(V[:, :ndx, ndx], np.einsum("tij,tj->ti", out.Vxx, fs), out=out.Vx)
+    else:
+        out.Vx[:] = V[:, :ndx, ndx]
+    return -1
+
+
+def _load(ws, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg) -> None:
+    """The stacked model F = [Fu Fx f'; 0 0 1], cost L in z (reg on its du, dx diagonal)
+    and the terminal value V[T]."""
+    T, ndx, nu = ws.shape
+    x_ = slice(nu, nu + ndx)
+    F, L, V = ws.F, ws.L, ws.V
     F[:, :ndx, :nu] = Fu
     F[:, :ndx, x_] = Fx
     F[:, :ndx, -1] = fs[1:]
@@ -142,6 +152,13 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
     VT[:ndx, :ndx] = Lxx[T]
     VT[:ndx, ndx] = VT[ndx, :ndx] = Lx[T]
     VT.reshape(-1)[:ndx * (ndx + 2):ndx + 2] += reg
+
+
+def _recursion(ws, fs, second_order) -> int:
+    """Q = L + F^T V' F and V = Q_xx - Q_xu Quu^-1 Q_ux from knot T-1 down to 0, in place
+    in the workspace; -1, or the knot where Quu + reg I is not positive definite."""
+    T, ndx, nu = ws.shape
+    x_ = slice(nu, nu + ndx)
     FtV, Y = ws.FtV, ws.Y
     Ytop = Y[:nu]
     # np.dot, not np.matmul: for 2-D operands it skips the gufunc machinery (0.25 us less
@@ -161,8 +178,8 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
             Qt[:nu, x_] += Hxu.T
             Qt[:nu, :nu] += Huu
         AX[:] = Qtop  # [Quu | Qux Qu]
-        if _dposv is not None:  # X <- Quu^-1 X in place (positional: f2py parses keywords slowly)
-            info = _dposv(A, X, 0, 1, 1)[2]
+        if dposv is not None:  # X <- Quu^-1 X in place (positional: f2py parses keywords slowly)
+            info = dposv(A, X, 0, 1, 1)[2]
         else:
             sol = cholesky_solve(A, X.copy())
             info = 1 if sol is None else 0
@@ -173,17 +190,4 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
         # round-off asymmetry only propagates, as V itself does
         negative(X, Ytop)
         dot(Qbot, Y, Vt)
-    # a non-finite value at any knot spreads through V[t] into every entry of Q at t - 1
-    # (0 * nan is nan) and so on down to V[0]: one check, the search only on failure
-    if not np.isfinite(V[0].sum()):
-        bad = np.flatnonzero(~np.isfinite(Xt).all(axis=(1, 2)))
-        return int(bad[-1]) if bad.size else 0
-    np.negative(Xt[:, :ndx, :].transpose(0, 2, 1), out=out.K)
-    np.negative(Xt[:, ndx, :], out=out.k)
-    # out.Vxx, Qu, Quu are views of V and Q; Vxx is symmetric to round-off (the quadratic
-    # forms that read it see only its symmetric part)
-    if fs.any():  # gap-aware
-        np.add(V[:, :ndx, ndx], np.einsum("tij,tj->ti", out.Vxx, fs), out=out.Vx)
-    else:
-        out.Vx[:] = V[:, :ndx, ndx]
     return -1

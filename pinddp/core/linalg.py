@@ -1,0 +1,28 @@
+"""Small dense linear algebra for the per-knot loops: LAPACK's dposv when scipy is there.
+
+From Python, numpy.linalg costs several times more per call than a 7x7 Cholesky solve
+itself (docs/benchmarks.md); scipy's f2py wrapper of LAPACK's dposv costs about a third.
+scipy is optional (the `fast` extra): without it `dposv` is None and callers take numpy.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+try:
+    from scipy.linalg.lapack import dposv
+except ImportError:  # pragma: no cover - scipy is optional
+    dposv = None
+
+__all__ = ["dposv", "cholesky_solve"]
+
+
+def cholesky_solve(A: np.ndarray, B: np.ndarray):
+    """Solve A X = B for symmetric positive definite A; returns X or None if A is not PD."""
+    if dposv is not None:
+        _, X, info = dposv(A, B, lower=0, overwrite_a=1, overwrite_b=0)
+        return X if info == 0 else None
+    try:
+        L = np.linalg.cholesky(A)
+    except np.linalg.LinAlgError:
+        return None
+    return np.linalg.solve(L.T, np.linalg.solve(L, B))
