@@ -1,5 +1,6 @@
-"""README.md: its Python code runs, its task file loads, its commands are the real ones,
-and its conventions table names classes that exist in pinddp and in Crocoddyl."""
+"""README.md: its Python code runs, its task file loads, its commands are the real ones;
+the conventions table (docs/design.md section 1) names classes that exist in pinddp and in
+Crocoddyl."""
 from __future__ import annotations
 
 import importlib.util
@@ -15,6 +16,7 @@ from pinddp.tasks.loader import load_task, solve_task
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
+design_md = (ROOT / "docs" / "design.md").read_text()
 SETUP = 'pip install . && pinddp solve panda --html panda.html'
 TESTS = 'pip install ".[test,bench]" && python -m pytest -q'
 
@@ -78,7 +80,7 @@ def test_documented_command_line_is_the_parser():
 
 
 def conventions() -> list[tuple[str, str]]:
-    table = README.split("## Conventions")[1].split("\n## ")[0]
+    table = design_md.split("### pinddp next to Crocoddyl")[1].split("\n#")[0]
     rows = [ln for ln in table.splitlines() if ln.startswith("| ") and not ln.startswith("| pinddp")]
     return [tuple(c.strip() for c in ln.strip("|").split(" | ")[:2]) for ln in rows if "---" not in ln]
 
