@@ -559,7 +559,7 @@ def readme(fixed, excluded, failed, tasks, results, pinddp_results):
          "joints, nq = 4: q = (cos th1, sin th1, cos th2, sin th2), upright = [1, 0, 1, 0], hanging "
          "= [-1, 0, 1, 0]; its state reference has nx = 6 entries.",
          "- Locked joints (gripper / finger / head / wheel / caster / suspension joints that are "
-         "not part of the task) are frozen at the loader's q0 (pinddp.robots does the same). "
+         "not part of the task) are frozen at the loader's q0 (pinddp.multibody.robots does the same). "
          "When `q0` is a list and joints are locked, the list has the nq of the model *after* "
          "locking (as `Robot.configuration` checks it).",
          "- Targets were checked: q_target inside the position limits, and no collision pair "
@@ -602,7 +602,7 @@ def readme(fixed, excluded, failed, tasks, results, pinddp_results):
         "stretched / singular, at a limit or outside limits). xarm7 `home` (used) is all zeros, arm "
         "straight up. The ur3/ur5 SRDFs exist but hold no group_state.",
         "- Loaders without an SRDF still carry a `ref_posture` class attribute (\"half_sitting\" by "
-        "default, e.g. allegro*): pinddp.robots exposes the neutral q0 under that name.",
+        "default, e.g. allegro*): pinddp.multibody.robots exposes the neutral q0 under that name.",
         "- `baxter` at `neutral` (arms stretched forward): |g| of left_s1 / right_s1 = 56.4 N m exceeds "
         "the 50 N m effort limit; tiago_dual's suspension joints (locked) likewise (116 > 100 N).",
         "- `panda_collision`: the loader discards its SRDF path and sets q0 = neutral, which puts "
