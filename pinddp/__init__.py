@@ -2,9 +2,12 @@
 
 DDP/FDDP (and an Augmented Lagrangian outer loop for hard constraints) in Python on top
 of Pinocchio's analytic dynamics derivatives. Conventions follow Crocoddyl's (see
-docs/design.md): x = (q, v), running cost dt * sum w/2 |r|^2, symplectic Euler or RK4.
+docs/design.md): x = (q, v), running cost dt * sum w a(r) (a = |r|^2/2 unless another
+activation is given), symplectic Euler or RK4.
 """
 from .core.action import ActionData, ActionModel
+from .core.activations import (Activation, ActivationData, Quadratic, QuadraticBarrier,
+                               WeightedQuadratic, WeightedQuadraticBarrier)
 from .core.costs import CostSum, CostTerm
 from .multibody.dynamics import Actuation, ForwardDynamics, InverseDynamics
 from .errors import (FrameNotFound, InputError, JointNotFound, PinddpError, RobotNotFound,
@@ -23,12 +26,13 @@ from .tasks.loader import Task, TaskResult, load_task, solve_task
 __version__ = "0.1.0"
 
 __all__ = [
-    "ActionData", "ActionModel", "Actuation", "ControlGravityResidual", "ControlResidual",
-    "CostSum", "CostTerm", "DDP", "Euler", "FDDP", "ForwardDynamics", "FrameNotFound",
-    "FramePlacementResidual", "FrameRotationResidual", "FrameTranslationResidual",
-    "FrameVelocityResidual", "InputError", "InverseDynamics", "JointNotFound", "PinddpError",
-    "ProblemData", "RK4", "Robot", "RobotNotFound", "SOLVERS", "ShootingProblem",
-    "SolverError", "SolverOptions", "SolverResult", "StateMultibody", "StateResidual",
-    "Task", "TaskError", "TaskResult", "bundled_tasks", "load_robot", "load_task", "solve_task",
-    "__version__",
+    "ActionData", "ActionModel", "Activation", "ActivationData", "Actuation",
+    "ControlGravityResidual", "ControlResidual", "CostSum", "CostTerm", "DDP", "Euler", "FDDP",
+    "ForwardDynamics", "FrameNotFound", "FramePlacementResidual", "FrameRotationResidual",
+    "FrameTranslationResidual", "FrameVelocityResidual", "InputError", "InverseDynamics",
+    "JointNotFound", "PinddpError", "ProblemData", "Quadratic", "QuadraticBarrier", "RK4",
+    "Robot", "RobotNotFound", "SOLVERS", "ShootingProblem", "SolverError", "SolverOptions",
+    "SolverResult", "StateMultibody", "StateResidual", "Task", "TaskError", "TaskResult",
+    "WeightedQuadratic", "WeightedQuadraticBarrier", "bundled_tasks", "load_robot", "load_task",
+    "solve_task", "__version__",
 ]

@@ -1,11 +1,13 @@
 """Cost sums: total cost = (dt *) sum w/2 |r|^2, gradients Lx / Lu against manifold finite
-differences of the cost, Gauss-Newton Hessians = sum w R^T R; switching and errors."""
+differences of the cost, Gauss-Newton Hessians = sum w R^T R; switching and errors; solves
+with weighted / barrier activations (their derivatives: tests/test_activations.py)."""
 import numpy as np
 import pytest
 
-from _core_helpers import (ROBOTS, all_residuals, assert_jacobian, ee_frame, fd_jacobian, random_states,
-                           random_torques, robot)
-from pinddp import ActionModel, CostSum, ForwardDynamics, InputError, InverseDynamics, StateMultibody
+from _core_helpers import (ARM_FRAME, ARM_Q0, ARM_TARGET, ROBOTS, all_residuals, assert_jacobian, ee_frame,
+                           fd_jacobian, random_states, random_torques, robot)
+from pinddp import (FDDP, ActionModel, CostSum, ForwardDynamics, FramePlacementResidual, InputError,
+                    InverseDynamics, QuadraticBarrier, ShootingProblem, StateMultibody, WeightedQuadratic)
 from pinddp.multibody.residuals import ControlResidual, StateResidual
 
 N, DT = 4, 0.02
@@ -131,3 +133,53 @@ def test_control_gravity_needs_forward_dynamics():
     ActionModel(ForwardDynamics(st), costs, dt=DT)  # fine
     with pytest.raises(InputError, match="control_gravity.*accelerations.*ControlResidual"):
         ActionModel(InverseDynamics(st), costs, dt=DT)
+
+
+def _arm(T=50, extra=None):
+    """Crocoddyl's arm-manipulation costs on talos_arm, plus `extra(state, nu, x0)` -> {name:
+    (residual, weight, activation)} running terms."""
+    st = StateMultibody(robot("talos_arm").model)
+    dyn = ForwardDynamics(st)
+    x0 = np.concatenate([ARM_Q0, np.zeros(st.nv)])
+    fid = st.model.getFrameId(ARM_FRAME)
+    rc, tc = CostSum(st, dyn.nu), CostSum(st, dyn.nu)
+    rc.add("goal", FramePlacementResidual(st, dyn.nu, fid, ARM_TARGET), 1.0)
+    rc.add("ureg", ControlResidual(st, dyn.nu), 1e-1)
+    for name, (res, w, act) in extra(st, dyn.nu, x0).items():
+        rc.add(name, res, w, activation=act)
+    tc.add("goal", FramePlacementResidual(st, dyn.nu, fid, ARM_TARGET), 1e3)
+    return ShootingProblem(x0, ActionModel(dyn, rc, 0.01), ActionModel(dyn, tc, terminal=True), T)
+
+
+def test_solves_with_activations():
+    """A uniformly weighted quadratic is the quadratic with the weight folded in (to round-off);
+    a barrier whose box holds the whole solve adds exact zeros (bit-identical solve); a box on
+    the velocities of the first six joints holds them near it (a soft bound) at the running knots."""
+    def plain(st, nu, x0):
+        return {"xreg": (StateResidual(st, nu, x0), 0.1, None)}
+
+    def weighted(st, nu, x0):
+        return {"xreg": (StateResidual(st, nu, x0), 0.05, WeightedQuadratic(np.full(st.ndx, 2.0)))}
+
+    def wide_box(st, nu, x0):
+        box = QuadraticBarrier(np.full(st.ndx, -1e6), np.full(st.ndx, 1e6))
+        return {**plain(st, nu, x0), "box": (StateResidual(st, nu, x0), 10.0, box)}
+
+    def v_box(st, nu, x0):
+        ub = np.concatenate([np.full(st.nv, np.inf), np.full(st.nv - 1, 2.0), [np.inf]])
+        return {**plain(st, nu, x0), "vbox": (StateResidual(st, nu, x0), 1e2, QuadraticBarrier(-ub, ub))}
+
+    res = {f.__name__: FDDP(_arm(extra=f)).solve() for f in (plain, weighted, wide_box, v_box)}
+    ref = res["plain"]
+    assert ref.converged
+    assert res["weighted"].iterations == ref.iterations
+    np.testing.assert_allclose(res["weighted"].cost, ref.cost, rtol=1e-10)
+    np.testing.assert_allclose(np.asarray(res["weighted"].xs), np.asarray(ref.xs), rtol=1e-8, atol=1e-10)
+    assert res["wide_box"].iterations == ref.iterations and res["wide_box"].cost == ref.cost
+    np.testing.assert_array_equal(np.asarray(res["wide_box"].xs), np.asarray(ref.xs))
+    nq, nv = robot("talos_arm").model.nq, robot("talos_arm").model.nv
+    boxed = slice(nq, nq + nv - 1)  # the velocities of the first six joints
+    v_free = np.abs(np.asarray(ref.xs)[:-1, boxed]).max()  # running knots
+    v_boxed = np.abs(np.asarray(res["v_box"].xs)[:-1, boxed]).max()
+    assert res["v_box"].converged and v_free > 2.0 * 3
+    assert v_boxed < 2.0 + 0.25 * (v_free - 2.0), (v_free, v_boxed)

@@ -1,4 +1,5 @@
-"""Weighted sums of squared residuals: cost = sum_i w_i * 0.5 * ||r_i||^2 per knot.
+"""Weighted sums of activated residuals: cost = sum_i w_i a_i(r_i) per knot, a_i = 1/2 |r_i|^2
+unless the term was given another activation (pinddp.core.activations).
 
 `CostSum` holds named terms that can be switched on and off and re-weighted between
 solves; residual references are changed through the term's residual (e.g.
@@ -14,6 +15,7 @@ import numpy as np
 
 from ..errors import InputError, closest, names_list
 from ..multibody.kinematics import KinematicsRequest
+from .activations import Activation, ActivationData, Quadratic
 from .residuals import Residual
 from ..validation import as_float
 
@@ -22,14 +24,22 @@ __all__ = ["CostTerm", "CostSum", "CostData"]
 
 @dataclasses.dataclass
 class CostTerm:
+    """One term w * a(r): residual r (nr,) per knot, weight w >= 0, activation a (nr,) -> scalar
+    (Quadratic: a = 1/2 |r|^2). The activation is fixed when the term is added (the cost
+    data holds its ActivationData); weight and active may change between solves."""
+
     name: str
     residual: Residual
     weight: float
     active: bool = True
+    activation: Activation = dataclasses.field(default_factory=Quadratic)
 
     def __setattr__(self, key, value):  # `term.weight = w` is checked like `set_weight`
         if key == "weight":
             value = _weight(value, self.name)
+        elif key == "activation" and "activation" in self.__dict__:
+            raise InputError(f"cost {self.name!r}: the activation is fixed when the term is added; "
+                             "add a new term to use another one")
         object.__setattr__(self, key, value)
 
 
@@ -37,9 +47,22 @@ def _weight(value, name) -> float:
     return as_float(value, f"cost {name!r}: weight", low=0.0)
 
 
+def _activation(activation, name, residual) -> Activation:
+    if activation is None:
+        return Quadratic()
+    if not isinstance(activation, Activation):
+        raise InputError(f"cost {name!r}: activation must be an Activation (Quadratic, WeightedQuadratic, "
+                         f"QuadraticBarrier, WeightedQuadraticBarrier) or None, got {type(activation).__name__}")
+    if activation.nr is not None and activation.nr != residual.nr:
+        raise InputError(f"cost {name!r}: the activation {type(activation).__name__} has size {activation.nr}; "
+                         f"the residual ({residual.kind or type(residual).__name__}) has nr = {residual.nr}")
+    return activation
+
+
 class CostData:
     """cost: (N,); Lx (N, ndx); Lu (N, nu) or None (terminal); Lxx (N, ndx, ndx);
-    Lxu (N, ndx, nu); Luu (N, nu, nu); residual data per term name."""
+    Lxu (N, ndx, nu); Luu (N, nu, nu); residual data per term name; ActivationData (a (N,),
+    Ar, Arr (N, nr)) per name of a term whose activation is not Quadratic (that path needs none)."""
 
     def __init__(self, costs: "CostSum", N: int, terminal: bool):
         ndx, nu = costs.state.ndx, costs.nu
@@ -50,16 +73,24 @@ class CostData:
         self.Luu = None if terminal else np.zeros((N, nu, nu))
         self.Lxu = None if terminal else np.zeros((N, ndx, nu))
         self.residuals = {t.name: t.residual.create_data(N) for t in costs.terms.values()}
+        self.activations: dict[str, ActivationData] = {
+            t.name: t.activation.create_data(N, t.residual.nr) for t in costs.terms.values()
+            if not t.activation.is_quadratic}
 
 
 class CostSum:
-    """Named cost terms over one state and control dimension nu."""
+    """Named cost terms over one state and control dimension nu: cost = sum_i w_i a_i(r_i)
+    (times dt at a running knot). Derivatives are Gauss-Newton: Lx = sum_i w_i Rx^T Ar,
+    Lxx = sum_i w_i Rx^T diag(Arr) Rx (and the u blocks), Ar (N, nr) and Arr (N, nr) the
+    activation's gradient and diagonal Hessian; for Quadratic, Ar = r and Arr = 1."""
 
     def __init__(self, state, nu: int):
         self.state, self.nu = state, nu
         self.terms: dict[str, CostTerm] = {}
 
-    def add(self, name: str, residual: Residual, weight: float = 1.0, active: bool = True) -> CostTerm:
+    def add(self, name: str, residual: Residual, weight: float = 1.0, active: bool = True,
+            activation: Activation | None = None) -> CostTerm:
+        """A term weight * activation(residual); activation None: Quadratic (1/2 |r|^2)."""
         if not isinstance(name, str) or not name:
             raise InputError(f"a cost term name must be a non-empty string, got {name!r}")
         if name in self.terms:
@@ -69,7 +100,7 @@ class CostSum:
         if residual.state.nx != self.state.nx or residual.nu != self.nu:
             raise InputError(f"cost {name!r}: the residual was built for nx = {residual.state.nx}, "
                              f"nu = {residual.nu}; the cost sum has nx = {self.state.nx}, nu = {self.nu}")
-        term = CostTerm(name, residual, _weight(weight, name), bool(active))
+        term = CostTerm(name, residual, _weight(weight, name), bool(active), _activation(activation, name, residual))
         self.terms[name] = term
         return term
 
@@ -104,12 +135,15 @@ class CostSum:
         return [t for t in self.terms.values() if t.active and t.weight > 0]
 
     def calc(self, data: CostData, kin, X, U, scale: float = 1.0) -> np.ndarray:
-        """data.cost = scale * sum_i w_i |r_i|^2 / 2 (scale: dt at a running knot)."""
+        """data.cost = scale * sum_i w_i a_i(r_i) (scale: dt at a running knot)."""
         data.cost[:] = 0.0
         for term in self._active():
             rd = data.residuals[term.name]
             term.residual.calc(rd, kin, X, U)
-            data.cost += (0.5 * term.weight * scale) * np.einsum("nr,nr->n", rd.r, rd.r)
+            if term.activation.is_quadratic:
+                data.cost += (0.5 * term.weight * scale) * np.einsum("nr,nr->n", rd.r, rd.r)
+            else:
+                data.cost += (term.weight * scale) * term.activation.calc(data.activations[term.name], rd.r)
         return data.cost
 
     def calc_diff(self, data: CostData, kin, X, U, scale: float = 1.0) -> None:
@@ -126,5 +160,11 @@ class CostSum:
             rd = data.residuals[term.name]
             term.residual.calc_diff(rd, kin, X, U)
             w = term.weight * scale
-            data.cost += (0.5 * w) * np.einsum("nr,nr->n", rd.r, rd.r)
-            term.residual.add_gauss_newton(rd, w, data)
+            if term.activation.is_quadratic:
+                data.cost += (0.5 * w) * np.einsum("nr,nr->n", rd.r, rd.r)
+                term.residual.add_gauss_newton(rd, w, data)
+            else:
+                ad = data.activations[term.name]
+                term.activation.calc_diff(ad, rd.r)
+                data.cost += w * ad.a
+                term.residual.add_activation_gauss_newton(rd, w, ad.Ar, ad.Arr, data)

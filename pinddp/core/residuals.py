@@ -80,3 +80,28 @@ class Residual:
             L.Luu += w * np.matmul(np.ascontiguousarray(Ru.transpose(0, 2, 1)), Ru)
             for _, Bt, sl in blocks:
                 L.Lxu[:, sl, :] += w * np.matmul(Bt, Ru)
+
+    def add_activation_gauss_newton(self, data, w: float, Ar: np.ndarray, Arr: np.ndarray, L):
+        """L.Lx += w Rx^T Ar, L.Lxx += w Rx^T diag(Arr) Rx (and the u blocks): the Gauss-Newton
+        terms of w a(r) for an activation with gradient Ar (N, nr) and diagonal Hessian Arr
+        (N, nr) (pinddp.core.activations). add_gauss_newton is the case Ar = r, Arr = 1."""
+        nv = self.nv
+        g = w * Ar
+        S = (w * Arr)[:, :, None]
+        blocks = [(B, np.ascontiguousarray(B.transpose(0, 2, 1)), S * B, sl)
+                  for B, sl in ((data.Rq, slice(0, nv)), (data.Rv, slice(nv, 2 * nv))) if B is not None]
+        for B, _, _, sl in blocks:
+            L.Lx[:, sl] += np.einsum("nri,nr->ni", B, g)
+        for i, (_, Bti, _, si) in enumerate(blocks):
+            for _, _, SBj, sj in blocks[i:]:
+                H = np.matmul(Bti, SBj)
+                L.Lxx[:, si, sj] += H
+                if si != sj:
+                    L.Lxx[:, sj, si] += H.transpose(0, 2, 1)
+        if data.Ru is not None and L.Lu is not None:
+            Ru = data.Ru
+            SRu = S * Ru
+            L.Lu += np.einsum("nri,nr->ni", Ru, g)
+            L.Luu += np.matmul(np.ascontiguousarray(Ru.transpose(0, 2, 1)), SRu)
+            for _, Bt, _, sl in blocks:
+                L.Lxu[:, sl, :] += np.matmul(Bt, SRu)
