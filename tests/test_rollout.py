@@ -4,9 +4,10 @@ partial step and open gaps."""
 import numpy as np
 import pytest
 
-from _core_helpers import arm_problem, direct_next, robot
+from _core_helpers import ARM_Q0, arm_problem, direct_next, robot
 from pinddp import (ActionModel, ControlResidual, CostSum, ForwardDynamics, FramePlacementResidual,
                     ShootingProblem, StateMultibody)
+from pinddp.multibody.dynamics import Actuation
 from pinddp.solvers.rollout import Rollout
 
 
@@ -74,7 +75,7 @@ def test_lean_equals_generic_and_pinocchio(name, alpha, with_gaps):
     # what the costs read afterwards: the frames at every knot and the accelerations
     dl, dg = lean.data.segments[0][3], generic.data.segments[0][3]
     for f in dl.kin.H:
-        np.testing.assert_allclose(dl.kin.H[f], dg.kin.H[f], rtol=0, atol=1e-10)
+        np.testing.assert_allclose(dl.kin.H[f], dg.kin.H[f], rtol=0, atol=1e-10 * max(1.0, np.abs(dg.kin.H[f]).max()))
     np.testing.assert_allclose(dl.dyn.a, dg.dyn.a, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(dl.xnext, dg.xnext, rtol=1e-9, atol=1e-10)
     cl = problem.costs_after_steps(lean.data, lean.xs_try, lean.us_try)
@@ -97,20 +98,50 @@ def test_tiny_step_reproduces_the_trajectory_exactly():
     assert np.array_equal(r.us_try, us) and np.array_equal(r.xs_try, xs)
 
 
-def test_generic_path_where_the_lean_one_does_not_apply():
-    # RK4 and an under-actuated talos_arm
-    from pinddp.multibody.dynamics import Actuation
-
-    rk4 = arm_problem(T=5, integrator="rk4")
-    assert Rollout(rk4, rk4.create_data()).lean == [False]
-    arm = robot("talos_arm").model
-    sa = StateMultibody(arm)
+def _under_actuated_problem(T):
+    """talos_arm with its last joint unactuated (ForwardDynamics, nu = 6 < nv = 7)."""
+    sa = StateMultibody(robot("talos_arm").model)
     under = ForwardDynamics(sa, Actuation(sa, actuated=range(6)))
     c = CostSum(sa, under.nu)
     c.add("u", ControlResidual(sa, under.nu), 1.0)
-    xa = np.zeros(sa.nx)
-    p = ShootingProblem(xa, ActionModel(under, c, 0.01), ActionModel(under, CostSum(sa, under.nu), terminal=True), 5)
-    assert Rollout(p, p.create_data()).lean == [False]
+    x0 = np.concatenate([ARM_Q0, np.zeros(sa.nv)])
+    return ShootingProblem(x0, ActionModel(under, c, 0.01), ActionModel(under, CostSum(sa, under.nu), terminal=True), T)
+
+
+NO_LEAN = {"rk4": lambda T: arm_problem(T=T, integrator="rk4"),
+           "inverse": lambda T: arm_problem(T=T, dynamics="inverse"),
+           "under_actuated": _under_actuated_problem}
+
+
+@pytest.mark.parametrize("name", NO_LEAN)
+def test_models_without_a_fast_pass_are_rolled_out_generically(name):
+    # the model says it has no fast pass (lean_rollout -> None): the rollout steps it
+    # with its own stepper, the same trajectory as problem.rollout (no feedback, alpha 1)
+    problem = NO_LEAN[name](6)
+    T, nu, ndx = problem.T, problem.nu, problem.state.ndx
+    assert problem.running_models[0].lean_rollout(problem.create_data().segments[0][3],
+                                                  np.zeros((T + 1, problem.state.nx + problem.state.nv + 1)),
+                                                  np.zeros((T, nu))) is None
+    r = Rollout(problem, problem.create_data())
+    assert r.lean == [False]
+    us = np.tile(problem.quasi_static(), (T, 1)) + 0.1 * np.random.default_rng(2).standard_normal((T, nu))
+    assert not r(np.zeros((T + 1, problem.state.nx)), us, np.zeros((T, nu, ndx)), np.zeros((T, nu)), 1.0,
+                 problem.x0, None, derivatives=True)
+    xs = problem.rollout(us)
+    np.testing.assert_array_equal(r.us_try, us)
+    scale = np.abs(xs).max()
+    np.testing.assert_allclose(r.xs_try, xs, rtol=1e-12, atol=1e-14 * scale)
+
+
+def test_the_rollout_does_not_inspect_model_types():
+    # which knots get a fast pass is the models' decision (ActionModel.lean_rollout)
+    import inspect
+
+    import pinddp.solvers.rollout as ro
+
+    source = inspect.getsource(ro)
+    assert "isinstance" not in source and "type(" not in source
+    assert "import pinocchio" not in source and "multibody" not in source.split('"""', 2)[2]
 
 
 def test_a_model_changed_after_the_solver_was_built_is_seen():
@@ -162,9 +193,9 @@ def test_derivatives_from_the_rollout_equal_calc_diffs_own(name):
 def test_lean_path_without_batch_aba(monkeypatch):
     # Pinocchio builds without pin.abaInParallel: the lean path takes CRBA + nonLinearEffects
     # + LAPACK for the accelerations; same trajectory as the generic path
-    import pinddp.solvers.rollout as ro
+    import pinddp.multibody.euler as euler
 
-    monkeypatch.setattr(ro, "_BATCH_ABA", False)
+    monkeypatch.setattr(euler, "BATCH_ABA", False)
     rng = np.random.default_rng(4)
     problem = arm_problem(T=10)
     xs, us, K, k = _policy(problem, rng)
@@ -174,11 +205,12 @@ def test_lean_path_without_batch_aba(monkeypatch):
     for r in (lean, generic):
         r(xs, us, K, k, 0.5, problem.x0, gaps)
     assert lean.lean == [True] and lean.segments[0][4].pool is None
-    np.testing.assert_allclose(lean.xs_try, generic.xs_try, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(lean.us_try, generic.us_try, rtol=1e-12, atol=1e-12)
-    for f in lean.data.segments[0][3].kin.H:
-        np.testing.assert_allclose(lean.data.segments[0][3].kin.H[f], generic.data.segments[0][3].kin.H[f],
-                                   rtol=0, atol=1e-12)
+    np.testing.assert_allclose(lean.xs_try, generic.xs_try, rtol=1e-12,
+                               atol=1e-12 * max(1.0, np.abs(generic.xs_try).max()))
+    np.testing.assert_allclose(lean.us_try, generic.us_try, rtol=1e-12,
+                               atol=1e-12 * max(1.0, np.abs(generic.us_try).max()))
+    for f, H in generic.data.segments[0][3].kin.H.items():
+        np.testing.assert_allclose(lean.data.segments[0][3].kin.H[f], H, rtol=0, atol=1e-12 * max(1.0, np.abs(H).max()))
 
 
 def test_two_segments_solve_as_one():
@@ -195,5 +227,38 @@ def test_two_segments_solve_as_one():
     res = two.solve()
     assert two.rollout.lean == [True, True]
     assert res.iterations == one.iterations and res.cost == pytest.approx(one.cost, rel=1e-14)
-    np.testing.assert_allclose(res.xs, one.xs, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(res.us, one.us, rtol=0, atol=1e-10)
+    # round-off relative to the largest entry (velocities reach ~190 rad/s)
+    np.testing.assert_allclose(res.xs, one.xs, rtol=0, atol=1e-12 * max(1.0, np.abs(one.xs).max()))
+    np.testing.assert_allclose(res.us, one.us, rtol=0, atol=1e-10 * max(1.0, np.abs(one.us).max()))
+
+
+def _attributes(obj):
+    """The instance attributes of obj and of the models it holds, as comparable bytes."""
+    seen, out = set(), {}
+
+    def walk(o, path):
+        if id(o) in seen or not hasattr(o, "__dict__") or type(o).__module__.split(".")[0] != "pinddp":
+            return
+        seen.add(id(o))
+        for k, v in vars(o).items():
+            out[f"{path}.{k}"] = v.tobytes() if isinstance(v, np.ndarray) else repr(v)
+            walk(v, f"{path}.{k}")
+            for i, w in enumerate(v.values() if isinstance(v, dict) else v if isinstance(v, list) else ()):
+                walk(w, f"{path}.{k}[{i}]")
+
+    walk(obj, "model")
+    return out
+
+
+@pytest.mark.parametrize("integrator", ["euler", "rk4"])
+def test_a_solve_leaves_the_models_unchanged(integrator):
+    # models are shared by knots and concurrent solves: caches live in the data
+    # (FramePlacementResidual's M_ref^-1, RK4's one-knot buffers), not on the models
+    from pinddp import FDDP
+
+    problem = arm_problem(T=8, integrator=integrator)
+    models = [problem.running_models[0], problem.terminal_model]
+    before = [_attributes(m) for m in models]
+    FDDP(problem).solve()
+    problem.rollout(np.tile(problem.quasi_static(), (problem.T, 1)))
+    assert [_attributes(m) for m in models] == before

@@ -17,7 +17,6 @@ import numpy as np
 from .costs import CostSum
 from ..errors import InputError, names_list
 from .integrators import INTEGRATORS
-from ..multibody.kinematics import KinematicsData
 from ..validation import as_float
 
 __all__ = ["ActionModel", "ActionData"]
@@ -33,16 +32,14 @@ class ActionData:
 
     def __init__(self, model: "ActionModel", N: int):
         self.N = N
-        self.kin = KinematicsData(model.state.model, model.request(), N)
+        self.kin = model.state.create_kinematics(model.request(), N)
         self.costs = model.costs.create_data(N, terminal=model.terminal)
         if model.terminal:
             self.integ = None
             self.xnext = self.Fx = self.Fu = None
-            self.pin = model.state.model.createData()
         else:
             self.integ = model.integrator.create_data(model.state, model.dynamics, N)
             self.xnext, self.Fx, self.Fu = self.integ.xnext, self.integ.Fx, self.integ.Fu
-            self.pin = self.integ.dyn.pin
         c = self.costs
         self.cost, self.Lx, self.Lu, self.Lxx, self.Lxu, self.Luu = c.cost, c.Lx, c.Lu, c.Lxx, c.Lxu, c.Luu
         self.constraints = [cm.create_data(N) for cm in model.constraints]
@@ -100,10 +97,7 @@ class ActionModel:
     def _knots(self, data, X, U, derivatives, dynamics_ready=False):
         """Dynamics (running) or kinematics (terminal) for every knot; frames gathered."""
         if self.terminal:
-            nq = self.state.nq
-            gather, pdata = data.kin.gather, data.pin
-            for t in range(X.shape[0]):
-                gather(t, X[t, :nq], X[t, nq:], pdata, derivatives)
+            data.kin.evaluate(X, derivatives)
             return
         if dynamics_ready:
             self.integrator.calc_diff(data.integ, self.state, self.dynamics, X, U, self.dt, evaluated=True)
@@ -130,6 +124,18 @@ class ActionModel:
         if make is None:
             return lambda t: self.step(data, X, U, t)
         return make(data.integ, self.state, self.dynamics, X, U, self.dt, data.kin.gatherer())
+
+    def lean_rollout(self, data: ActionData, W, U):
+        """This model's own fast forward pass of data's knots, or None (then `stepper`).
+
+        W (N+1, nx + nv + 1): the rows (x, w, 1) of the knots and of the state after the
+        last one (w an nv scratch, 1 for affine terms), U (N, nu): the controls; both
+        filled in place by the returned object's `run(xs, us, K, k, alpha, gaps,
+        derivatives)` (pinddp.solvers.rollout). The integrator and the dynamics decide
+        whether they have one; the rollout never inspects their types."""
+        if self.terminal:
+            return None
+        return self.integrator.lean_rollout(data.integ, data.kin, self.state, self.dynamics, W, U, self.dt)
 
     def calc_costs(self, data: ActionData, X, U=None) -> np.ndarray:
         """Costs of N knots whose dynamics/frames were computed by `step` or `_knots`."""

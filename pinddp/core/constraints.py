@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from ..multibody.kinematics import KinematicsRequest
+from .request import KinematicsRequest
 
 __all__ = [
     "Constraint", "ConstraintData", "ResidualEquality", "PythonConstraint",

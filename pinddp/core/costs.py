@@ -14,8 +14,8 @@ import dataclasses
 import numpy as np
 
 from ..errors import InputError, closest, names_list
-from ..multibody.kinematics import KinematicsRequest
 from .activations import Activation, ActivationData, Quadratic
+from .request import KinematicsRequest
 from .residuals import Residual
 from ..validation import as_float
 

@@ -12,14 +12,14 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-import pinocchio as pin
 
 __all__ = ["Euler", "RK4", "IntegratorData", "INTEGRATORS"]
 
 
 class IntegratorData:
     """xnext: (N, nx); Fx: (N, ndx, ndx); Fu: (N, ndx, nu); dyn: the dynamics data of the
-    first stage (accelerations at the knots); stages: extra stage data (RK4)."""
+    first stage (accelerations at the knots); stages: extra stage data (RK4); one: the
+    buffers of a single knot for `step` (RK4), else None."""
 
     def __init__(self, state, dynamics, N: int, n_stages: int):
         self.xnext = np.zeros((N, state.nx))
@@ -27,6 +27,7 @@ class IntegratorData:
         self.Fu = np.zeros((N, state.ndx, dynamics.nu))
         self.dyn = dynamics.create_data(N)
         self.stages = [dynamics.create_data(N) for _ in range(n_stages - 1)]
+        self.one = None
 
 
 def _step(state, X, dX):
@@ -78,8 +79,7 @@ class Euler:
         if one is None:
             return lambda t: self.step(data, state, dynamics, X, U, t, dt, on_knot)
         a_of = one(data.dyn, on_knot)
-        nq, xn, vector, model = state.nq, data.xnext, state.vector_space, state.model
-        integrate = pin.integrate
+        nq, xn, vector, integrate = state.nq, data.xnext, state.vector_space, state.integrate_q
 
         def step(t):
             x, xt = X[t], xn[t]
@@ -90,10 +90,15 @@ class Euler:
             if vector:
                 np.add(q, dt * vn, out=xt[:nq])
             else:
-                xt[:nq] = integrate(model, q, dt * vn)
+                xt[:nq] = integrate(q, dt * vn)
             return xt
 
         return step
+
+    def lean_rollout(self, data: IntegratorData, kin, state, dynamics, W, U, dt: float):
+        """The dynamics' own fast forward pass under this scheme (`euler_rollout`), or None:
+        see `ActionModel.lean_rollout`."""
+        return dynamics.euler_rollout(data, kin, W, U, dt)
 
     def calc_diff(self, data: IntegratorData, state, dynamics, X, U, dt: float, on_knot=None,
                   evaluated: bool = False):
@@ -140,7 +145,9 @@ class RK4:
     n_stages = 4
 
     def create_data(self, state, dynamics, N: int) -> IntegratorData:
-        return IntegratorData(state, dynamics, N, 4)
+        data = IntegratorData(state, dynamics, N, 4)
+        data.one = IntegratorData(state, dynamics, 1, 4)  # `step`'s single knot
+        return data
 
     def _run(self, data, state, dynamics, X, U, dt, on_knot, derivatives):
         N, nv, ndx, nu = X.shape[0], state.nv, state.ndx, dynamics.nu
@@ -194,15 +201,17 @@ class RK4:
 
     def step(self, data: IntegratorData, state, dynamics, X, U, t: int, dt: float, on_knot=None):
         """Next state of knot t alone (the forward pass): data.xnext[t]."""
-        one = getattr(data, "_one", None)
-        if one is None:
-            one = data._one = IntegratorData(state, dynamics, 1, 4)
+        one = data.one
         gather = None if on_knot is None else (lambda _i, *args: on_knot(t, *args))
         self._run(one, state, dynamics, X[t : t + 1], U[t : t + 1], dt, gather, False)
         data.dyn.a[t] = one.dyn.a[0]
         data.dyn.tau[t] = one.dyn.tau[0]
         data.xnext[t] = one.xnext[0]
         return data.xnext[t]
+
+    def lean_rollout(self, data, kin, state, dynamics, W, U, dt):
+        """None: RK4 has no fast forward pass (the generic `stepper` runs it)."""
+        return None
 
     def calc_diff(self, data, state, dynamics, X, U, dt, on_knot=None):
         self._run(data, state, dynamics, X, U, dt, on_knot, True)

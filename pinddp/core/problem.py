@@ -148,17 +148,9 @@ class ShootingProblem:
         return xs.copy(), us.copy()
 
     def quasi_static(self, x=None) -> np.ndarray:
-        """Controls that keep x = (q, v) at zero acceleration: RNEA(q, v, 0) through the
-        actuation (forward dynamics) or zero accelerations (inverse dynamics)."""
-        import pinocchio as pin
-
-        x = self.x0 if x is None else x
-        dyn = self.running_models[0].dynamics
-        if dyn.kind == "inverse":
-            return np.zeros(self.nu)
-        model = self.state.model
-        tau = pin.rnea(model, model.createData(), x[: self.state.nq], x[self.state.nq :], np.zeros(model.nv))
-        return np.linalg.lstsq(dyn.actuation.S, tau, rcond=None)[0]
+        """Controls (nu,) that keep x (x0 by default) at zero acceleration, as the first
+        knot's dynamics define them (`quasi_static`: e.g. the gravity torques)."""
+        return self.running_models[0].dynamics.quasi_static(self.x0 if x is None else x)
 
     def initial_guess(self):
         """docs/design.md section 1: xs = [x0] * (T+1), us = [g(q0)] * T."""

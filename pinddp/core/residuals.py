@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..multibody.kinematics import KinematicsRequest
+from .request import KinematicsRequest
 
 __all__ = ["Residual", "ResidualData", "diagonals"]
 

@@ -12,19 +12,19 @@ Two models, one interface (`evaluate` over a stack, Pinocchio called once per kn
 After `evaluate` has run a knot, Pinocchio's data holds that knot's kinematics (joint
 placements, velocities and, with derivatives, joint Jacobians): `on_knot(t, q, v)` is
 called right then so costs can read frames without another kinematics pass.
+
+Each model also says how its knots start a solve (`quasi_static`) and whether it has a
+fast symplectic-Euler forward pass (`euler_rollout`: pinddp.multibody.euler, or None).
 """
 from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
 
+from ..core.linalg import dposv
 from ..errors import InputError
+from .euler import BATCH_ABA, EulerRollout, accelerations
 from .state import StateMultibody
-
-try:  # LAPACK directly (numpy.linalg costs more per call than the 7x7 solve itself)
-    from scipy.linalg.lapack import dposv as _dposv
-except ImportError:  # pragma: no cover - scipy is optional
-    _dposv = None
 
 __all__ = ["Actuation", "ForwardDynamics", "InverseDynamics", "DynamicsData"]
 
@@ -65,22 +65,8 @@ class DynamicsData:
         self.dtau_dx = np.zeros((N, nv, ndx))
         self.dtau_du = np.zeros((N, nv, nu))
         self.M = np.zeros((nv, nv), order="F")  # mass-matrix scratch for LAPACK
-
-
-def _accelerations(model, pdata, q, v, tau, M, out):
-    """out <- M(q)^-1 (tau - nle(q, v)), the accelerations ABA computes (the CRBA mass
-    matrix includes the armature, as ABA does; they agree to round-off). From Python,
-    crba + nonLinearEffects + one LAPACK solve cost less than half of `pin.aba`
-    (3.4 vs 7.8 us on talos_arm), and the forward pass calls it for every knot and trial.
-    Leaves the LOCAL joint velocities in pdata, not the world placements."""
-    if _dposv is None:
-        out[:] = pin.aba(model, pdata, q, v, tau)
-        return out
-    M[:] = pin.crba(model, pdata, q)
-    np.subtract(tau, pin.nonLinearEffects(model, pdata, q, v), out=out)
-    if _dposv(M, out, 0, 1, 1)[2] != 0:  # not positive definite: let ABA say what it gives
-        out[:] = pin.aba(model, pdata, q, v, tau)
-    return out
+        # M^-1 per knot when da/du = M^-1 S is not M^-1 itself (under-actuated)
+        self.minv = self.da_du if nu == nv else np.zeros((N, nv, nv))
 
 
 class ForwardDynamics:
@@ -99,48 +85,66 @@ class ForwardDynamics:
     def evaluate(self, data: DynamicsData, X, U, derivatives: bool, on_knot=None, rows=None):
         """Fill data.a (and with derivatives da_dx, da_du) for X: (N, nx), U: (N, nu);
         `rows` (a range) restricts the work to those knots (the forward pass steps one)."""
-        model, pdata = self.state.model, data.pin
-        nq, nv = self.state.nq, self.state.nv
-        act = self.actuation
-        if derivatives and rows is None and act.full:  # the common case, lean: per-knot Python is its cost
-            abad, a, du = pin.computeABADerivatives, data.a, data.da_du
-            dq, dv = data.da_dx[:, :, :nv], data.da_dx[:, :, nv:]
-            # zip yields the rows as views in C (X[t], x[:nq] cost a Python-level call each)
-            for t, (q, v, u) in enumerate(zip(X[:, :nq], X[:, nq:], U)):
-                dq[t], dv[t], du[t] = abad(model, pdata, q, v, u)
-                a[t] = pdata.ddq
-                if on_knot is not None:
-                    on_knot(t, q, v, pdata, True, True, False)
+        rows = rows or range(X.shape[0])
+        if derivatives:
+            self._derivatives(data, X, U, rows, on_knot)
             return data
-        for t in rows or range(X.shape[0]):
+        model, pdata, nq, tau = self.state.model, data.pin, self.state.nq, self.actuation.tau
+        for t in rows:
             q, v = X[t, :nq], X[t, nq:]
-            tau = act.tau(U[t])
-            if derivatives:
-                da_dq, da_dv, minv = pin.computeABADerivatives(model, pdata, q, v, tau)
-                data.a[t] = pdata.ddq
-                data.da_dx[t, :, :nv] = da_dq
-                data.da_dx[t, :, nv:] = da_dv
-                data.da_du[t] = minv if act.full else minv @ act.S
-            else:
-                _accelerations(model, pdata, q, v, tau, data.M, data.a[t])
-            if on_knot is not None:  # ABA: LOCAL velocities; its derivatives: placements + Jacobians
-                on_knot(t, q, v, pdata, derivatives, derivatives, not derivatives)
+            accelerations(model, pdata, q, v, tau(U[t]), data.a[t], data.M)
+            if on_knot is not None:  # CRBA + nle: LOCAL velocities, no world placements
+                on_knot(t, q, v, pdata, False, False, True)
         return data
+
+    def _derivatives(self, data, X, U, rows, on_knot):
+        """da/dx, da/du by Pinocchio's ABA derivatives (a as a by-product): one call per
+        knot, the torques and da/du = M^-1 S as stacks around the loop."""
+        model, pdata, nq = self.state.model, data.pin, self.state.nq
+        lo, hi, act = rows.start, rows.stop, self.actuation
+        abad, a, minv = pin.computeABADerivatives, data.a, data.minv
+        dq, dv = data.da_dx[:, :, :self.state.nv], data.da_dx[:, :, self.state.nv:]
+        taus = U[lo:hi] if act.full else U[lo:hi] @ act.S.T
+        # zip yields the rows as views in C (X[t], x[:nq] cost a Python-level call each)
+        for t, q, v, tau in zip(rows, X[lo:hi, :nq], X[lo:hi, nq:], taus):
+            dq[t], dv[t], minv[t] = abad(model, pdata, q, v, tau)
+            a[t] = pdata.ddq
+            if on_knot is not None:  # ABA derivatives: placements and joint Jacobians
+                on_knot(t, q, v, pdata, True, True, False)
+        if not act.full:
+            np.matmul(minv[lo:hi], act.S, out=data.da_du[lo:hi])
 
     def one(self, data: DynamicsData, on_knot=None):
         """a_of(t, q, v, u) -> data.a[t]: `evaluate` (values only) of one knot with the
         lookups done once, for the forward pass (one call per knot and trial step)."""
         model, pdata, a_out, M = self.state.model, data.pin, data.a, data.M
         tau = None if self.actuation.full else self.actuation.tau
-        acc = _accelerations
+        acc = accelerations
 
         def a_of(t, q, v, u):
-            a = acc(model, pdata, q, v, u if tau is None else tau(u), M, a_out[t])
+            a = acc(model, pdata, q, v, u if tau is None else tau(u), a_out[t], M)
             if on_knot is not None:
                 on_knot(t, q, v, pdata, False, False, True)
             return a
 
         return a_of
+
+    def euler_rollout(self, integ, kin, W, U, dt: float):
+        """The fast symplectic-Euler forward pass of a run of knots (pinddp.multibody.euler),
+        or None where it does not compute what `evaluate` does: under-actuation, joints
+        with non-identity Lie-group Jacobians, kinematics other than frame placements.
+        integ: the knots' IntegratorData; W, U: see `EulerRollout`."""
+        if not (self.actuation.full and self.state.tangent_identity and kin.placements_only
+                and (BATCH_ABA or dposv is not None)):
+            return None
+        return EulerRollout(self.state, integ, kin, W, U, dt)
+
+    def quasi_static(self, x) -> np.ndarray:
+        """The controls (nu,) that hold x = (q, v) at zero acceleration: RNEA(q, v, 0)
+        through the actuation (least squares when under-actuated)."""
+        model, nq = self.state.model, self.state.nq
+        tau = pin.rnea(model, model.createData(), x[:nq], x[nq:], np.zeros(model.nv))
+        return np.linalg.lstsq(self.actuation.S, tau, rcond=None)[0]
 
 
 class InverseDynamics:
@@ -174,3 +178,11 @@ class InverseDynamics:
             if on_knot is not None:  # RNEA: LOCAL velocities; its derivatives: everything
                 on_knot(t, q, v, pdata, derivatives, derivatives, True)
         return data
+
+    def euler_rollout(self, integ, kin, W, U, dt: float):
+        """None: no fast forward pass (the generic `stepper` steps these knots)."""
+        return None
+
+    def quasi_static(self, x) -> np.ndarray:
+        """The controls (nu,) that hold x at zero acceleration: zero accelerations."""
+        return np.zeros(self.nu)

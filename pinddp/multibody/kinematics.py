@@ -1,8 +1,9 @@
 """Frame kinematics gathered per knot, stored as stacks for the residuals.
 
-Residuals declare what they read (`KinematicsRequest`); an action model merges the
-requests of its costs and constraints and, inside its one Pinocchio loop over the knots,
-copies exactly those quantities out of Pinocchio's data into stacked arrays:
+Residuals declare what they read (pinddp.core.request.KinematicsRequest); an action
+model merges the requests of its costs and constraints, its state creates the buffers
+(`StateMultibody.create_kinematics`) and, inside the dynamics' one Pinocchio loop over the
+knots, exactly those quantities are copied out of Pinocchio's data into stacked arrays:
 
 - placement: H[fid] (N, 4, 4) world placement of the frame;
 - jacobian: J[fid] (N, 6, nv) in the LOCAL frame;
@@ -15,30 +16,18 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["KinematicsRequest", "KinematicsData"]
+from ..core.request import KinematicsRequest
+
+__all__ = ["KinematicsData"]
 
 _LOCAL = pin.ReferenceFrame.LOCAL
 
 
-class KinematicsRequest:
-    """The frames (by id) and quantities a set of residuals reads."""
-
-    def __init__(self):
-        self.placement: set[int] = set()
-        self.velocity: set[int] = set()
-        self.gravity = False
-        self.collision = False
-
-    def merge(self, other: "KinematicsRequest") -> "KinematicsRequest":
-        self.placement |= other.placement
-        self.velocity |= other.velocity
-        self.gravity |= other.gravity
-        self.collision |= other.collision
-        return self
-
-
 class KinematicsData:
-    """Stacks of frame quantities for N knots; `gather` fills knot t from Pinocchio's data."""
+    """Stacks of frame quantities for N knots; `gather` fills knot t from Pinocchio's data.
+
+    placement_frames: the frame ids with placements (sorted); placements_only: nothing
+    but placements (and Jacobians) is requested, the forward pass's common case."""
 
     def __init__(self, model: pin.Model, request: KinematicsRequest, N: int):
         nv = model.nv
@@ -55,6 +44,16 @@ class KinematicsData:
         self._placement = sorted(request.placement)
         self._velocity = sorted(request.velocity)
         self.empty = not (self._placement or self._velocity or request.gravity)
+        self.placement_frames = tuple(self._placement)
+        self.placements_only = not self._velocity and self.g is None
+        self.pin = model.createData()  # for knots without dynamics (`evaluate`)
+
+    def evaluate(self, X, derivatives: bool) -> None:
+        """Fill the stacks for X (N, nx) with a kinematics pass of their own (the terminal
+        knot: no dynamics pass to read them from)."""
+        nq, gather, pdata = self.model.nq, self.gather, self.pin
+        for t in range(X.shape[0]):
+            gather(t, X[t, :nq], X[t, nq:], pdata, derivatives)
 
     def gatherer(self, derivatives: bool = False):
         """`gather` with the branching done once, for a dynamics pass that leaves (with

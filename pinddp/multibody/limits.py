@@ -19,7 +19,7 @@ import numpy as np
 
 from ..core.constraints import Constraint, _bound_vector, _finite
 from ..errors import InputError, JointNotFound, closest, names_list
-from .kinematics import KinematicsRequest
+from ..core.request import KinematicsRequest
 
 __all__ = ["JointPositionLimits", "JointVelocityLimits", "TorqueLimits", "FrameBox"]
 

@@ -16,7 +16,7 @@ import pinocchio as pin
 from .collision import Obstacle, closest_segments
 from ..core.constraints import Constraint
 from ..errors import InputError, closest, names_list
-from .kinematics import KinematicsRequest
+from ..core.request import KinematicsRequest
 
 __all__ = ["ObstacleAvoidance", "FrameSpheresObstacle"]
 

@@ -10,11 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ..core.request import KinematicsRequest
 from ..core.residuals import Residual, ResidualData, diagonals
 from ..errors import InputError
 from ..validation import as_array, as_int
 from . import se3
-from .kinematics import KinematicsRequest
 
 __all__ = [
     "FramePlacementResidual",
@@ -97,24 +97,28 @@ class FramePlacementResidual(_FrameResidual):
         self.translation = translation
         self.rotation = rotation
 
-    def _relative(self, kin):
-        """M_ref^-1 oMf for the stack, (N, 4, 4): one batched product. M_ref^-1 is kept
-        while the reference's values stay the same (compared by value: a reference
-        changed in place is seen too)."""
+    def create_data(self, N):
+        data = ResidualData(self, N)
+        data.minv, data.minv_key = np.eye(4), None  # M_ref^-1 and the reference it was made from
+        return data
+
+    def _relative(self, data, kin):
+        """M_ref^-1 oMf for the stack, (N, 4, 4): one batched product. M_ref^-1 is kept in
+        the data while the reference's values stay the same (compared by value: a
+        reference changed in place is seen too)."""
         key = (self.translation.tobytes(), self.rotation.tobytes())
-        if getattr(self, "_minv_key", None) != key:
-            Minv = np.eye(4)
+        if data.minv_key != key:
             Rt = self.rotation.T
-            Minv[:3, :3] = Rt
-            Minv[:3, 3] = -(Rt @ self.translation)
-            self._minv, self._minv_key = Minv, key
-        return np.matmul(self._minv, kin.H[self.frame_id])
+            data.minv[:3, :3] = Rt
+            data.minv[:3, 3] = -(Rt @ self.translation)
+            data.minv_key = key
+        return np.matmul(data.minv, kin.H[self.frame_id])
 
     def calc(self, data, kin, X, U):
-        se3.log6(self._relative(kin), out=data.r)
+        se3.log6(self._relative(data, kin), out=data.r)
 
     def calc_diff(self, data, kin, X, U):
-        _, Jl = se3.log6_and_jacobian(self._relative(kin), out_r=data.r)
+        _, Jl = se3.log6_and_jacobian(self._relative(data, kin), out_r=data.r)
         np.matmul(Jl, kin.J[self.frame_id], out=data.Rq)
 
 

@@ -16,6 +16,8 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InputError
+from ..validation import as_array
+from .kinematics import KinematicsData
 
 __all__ = ["StateMultibody"]
 
@@ -187,13 +189,15 @@ class StateMultibody:
     def check(self, x, name: str = "x") -> np.ndarray:
         """x as a float array of shape (nx,), finite, q on the configuration manifold
         (unit quaternions / unit complex numbers); InputError otherwise."""
-        from ..validation import as_array
-
         x = as_array(x, name, (self.nx,), shape_text=f"({self.nx},) = (nq + nv,)")
         if not self.vector_space and not pin.isNormalized(self.model, x[: self.nq], 1e-4):
             raise InputError(f"{name}: the configuration q = {np.round(x[: self.nq], 6).tolist()} is not on "
                              "the manifold (quaternion / continuous-joint (cos, sin) entries must have unit norm)")
         return x
+
+    def create_kinematics(self, request, N: int) -> KinematicsData:
+        """The buffers of N knots for what `request` (a KinematicsRequest) asks."""
+        return KinematicsData(self.model, request, N)
 
     # -- configuration-level operations (stacks (N, nq) / (N, nv)) ---------------------
     def integrate_q(self, q, dq, out=None):

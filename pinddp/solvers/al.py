@@ -38,7 +38,7 @@ import numpy as np
 
 from ..core.constraints import violation
 from ..errors import InputError, SolverError
-from ..multibody.kinematics import KinematicsRequest
+from ..core.request import KinematicsRequest
 from . import SOLVERS, SolverOptions, SolverResult
 from ..validation import as_int
 
