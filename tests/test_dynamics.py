@@ -95,3 +95,20 @@ def test_underactuated_actuation_selects_joints():
         Actuation(st, actuated=[0, 0])
     with pytest.raises(InputError, match=r"\[0, 6\)"):
         Actuation(st, actuated=[6])
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_quasi_static_controls_hold_the_state(name):
+    # the dynamics' own start controls: ABA at them gives zero accelerations (forward),
+    # the selected gravity/Coriolis torques (under-actuated), zero accelerations (inverse)
+    st, X, _ = _setup(name, 7)
+    m, pd = st.model, st.model.createData()
+    for x in X[:2]:
+        q, v = x[:st.nq], x[st.nq:]
+        u = ForwardDynamics(st).quasi_static(x)
+        a = pin.aba(m, pd, q, v, u)
+        np.testing.assert_allclose(a, 0.0, atol=1e-9 * max(1.0, np.abs(u).max()))
+        idx = [0, 2]
+        under = ForwardDynamics(st, Actuation(st, actuated=idx)).quasi_static(x)
+        np.testing.assert_allclose(under, u[idx], rtol=1e-12, atol=1e-12 * max(1.0, np.abs(u).max()))
+        np.testing.assert_array_equal(InverseDynamics(st).quasi_static(x), np.zeros(st.nv))
