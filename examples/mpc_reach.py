@@ -260,7 +260,8 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--steps", type=int, default=d.steps, help=f"control steps (default {d.steps})")
     p.add_argument("--horizon", type=int, default=d.horizon, help=f"OCP knots T (default {d.horizon})")
-    p.add_argument("--solver", choices=sorted(pinddp.SOLVERS), default=d.solver)
+    # the OCP has no constraints, and the Crocoddyl twin has these two
+    p.add_argument("--solver", choices=("ddp", "fddp"), default=d.solver)
     p.add_argument("--max-iter", type=int, default=d.max_iter, help="iterations per warm-started solve")
     p.add_argument("--th-stop", type=float, default=d.th_stop, help="stop on expected improvement below this")
     p.add_argument("--crocoddyl", action="store_true",

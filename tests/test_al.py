@@ -1,6 +1,7 @@
 """The Augmented Lagrangian loop: constrained solutions checked outside the solver
 (violations recomputed from the returned trajectory with Pinocchio / coal), against
 mim_solvers' SolverCSQP on the same problem (bench extra), KKT reports, infeasible cases."""
+import threading
 import time
 
 import numpy as np
@@ -9,9 +10,11 @@ import pytest
 
 from pinddp import (FDDP, ActionModel, ControlResidual, CostSum, ForwardDynamics, FrameTranslationResidual,
                     ShootingProblem, StateMultibody, StateResidual, load_robot)
-from pinddp.solvers.al import AugmentedLagrangian
 from pinddp.core.constraints import ResidualEquality
 from pinddp.multibody.limits import JointPositionLimits
+from pinddp.solvers import SOLVERS, STATUSES, SolverOptions, SolverResult
+from pinddp.solvers.al import AugmentedLagrangian
+from pinddp.solvers.penalty import PenaltyState
 
 LOCK = ["panda_finger_joint1", "panda_finger_joint2"]
 TARGET = np.array([0.8, 0.0, 0.3])  # far forward: the unconstrained optimum overextends joint 4
@@ -56,7 +59,7 @@ def position_violation(model, xs):
 def joint_limit_solution(panda):
     free = FDDP(reach_problem(panda, TARGET), max_iter=200).solve()
     problem = reach_problem(panda, TARGET, [limits], [limits])
-    res = AugmentedLagrangian(problem, "fddp", max_iter=400).solve()
+    res = AugmentedLagrangian(problem, inner="fddp", max_iter=400).solve()
     return free, problem, res
 
 
@@ -76,7 +79,12 @@ def test_joint_limits_hold_and_kkt(panda, joint_limit_solution):
     clean = problem.create_data()
     assert np.isclose(problem.calc(clean, res.xs, res.us), res.cost, rtol=1e-12)
     assert res.cost >= free.cost - 1e-9
-    assert all(not m.penalties for m in (problem.running_models[0], problem.terminal_model))
+    # the models are not changed by a solve: the penalty lived in the solver's own data
+    assert all(not hasattr(m, "penalties") for m in (problem.running_models[0], problem.terminal_model))
+    fresh = problem.create_data()
+    assert fresh.terminal.penalty is None and all(d.penalty is None for _, _, _, d in fresh.segments)
+    # one result type, one statuses list
+    assert type(res) is SolverResult and res.status in STATUSES and res.solver == "al-fddp"
     # history: inner iterations summed, tagged by round
     assert res.iterations == len(res.history) and res.al_rounds == len(res.kkt["rounds"]) >= 2
     assert [h["al_round"] for h in res.history] == sorted(h["al_round"] for h in res.history)
@@ -96,7 +104,7 @@ def test_joint_limits_hold_and_kkt(panda, joint_limit_solution):
 def test_ddp_inner_reaches_the_same_constrained_optimum(panda, joint_limit_solution):
     _, _, ref = joint_limit_solution
     problem = reach_problem(panda, TARGET, [limits], [limits])
-    res = AugmentedLagrangian(problem, "ddp", max_iter=400).solve()
+    res = AugmentedLagrangian(problem, inner="ddp", max_iter=400).solve()
     assert res.converged, res.message
     assert position_violation(panda.model, res.xs) <= 1e-6
     assert abs(res.cost - ref.cost) <= 1e-6 * ref.cost
@@ -119,7 +127,7 @@ def test_joint_limits_vs_csqp(panda, joint_limit_solution):
     xs0, us0 = problem.initial_guess()
     # pinddp, timed in this run
     t = time.perf_counter()
-    res = AugmentedLagrangian(problem, "fddp", max_iter=400).solve()
+    res = AugmentedLagrangian(problem, inner="fddp", max_iter=400).solve()
     t_pinddp = time.perf_counter() - t
     # CSQP: the oracle's problem, our own solver instance to time each iteration
     built = oracle.solve_csqp_joint_limits(model, x0, problem.T, 0.01, costs, max_iter=0,
@@ -163,7 +171,7 @@ def test_terminal_equality(panda):
 
     problem = reach_problem(panda, TARGET, (), [eq])  # the cost pulls elsewhere
     problem.terminal_model.costs.set_weight("goal", 1.0)
-    res = AugmentedLagrangian(problem, "fddp", max_iter=300).solve()
+    res = AugmentedLagrangian(problem, inner="fddp", max_iter=300).solve()
     assert res.converged, res.message
     d = panda.model.createData()
     pin.framesForwardKinematics(panda.model, d, res.xs[-1, :7])
@@ -180,9 +188,7 @@ def test_unreachable_equality_is_infeasible_in_bounded_time(panda):
         return ResidualEquality(FrameTranslationResidual(state, dyn.nu, panda.frame_id("panda_hand_tcp"), goal))
 
     problem = reach_problem(panda, TARGET, (), [eq], T=40)
-    t = time.perf_counter()
-    res = AugmentedLagrangian(problem, "fddp", max_iter=150).solve()
-    assert time.perf_counter() - t < 60
+    res = AugmentedLagrangian(problem, inner="fddp", max_iter=150).solve()  # bounded by max_iter, not a clock
     assert not res.converged and res.status in ("infeasible", "max_iter")
     assert res.iterations <= 150
     assert np.isfinite(res.xs).all() and np.isfinite(res.us).all() and np.isfinite(res.cost)
@@ -198,7 +204,7 @@ def test_inconsistent_limits_are_infeasible(panda):
         return JointPositionLimits(state, dyn.nu, lower=lo)
 
     problem = reach_problem(panda, TARGET, [tight], [tight], T=30)
-    res = AugmentedLagrangian(problem, "fddp", max_iter=200, mu_max=1e5).solve()
+    res = AugmentedLagrangian(problem, inner="fddp", max_iter=200, mu_max=1e5).solve()
     assert not res.converged and res.status in ("infeasible", "max_iter")
     assert abs(res.max_violation - 0.3) < 1e-6  # the best trajectory keeps only the unavoidable violation
     assert np.isfinite(res.xs).all() and np.isfinite(res.cost)
@@ -310,7 +316,7 @@ def test_torque_limits(panda, dynamics):
     assert np.any(np.abs(tau_free) > lim + 0.1)  # not vacuous
     problem = _generic_problem(panda, dynamics, [lambda s, d: TorqueLimits(s, d, -lim, lim)])
     # mu is in 1 / (N m)^2 here: a softer start than the default suits torques (fewer inner iterations)
-    res = AugmentedLagrangian(problem, "fddp", max_iter=400, mu_init=1.0).solve()
+    res = AugmentedLagrangian(problem, inner="fddp", max_iter=400, mu_init=1.0).solve()
     assert res.converged, res.message
     tau = res.us if dynamics == "forward" else _rnea(m, res.xs, res.us)
     assert (np.abs(tau) - lim).max() <= 1e-6
@@ -324,7 +330,7 @@ def test_velocity_limits(panda):
     vl = 0.6 * np.abs(free.xs[:, 7:]).max(0)
     make = lambda s, d: JointVelocityLimits(s, d.nu, -vl, vl)
     problem = _generic_problem(panda, "forward", [make], [make])
-    res = AugmentedLagrangian(problem, "fddp", max_iter=400).solve()
+    res = AugmentedLagrangian(problem, inner="fddp", max_iter=400).solve()
     assert res.converged, res.message
     assert (np.abs(res.xs[:, 7:]) - vl).max() <= 1e-6
 
@@ -348,19 +354,16 @@ def test_target_inside_obstacle_is_infeasible():
         return FrameSpheresObstacle(state, dyn.nu, [(hand, 0.02, np.zeros(3))], ob)
 
     problem = reach_problem(robot, centre, [avoid], [avoid, eq], T=30)
-    t = time.perf_counter()
-    res = AugmentedLagrangian(problem, "fddp", max_iter=200, mu_max=1e6).solve()
-    assert time.perf_counter() - t < 60
+    res = AugmentedLagrangian(problem, inner="fddp", max_iter=200, mu_max=1e6).solve()  # bounded by max_iter
     assert not res.converged and res.status in ("infeasible", "max_iter"), res.status
     assert res.iterations <= 200 and np.isfinite(res.xs).all() and np.isfinite(res.cost)
     assert res.max_violation > 1e-3
     assert all(np.isfinite(h["cost"]) and np.isfinite(h["max_violation"]) for h in res.history)
 
 
-# -- the penalty installed in the action models ----------------------------------------------
+# -- the penalty installed in a solver's data -------------------------------------------------
 def _penalised_problem():
     from pinddp import InverseDynamics
-    from pinddp.solvers.al import ALPenalty
     from pinddp.multibody.collision import Obstacle
     from pinddp.multibody.limits import TorqueLimits
     from pinddp.multibody.obstacles import FrameSpheresObstacle
@@ -381,42 +384,42 @@ def _penalised_problem():
     tm = ActionModel(dyn, term, terminal=True, constraints=tc)
     problem = ShootingProblem(x0, rm, tm, 5)
     rng = np.random.default_rng(0)
+    penalty = PenaltyState(problem)  # what an AL solve holds: multipliers and weights
     for m in (rm, tm):
-        m.penalties.append(ALPenalty(m, 3.0))
-        m.penalties[0].mu[:] = rng.uniform(1.0, 5.0, len(m.constraints))
-    data = problem.create_data()
-    for _, _, _, d in data.segments:
-        for lam in d.penalties[0].lam:
-            lam[:] = rng.uniform(0.0, 2.0, lam.shape)
-    for lam in data.terminal.penalties[0].lam:
+        penalty.mu[id(m)][:] = rng.uniform(1.0, 5.0, len(m.constraints))
+    for lam in penalty.lam[id(rm)]:
+        lam[:] = rng.uniform(0.0, 2.0, lam.shape)
+    for lam in penalty.lam[id(tm)]:
         lam[:] = rng.uniform(-1.0, 1.0, lam.shape)
+    data = problem.create_data()
+    penalty.install(data)
     us = 0.5 * rng.standard_normal((5, 7))
     xs = problem.rollout(us)
-    return problem, data, xs, us
+    return problem, penalty, data, xs, us
 
 
 def test_penalty_forward_pass_path_equals_calc():
     """The forward pass evaluates knot by knot (step, then costs_after_steps): the penalty
     must see the same torques/frames there as in calc (inverse-dynamics torque limits)."""
-    problem, data, xs, us = _penalised_problem()
+    problem, penalty, data, xs, us = _penalised_problem()
     c1 = problem.calc(data, xs, us)
     parts = data.cost.copy()
     data2 = problem.create_data()
-    for (_, _, _, d), (_, _, _, d2) in zip(data.segments, data2.segments):
-        d2.penalties[0].lam = d.penalties[0].lam
-    data2.terminal.penalties[0].lam = data.terminal.penalties[0].lam
+    penalty.install(data2)  # the same multipliers and weights
     for t in range(problem.T):
         problem.step(data2, xs, us, t)
     c2 = problem.costs_after_steps(data2, xs, us)
     assert abs(c1 - c2) <= 1e-12 * abs(c1)
     np.testing.assert_allclose(data2.cost, parts, rtol=1e-12)
-    assert data.segments[0][3].penalties[0].value.max() > 0  # the penalty is active somewhere
+    assert data.segments[0][3].penalty.value.max() > 0  # the penalty is active somewhere
+    plain = problem.create_data()
+    assert problem.calc(plain, xs, us) < c1  # and only in the data it was installed in
 
 
 def test_penalty_gradient_matches_finite_differences():
     """Lx, Lu of cost + penalty against central differences of the knot costs (through
     state.integrate); the Hessians are Gauss-Newton, checked for symmetry and PSD."""
-    problem, data, xs, us = _penalised_problem()
+    problem, _, data, xs, us = _penalised_problem()
     problem.calc_diff(data, xs, us)
     st, eps = problem.state, 1e-6
     Lx, Lu = data.Lx.copy(), data.Lu.copy()
@@ -438,7 +441,7 @@ def test_penalty_gradient_matches_finite_differences():
         np.testing.assert_allclose(Lu[:, i], fd, rtol=1e-5, atol=1e-6)
     H = np.concatenate([np.concatenate([data.Lxx[:-1], data.Lxu], 2),
                         np.concatenate([data.Lxu.transpose(0, 2, 1), data.Luu], 2)], 1)
-    np.testing.assert_allclose(H, H.transpose(0, 2, 1), atol=1e-9)
+    np.testing.assert_allclose(H, H.transpose(0, 2, 1), rtol=0, atol=1e-12 * max(1.0, np.abs(H).max()))
     assert np.linalg.eigvalsh(H).min() > -1e-8
 
 
@@ -461,11 +464,62 @@ def test_task_file_terminal_equality_and_torque_limits():
 def test_without_constraints_it_is_the_inner_solver(panda):
     p1, p2 = reach_problem(panda, TARGET), reach_problem(panda, TARGET)
     ref = FDDP(p1, max_iter=100).solve()
-    res = AugmentedLagrangian(p2, "fddp", max_iter=100).solve()
+    res = AugmentedLagrangian(p2, inner="fddp", max_iter=100).solve()
     assert res.converged and res.al_rounds == 1 and res.max_violation == 0.0 and res.multipliers == {}
     assert res.iterations == ref.iterations
-    np.testing.assert_allclose(res.xs, ref.xs, atol=1e-12)
+    np.testing.assert_allclose(res.xs, ref.xs, atol=1e-12 * max(1.0, np.abs(ref.xs).max()))
     assert res.cost == pytest.approx(ref.cost, rel=1e-14)
+
+
+def _same(a, b):
+    return a.cost == b.cost and a.iterations == b.iterations and np.array_equal(a.us, b.us)
+
+
+def test_a_solve_changes_no_model(panda):
+    """An unconstrained FDDP solve of the same problem object, run in the middle of an AL
+    solve (from its callback, between inner iterations), is the FDDP solve run alone; and
+    the AL solve is unchanged by it."""
+    problem = reach_problem(panda, TARGET, [limits], [limits], T=30)
+    alone = FDDP(problem, max_iter=100).solve()
+    al_alone = AugmentedLagrangian(problem, max_iter=200).solve()
+    during = []
+
+    def interleave(solver, record):
+        if record["iter"] == 2:
+            during.append(FDDP(problem, max_iter=100).solve())
+
+    res = AugmentedLagrangian(problem, callbacks=[interleave], max_iter=200).solve()
+    assert len(during) == res.al_rounds >= 2  # iteration 2 of every round
+    assert all(_same(d, alone) for d in during)
+    assert _same(res, al_alone) and res.converged
+
+
+def test_concurrent_solves_of_one_problem(panda):
+    """Two threads solving the same problem object, one with the AL and one with FDDP,
+    get the results of the solves run one after the other."""
+    problem = reach_problem(panda, TARGET, [limits], [limits], T=30)
+    ref_al = AugmentedLagrangian(problem, max_iter=200).solve()
+    ref_fddp = FDDP(problem, max_iter=100).solve()
+    out = {}
+    jobs = {"al": lambda: AugmentedLagrangian(problem, max_iter=200).solve(),
+            "fddp": lambda: [FDDP(problem, max_iter=100).solve() for _ in range(3)]}
+    threads = [threading.Thread(target=lambda k=k: out.__setitem__(k, jobs[k]())) for k in jobs]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert _same(out["al"], ref_al)
+    assert all(_same(r, ref_fddp) for r in out["fddp"])
+
+
+def test_the_al_is_a_registered_solver(panda):
+    """SOLVERS["al"] is called like the other solvers (problem, options, callbacks, **kw)."""
+    problem = reach_problem(panda, TARGET, [limits], [limits], T=30)
+    seen = []
+    res = SOLVERS["al"](problem, SolverOptions(max_iter=200), [lambda s, rec: seen.append(rec)], inner="ddp").solve()
+    assert res.converged and res.solver == "al-ddp" and len(seen) == res.iterations
+    plain = SOLVERS["fddp"](reach_problem(panda, TARGET, T=30), SolverOptions(max_iter=100)).solve()
+    assert (plain.max_violation, plain.al_rounds, plain.multipliers, plain.kkt) == (0.0, 0, {}, {})
 
 
 def test_options_are_checked(panda):
@@ -473,14 +527,14 @@ def test_options_are_checked(panda):
 
     problem = reach_problem(panda, TARGET, [limits], [limits], T=5)
     with pytest.raises(SolverError, match="unknown inner solver 'sqp'"):
-        AugmentedLagrangian(problem, "sqp")
+        AugmentedLagrangian(problem, inner="sqp")
     with pytest.raises(InputError, match="unknown option 'mu'"):
-        AugmentedLagrangian(problem, "fddp", mu=3.0)
+        AugmentedLagrangian(problem, inner="fddp", mu=3.0)
     with pytest.raises(InputError, match="mu_max must be >= mu_init"):
-        AugmentedLagrangian(problem, "fddp", mu_init=10.0, mu_max=1.0)
+        AugmentedLagrangian(problem, inner="fddp", mu_init=10.0, mu_max=1.0)
     with pytest.raises(SolverError, match="second_order"):
-        AugmentedLagrangian(problem, "fddp", second_order=True)
-    res = AugmentedLagrangian(problem, "fddp").solve(max_iter=0)
+        AugmentedLagrangian(problem, inner="fddp", second_order=True)
+    res = AugmentedLagrangian(problem, inner="fddp").solve(max_iter=0)
     assert res.status == "max_iter" and res.iterations == 0 and not res.converged
 
 

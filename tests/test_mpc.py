@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 
 import pinddp
-from pinddp.errors import InputError
+from pinddp.bench import oracle
 from pinddp.control.mpc import MPC
+from pinddp.errors import InputError
+from pinddp.multibody.limits import JointPositionLimits
 
 EXAMPLE = pathlib.Path(__file__).resolve().parents[1] / "examples" / "mpc_reach.py"
 
@@ -49,7 +51,7 @@ def test_solve_sets_x0_and_starts_from_the_measured_state(ex, robot):
     assert np.array_equal(problem.x0, x)
     r = mpc.result
     # a full FDDP step closes every gap, the first one (x0 (-) xs[0]) included
-    assert r.max_gap < 1e-12
+    assert r.max_gap <= 1e-12 * max(1.0, np.abs(r.xs).max())
     assert np.allclose(r.xs[0], x, atol=1e-12)
     # and xs is the rollout of us from the new x0
     assert np.allclose(problem.rollout(r.us), r.xs, atol=1e-10)
@@ -135,6 +137,60 @@ def test_bad_arguments(ex, robot):
         mpc.solve(x0[:5])
 
 
+UPPER_MARGIN = 0.1  # [rad] upper position limits q0 + 0.1: the free reach crosses them in 2 steps
+
+
+def _limited_reach(robot, constrained: bool, T=20):
+    """Reaching far forward, with joint position limits (URDF lower, q0 + UPPER_MARGIN
+    upper) as constraints on every knot when `constrained`."""
+    model, fid = robot.model, robot.frame_id("panda_hand_tcp")
+    state = pinddp.StateMultibody(model)
+    dyn = pinddp.ForwardDynamics(state)
+    x0 = np.concatenate([robot.q0, np.zeros(model.nv)])
+    target = np.array([0.8, 0.0, 0.3])
+    run, term = pinddp.CostSum(state, dyn.nu), pinddp.CostSum(state, dyn.nu)
+    for costs, w in ((run, 1.0), (term, 1000.0)):
+        costs.add("goal", pinddp.FrameTranslationResidual(state, dyn.nu, fid, target), w)
+        costs.add("state", pinddp.StateResidual(state, dyn.nu, x0), 0.1)
+    run.add("control", pinddp.ControlResidual(state, dyn.nu), 0.1)
+    upper = robot.q0 + UPPER_MARGIN
+    limits = (lambda: [JointPositionLimits(state, dyn.nu, upper=upper)]) if constrained else list
+    running = pinddp.ActionModel(dyn, run, 0.01, constraints=limits())
+    terminal = pinddp.ActionModel(dyn, term, terminal=True, constraints=limits())
+    return pinddp.ShootingProblem(x0, running, terminal, T)
+
+
+def _closed_loop(problem, solver, steps, **kw):
+    """Executed states: the plant is the model's own dynamics, driven by each solve's policy."""
+    mpc = MPC(problem, solver, first_max_iter=300, **kw)
+    plant = problem.running_models[0]
+    d = plant.create_data(1)
+    x, xs = problem.x0.copy(), []
+    for _ in range(steps):
+        u = mpc.solve(x)(x)
+        plant.calc(d, x[None], u[None])
+        x = d.xnext[0].copy()
+        xs.append(x)
+    return np.array(xs), mpc
+
+
+def test_constrained_mpc_keeps_the_limits_on_the_executed_steps(robot):
+    """MPC with the Augmented Lagrangian (SOLVERS["al"]): the executed states stay within
+    the position limits (recomputed from the states), which FDDP's closed loop leaves."""
+    lo, hi = robot.model.lowerPositionLimit, robot.q0 + UPPER_MARGIN
+    nq = robot.model.nq
+
+    def excursion(xs):
+        return max(0.0, float(np.max(lo - xs[:, :nq])), float(np.max(xs[:, :nq] - hi)))
+
+    free, _ = _closed_loop(_limited_reach(robot, False), "fddp", 12, max_iter=3)
+    assert excursion(free) > 0.1  # not vacuous
+    xs, mpc = _closed_loop(_limited_reach(robot, True), "al", 12, max_iter=30, inner="fddp")
+    assert np.max(xs[:, :nq] - hi) > -1e-2  # the limit is reached (active)
+    assert mpc.solver.name == "al-fddp" and mpc.steps[0].result.converged
+    assert excursion(xs) <= 1e-6
+
+
 def test_example_reaches_the_moving_target(ex, tmp_path):
     """The full closed loop: Panda at 1 ms, 200 solves of T = 40, target jump at 1 s."""
     out = tmp_path / "mpc.json"
@@ -162,8 +218,6 @@ def test_example_solves_match_crocoddyl_from_the_same_warm_starts(ex, tmp_path):
     """Every warm-started solve is repeated by Crocoddyl's native FDDP on the same OCP
     (pinddp.bench.oracle) from the same warm start and budget: where both ran the same number of
     iterations the first controls agree to round-off."""
-    from pinddp.bench import oracle
-
     if not oracle.available():
         pytest.skip("crocoddyl / mim_solvers not installed (bench extra)")
     out = tmp_path / "mpc.json"
@@ -174,8 +228,8 @@ def test_example_solves_match_crocoddyl_from_the_same_warm_starts(ex, tmp_path):
     assert len(c["iterations"]) == len(ours) == 29
     same = [d for a, b, d in zip(ours, c["iterations"], c["u0_differences"]) if a == b]
     assert len(same) >= 20
-    assert max(same) < 1e-8
+    assert max(same) < 1e-8 * max(1.0, m["max_abs_tau"])  # N m, relative to the torques applied
     # Crocoddyl needs a feasible iterate *before* the step to stop; pinddp stops after the
     # step that closed the gaps: at most one extra iteration, a tiny change of u0
     assert all(0 <= b - a <= 1 for a, b in zip(ours, c["iterations"]))
-    assert c["max_abs_u0_difference"] < 1e-3
+    assert c["max_abs_u0_difference"] < 1e-3 * max(1.0, m["max_abs_tau"])

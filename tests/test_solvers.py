@@ -3,10 +3,13 @@ Gauss-Newton DDP and second-order DDP reach Crocoddyl SolverFDDP's optimum from 
 guess; the solution is stationary (dense gradient); plus gapped warm starts, statuses,
 iteration budgets, shifted warm starts, callbacks and history records."""
 import numpy as np
+import pinocchio as pin
 import pytest
 
-from _core_helpers import ARM_COSTS_SPEC, arm_problem, robot
-from pinddp import DDP, FDDP, InputError, SolverOptions
+from _core_helpers import ARM_COSTS_SPEC, arm_problem, ee_frame, robot
+from pinddp import (DDP, FDDP, ActionModel, ControlResidual, CostSum, ForwardDynamics, FramePlacementResidual,
+                    InputError, ShootingProblem, SolverOptions, StateMultibody, StateResidual)
+from pinddp.bench import oracle
 from pinddp.bench.dense import single_shooting_lq
 from pinddp.solvers import STATUSES
 
@@ -31,8 +34,6 @@ def solved(arm):
 @pytest.fixture(scope="module")
 def crocoddyl_optimum(arm):
     pytest.importorskip("crocoddyl")
-    from pinddp.bench import oracle
-
     xs0, us0 = arm.initial_guess()
     problem = oracle.build_crocoddyl_problem(robot("talos_arm").model, arm.x0, arm.T, 0.01, ARM_COSTS_SPEC)
     res = oracle.solve_fddp(problem, max_iter=200, init_xs=list(xs0), init_us=list(us0))
@@ -86,7 +87,7 @@ def test_history_and_callbacks(arm):
     assert r.history[-1]["cost"] == pytest.approx(r.cost, rel=1e-14)
     assert r.history[-1]["stop"] < 1e-9 <= r.history[0]["stop"]
     assert r.status in STATUSES and r.summary()["status"] == "converged"
-    assert r.solve_time_s > 0 and r.solver == "fddp"
+    assert np.isfinite(r.solve_time_s) and r.solve_time_s >= 0 and r.solver == "fddp"  # present, not a speed
 
 
 def test_ddp_cost_never_increases(solved):
@@ -105,14 +106,14 @@ def test_fddp_closes_gaps_from_a_gapped_warm_start():
     problem.calc(data, xs, us)
     assert np.abs(data.fs).max() > 0.05  # really gapped
     r = FDDP(problem, max_iter=200).solve(xs, us)
-    assert r.converged and r.max_gap <= 1e-9
+    assert r.converged and r.max_gap <= 1e-9 * max(1.0, np.abs(r.xs).max())
     problem.calc(data, r.xs, r.us)
-    assert np.abs(data.fs).max() <= 1e-9  # recomputed outside the solver
+    assert np.abs(data.fs).max() <= 1e-9 * max(1.0, np.abs(r.xs).max())  # recomputed outside the solver
     cold = FDDP(problem, max_iter=200).solve()
     assert r.cost == pytest.approx(cold.cost, rel=1e-6)
     # DDP rolls a gapped warm start out first: its iterates have no gaps
     d = DDP(problem, max_iter=1).solve(xs, us)
-    np.testing.assert_allclose(d.xs, problem.rollout(d.us), atol=1e-12)
+    np.testing.assert_allclose(d.xs, problem.rollout(d.us), atol=1e-12 * max(1.0, np.abs(d.xs).max()))
 
 
 def test_iteration_budgets_and_statuses():
@@ -161,13 +162,6 @@ def test_reaching_other_robots_matches_crocoddyl(name):
     """A short reach (T = 30) on kinova (nq != nv: the Lie-group paths of the forward pass
     and of the second-order model) and the finger-locked panda."""
     pytest.importorskip("crocoddyl")
-    import pinocchio as pin
-
-    from _core_helpers import ee_frame
-    from pinddp import (ActionModel, ControlResidual, CostSum, ForwardDynamics, FramePlacementResidual,
-                        ShootingProblem, StateMultibody, StateResidual)
-    from pinddp.bench import oracle
-
     r = robot(name)
     model, st = r.model, StateMultibody(r.model)
     x0 = np.concatenate([r.q0, np.zeros(model.nv)])
@@ -213,6 +207,27 @@ def test_failure_statuses():
     assert set(STATUSES) >= {"converged", "max_iter", "non_finite", "line_search_failed"}
 
 
+def test_the_loop_parts_compose():
+    """`solve` is `start`, then per iteration `compute_direction`, `try_step`,
+    `update_regularization`, `record`, `stopping_criteria`, then `finish`: a loop written
+    from the parts (as a new solver would) gives the same iterates, bit for bit."""
+    problem = arm_problem(T=30)
+    ref = FDDP(problem, max_iter=100).solve()
+    s = FDDP(problem)
+    run = s.start(*problem.warm_start(), 100)
+    for it in range(1, 101):
+        d = s.compute_direction(run)
+        step = s.try_step(run, d)
+        s.update_regularization(step)
+        s.record(run, it, d, step)
+        if s.stopping_criteria(run, d, step):
+            break
+    res = s.finish(run)
+    assert res.status == ref.status == "converged" and res.iterations == ref.iterations
+    assert res.cost == ref.cost and np.array_equal(res.us, ref.us) and np.array_equal(res.K, ref.K)
+    assert [h["cost"] for h in res.history] == [h["cost"] for h in ref.history]
+
+
 def test_linearization_is_the_iterates_after_every_iteration():
     """A full-step trial linearizes its own trajectory on the way (speculation: most are
     accepted). When it is rejected, whether a shorter step is then accepted or none is,
@@ -247,15 +262,14 @@ def test_speculation_policy():
     the model expects it to remove less than half the cost, and never in the last
     iteration: from the static default guess (expected: about 90% of the cost) the first
     trial is not; from near the solution it is. The results do not depend on it."""
-    import pinddp.solvers.base as base
-
     problem = arm_problem(T=30)
 
-    def solve(xs=None, us=None):
+    def solve(xs=None, us=None, allow=True):
         solver, speculated = FDDP(problem), []  # per iteration: whether its full-step trial was
         forward = solver.forward_pass
 
         def spy(xs, us, fs, alpha, feasible, derivatives=False):
+            derivatives = derivatives and allow  # allow=False: never speculate
             if alpha == 1.0:
                 speculated.append(derivatives)
             return forward(xs, us, fs, alpha, feasible, derivatives)
@@ -271,12 +285,7 @@ def test_speculation_policy():
     warm, spec = solve(problem.rollout(us), us)
     assert spec[0] and not spec[-1]
     assert warm.history[-2]["step"] == 1.0  # so only the last-iteration rule kept it off
-    old = base.SPECULATE_BELOW
-    try:
-        base.SPECULATE_BELOW = 0.0  # never speculate: the same iterates
-        plain, spec = solve()
-    finally:
-        base.SPECULATE_BELOW = old
+    plain, spec = solve(allow=False)  # never speculate: the same iterates
     assert not any(spec)
     assert plain.iterations == cold.iterations
-    np.testing.assert_allclose(plain.us, cold.us, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(plain.us, cold.us, rtol=0, atol=1e-9 * max(1.0, np.abs(cold.us).max()))

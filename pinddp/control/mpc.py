@@ -6,6 +6,8 @@ re-solves warm-started from the previous solution shifted one knot ahead
 (`SolverResult.shifted()`, its first knot replaced by x), and returns the feedback
 `Policy` u = us[0] + K[0] (x (-) xs[0]) of the new solution. Only the first solve starts
 cold (the default initial guess (docs/design.md section 1)) and gets its own, larger iteration budget.
+With constraints (solver "al", the Augmented Lagrangian) only the trajectory is
+warm-started: each solve starts its multipliers from zero (pinddp.solvers.al).
 
 Targets move between solves by changing a residual's reference in place, nothing is
 rebuilt: `mpc.set_reference("goal", "translation", p)` does
@@ -62,9 +64,13 @@ class MPCStep:
 class MPC:
     """Receding-horizon wrapper. `MPC(problem, solver="fddp", max_iter=3, th_stop=...)`.
 
-    max_iter: iteration budget of each warm-started solve; first_max_iter: budget of the
-    first (cold) solve; the other keywords go to the solver's `SolverOptions`
-    (th_stop, reg_init, ...); `second_order=True` is passed to DDP.
+    solver: a name of pinddp.solvers.SOLVERS ("fddp", "ddp", or "al", the Augmented
+    Lagrangian for a problem with constraints, e.g. `MPC(problem, "al", inner="fddp",
+    tol_violation=1e-6)`); max_iter: iteration budget of each warm-started solve (for
+    "al": inner iterations over all its rounds); first_max_iter: budget of the first
+    (cold) solve; the other keywords go to the solver's constructor: `SolverOptions`
+    fields (th_stop, reg_init, ...), `second_order=True` for DDP, and for "al" `inner`,
+    `second_order` and the `ALOptions` fields.
     """
 
     def __init__(self, problem, solver: str = "fddp", max_iter: int = 3, first_max_iter: int = 100, **options):

@@ -6,9 +6,10 @@ Pinocchio loop (dynamics, then the frames the costs need, read from the same Pin
 data) followed by stacked numpy algebra. `U=None` marks the terminal knot: no dynamics,
 cost not scaled by dt (docs/design.md section 1).
 
-Constraints (`constraints`) are evaluated by the solvers that handle them; `penalties`
-are objects that add to the cost and its derivatives after the cost sum (the Augmented
-Lagrangian loop installs one there, so the unconstrained solvers see only a cost).
+Constraints (`constraints`, part of the immutable model) are evaluated by the solvers
+that handle them. A solver may set `ActionData.penalty` in its own data: calc_costs and
+calc_diff then add it to the cost and its derivatives after the cost sum (the Augmented
+Lagrangian, pinddp.solvers.al, does so; the model is never changed by a solve).
 """
 from __future__ import annotations
 
@@ -43,7 +44,9 @@ class ActionData:
         c = self.costs
         self.cost, self.Lx, self.Lu, self.Lxx, self.Lxu, self.Luu = c.cost, c.Lx, c.Lu, c.Lxx, c.Lxu, c.Luu
         self.constraints = [cm.create_data(N) for cm in model.constraints]
-        self.penalties = [p.create_data(N) for p in model.penalties]
+        # a penalty added after the cost sum, set by the solver that owns this data:
+        # penalty.calc(data, X, U) / penalty.calc_diff(data, X, U) (pinddp.solvers.penalty)
+        self.penalty = None
 
     @property
     def dyn(self):
@@ -83,11 +86,10 @@ class ActionModel:
             raise InputError(f"unknown integrator {integrator!r}; valid: {names_list(INTEGRATORS)}")
         self.integrator = INTEGRATORS[integrator]()
         self.constraints = list(constraints)
-        self.penalties = []
 
     def request(self):
         req = self.costs.request()
-        for c in [*self.constraints, *self.penalties]:
+        for c in self.constraints:
             req.merge(c.request())
         return req
 
@@ -140,8 +142,8 @@ class ActionModel:
     def calc_costs(self, data: ActionData, X, U=None) -> np.ndarray:
         """Costs of N knots whose dynamics/frames were computed by `step` or `_knots`."""
         self.costs.calc(data.costs, data.kin, X, U, 1.0 if self.terminal else self.dt)
-        for p, pd in zip(self.penalties, data.penalties):
-            p.calc(pd, data, X, U)
+        if data.penalty is not None:
+            data.penalty.calc(data, X, U)
         return data.cost
 
     def calc_diff(self, data: ActionData, X, U=None, dynamics_ready: bool = False) -> None:
@@ -150,5 +152,5 @@ class ActionModel:
         with derivatives, pinddp.solvers.rollout, left them)."""
         self._knots(data, X, U, True, dynamics_ready)
         self.costs.calc_diff(data.costs, data.kin, X, U, 1.0 if self.terminal else self.dt)
-        for p, pd in zip(self.penalties, data.penalties):
-            p.calc_diff(pd, data, X, U)
+        if data.penalty is not None:
+            data.penalty.calc_diff(data, X, U)

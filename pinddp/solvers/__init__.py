@@ -1,8 +1,15 @@
-"""Solvers: DDP (Gauss-Newton or second order) and FDDP, around one shared backward pass."""
-from .base import STATUSES, ShootingSolver, SolverOptions, SolverResult
+"""Solvers: DDP (Gauss-Newton or second order) and FDDP around one shared backward pass, and
+the Augmented Lagrangian for constrained problems around either; all return a SolverResult.
+
+SOLVERS maps a name to a solver class called as `SOLVERS[name](problem, options, callbacks, **kw)`
+(MPC and the task loader build their solvers through it)."""
+from .al import ALOptions, AugmentedLagrangian
+from .base import ShootingSolver, SolverOptions
 from .ddp import DDP
 from .fddp import FDDP
+from .result import STATUSES, SolverResult
 
-SOLVERS = {"ddp": DDP, "fddp": FDDP}
+SOLVERS = {"ddp": DDP, "fddp": FDDP, "al": AugmentedLagrangian}
 
-__all__ = ["DDP", "FDDP", "SOLVERS", "STATUSES", "ShootingSolver", "SolverOptions", "SolverResult"]
+__all__ = ["ALOptions", "AugmentedLagrangian", "DDP", "FDDP", "SOLVERS", "STATUSES", "ShootingSolver",
+           "SolverOptions", "SolverResult"]

@@ -1,9 +1,19 @@
-"""What DDP and FDDP share: options, the result, regularization, the iteration loop.
+"""What the shooting solvers share: options, the result, and the iteration loop in parts.
 
-The loop (Crocoddyl's, see docs): compute derivatives at (xs, us); run the shared
-backward pass, raising the regularization until Quu + reg I is positive definite; try the
-step lengths 1, 1/2, ..., 2^-9 with a forward pass; accept on the expected improvement;
-lower the regularization after a long step and raise it after a short or failed one.
+One iteration (Crocoddyl's loop, docs/design.md section 0) is a sequence of methods that a
+new solver (box-QP DDP, SQP) reuses or overrides one at a time:
+
+- `compute_direction`: with the derivatives at the iterate (xs, us) in `data`, the
+  backward pass, raising the regularization until Quu + reg I is positive definite
+  (`factorize`), and the expected improvement of the LQ model (`expected_improvement`);
+- `try_step`: the line search: forward passes for the step lengths 1, 1/2, ..., 2^-9,
+  accepted on the expected improvement (`acceptance`), then the iterate moved to the
+  accepted trial and linearized there (`accept`);
+- `update_regularization`: lower it after a long step, raise it after a short or failed one;
+- `record` (history, log, callbacks), `stopping_criteria`, and `finish` (the result).
+
+What one solve carries between iterations is a `SolveState`; the iterate itself is
+`solver.xs`, `solver.us` (updated in place, for callbacks), its linearization `solver.data`.
 
 Stopping criterion: the trajectory is dynamically feasible (no gaps) and
 `stop = |d1 + d2/2| < th_stop` (default 1e-9), the cost decrease the LQ model predicts
@@ -21,19 +31,17 @@ from typing import Callable
 import numpy as np
 
 from ..core.backward import RiccatiBuffers, backward_pass
-from ..errors import InputError, SolverError, closest, names_list
-from .rollout import Rollout
+from ..errors import InputError, closest, names_list
 from ..validation import as_float, as_int
+from .result import SolverResult
+from .rollout import Rollout
+from .thresholds import REG_FLOOR, SPECULATE_BELOW
 
-__all__ = ["SolverOptions", "SolverResult", "ShootingSolver", "STATUSES"]
+__all__ = ["SolverOptions", "ShootingSolver", "SolveState", "Direction", "Step", "Timings"]
 
 log = logging.getLogger("pinddp.solver")
 
-# speculate on a full step (see `solve`) only while the LQ model's expected improvement
-# for it is below this fraction of the cost
-SPECULATE_BELOW = 0.5
-
-STATUSES = ("converged", "max_iter", "regularization_ceiling", "line_search_failed", "non_finite")
+clock = time.process_time  # the phases are timed in process CPU time (SolverResult.timings)
 
 
 @dataclasses.dataclass
@@ -88,44 +96,66 @@ class SolverOptions:
         return self
 
 
+
+class Timings:
+    """Process CPU time [s] of one solve's phases and the pass counts (SolverResult.timings)."""
+
+    def __init__(self):
+        self.start = clock()
+        self.calc_diff = self.backward = self.forward = 0.0
+        self.n_backward = self.n_forward = 0
+
+    def as_dict(self) -> dict:
+        phases = self.calc_diff + self.backward + self.forward
+        return dict(calc_diff=self.calc_diff, backward=self.backward, forward=self.forward,
+                    other=clock() - self.start - phases, n_backward=self.n_backward,
+                    n_forward=self.n_forward)
+
+
 @dataclasses.dataclass
-class SolverResult:
-    """xs (T+1, nx), us (T, nu), K (T, nu, ndx), k (T, nu): the solution and its
-    feedback policy u = us + k-step + K (x (-) xs); cost: the total cost of (xs, us);
-    status: one of STATUSES; history: one dict per iteration; solve_time_s: [s]."""
+class SolveState:
+    """What one solve carries between iterations. cost: the total cost at the iterate;
+    stop: the expected improvement of the last direction (inf before the first);
+    full_step: the last accepted step was full (the next full-step trial is then
+    linearized on the way); status, message: how the solve ends; history: the records."""
 
-    xs: np.ndarray
-    us: np.ndarray
-    K: np.ndarray
-    k: np.ndarray
-    cost: float
-    iterations: int
-    converged: bool
-    status: str
-    max_gap: float
-    stop: float
-    solver: str
-    history: list
-    solve_time_s: float
-    reg: float = 0.0
+    max_iter: int
+    cost: float = np.inf
+    stop: float = np.inf
+    full_step: bool = True  # the first trial speculates too (MPC warm starts take full steps)
+    status: str = "max_iter"
     message: str = ""
-    # process CPU time [s] spent in calc_diff, backward passes, forward passes (line
-    # search) and the rest of the solve, with the counts n_backward, n_forward (CPU time:
-    # on a loaded machine wall-clock sums also count the waits for a core)
-    timings: dict = dataclasses.field(default_factory=dict)
+    history: list = dataclasses.field(default_factory=list)
+    t_start: float = dataclasses.field(default_factory=time.perf_counter)
+    timings: Timings = dataclasses.field(default_factory=Timings)
 
-    def shifted(self):
-        """(xs, us) moved one knot ahead, the last knot repeated: a warm start for MPC."""
-        xs = np.concatenate([self.xs[1:], self.xs[-1:]])
-        us = np.concatenate([self.us[1:], self.us[-1:]])
-        return xs, us
 
-    def summary(self) -> dict:
-        return {
-            "solver": self.solver, "converged": self.converged, "status": self.status,
-            "iterations": self.iterations, "cost": self.cost, "stop": self.stop,
-            "max_gap": self.max_gap, "solve_time_s": self.solve_time_s,
-        }
+@dataclasses.dataclass
+class Direction:
+    """One backward pass's direction (K, k in solver.riccati) and its LQ model.
+    fs (T+1, ndx): the gaps it saw (zeros for DDP); feasible: no gaps; the expected
+    improvement of a step alpha is alpha (dg + alpha dq / 2) (plus the gap terms of the
+    trial, see `acceptance`); stop = |dg + dq / 2|; converging: stop < th_stop (the
+    solve ends after this iteration if the iterate is, or becomes, feasible)."""
+
+    fs: np.ndarray
+    feasible: bool
+    dg: float
+    dq: float
+    stop: float
+    converging: bool
+
+
+@dataclasses.dataclass
+class Step:
+    """The line search's outcome. alpha: the accepted step length (when accepted; else
+    the last one tried); dV, dV_exp: actual and expected cost decrease of the last finite
+    trial (0 without one)."""
+
+    alpha: float = 0.0
+    accepted: bool = False
+    dV: float = 0.0
+    dV_exp: float = 0.0
 
 
 class ShootingSolver:
@@ -170,18 +200,183 @@ class ShootingSolver:
         d = self.data
         return backward_pass(d.Fx, d.Fu, d.Lx, d.Lu, d.Lxx, d.Lxu, d.Luu, fs, self.reg, self.riccati, hess)
 
+    def evaluation_data(self) -> list:
+        """Every ProblemData this solver evaluates the cost in: a solver that adds a
+        penalty to the cost (pinddp.solvers.al) installs it in each. DDP adds its own."""
+        return [self.data]
+
     # -- regularization ------------------------------------------------------------------
-    def _increase_reg(self):
+    def increase_reg(self):
         o = self.options
-        # from reg = 0 (reg_min = 0 allowed) a product would stay 0 forever: start at 1e-9
-        raised = self.reg * o.reg_incfactor if self.reg > 0 else max(o.reg_min, 1e-9)
+        raised = self.reg * o.reg_incfactor if self.reg > 0 else max(o.reg_min, REG_FLOOR)
         self.reg = min(max(raised, o.reg_min), o.reg_max)
 
-    def _decrease_reg(self):
+    def decrease_reg(self):
         o = self.options
         self.reg = max(self.reg / o.reg_decfactor, o.reg_min)
 
-    # -- one forward pass ----------------------------------------------------------------
+    def update_regularization(self, step: Step) -> None:
+        """Lower the regularization after a long accepted step, raise it after a short or failed one."""
+        o = self.options
+        if step.accepted and step.alpha > o.th_stepdec:
+            self.decrease_reg()
+        if not step.accepted or step.alpha <= o.th_stepinc:
+            self.increase_reg()
+
+    # -- the loop ------------------------------------------------------------------------
+    def solve(self, xs=None, us=None, max_iter: int | None = None) -> SolverResult:
+        """Solve from the warm start (xs, us) (default: the default initial guess (docs/design.md section 1))."""
+        max_iter = as_int(self.options.max_iter if max_iter is None else max_iter, "max_iter", low=0)
+        run = self.start(*self.problem.warm_start(xs, us), max_iter)
+        for it in range(1, max_iter + 1):
+            if not self.iterate(run, it):
+                break
+        return self.finish(run)
+
+    def start(self, xs, us, max_iter: int) -> SolveState:
+        """Set up a solve at (xs, us): the iterate, the regularization, the first linearization."""
+        run = SolveState(max_iter)
+        self.xs, self.us = self.prepare(xs, us)
+        self.reg = self.options.reg_init
+        run.cost = self.linearize(run)
+        return run
+
+    def iterate(self, run: SolveState, it: int) -> bool:
+        """Iteration `it`: direction, step, regularization, record; False when the solve ends."""
+        # checked once: later iterates are checked when accepted (a rejected step keeps the checked one)
+        if it == 1 and not (np.isfinite(run.cost) and _finite_derivatives(self.data)):
+            run.status, run.message = "non_finite", "non-finite cost or derivatives at the current trajectory"
+            return False
+        d = self.compute_direction(run)
+        if d is None:  # the iteration did not complete: iterations == len(history)
+            return False
+        step = self.try_step(run, d)
+        self.update_regularization(step)
+        self.record(run, it, d, step)
+        return not self.stopping_criteria(run, d, step)
+
+    def linearize(self, run: SolveState, **kw) -> float:
+        """problem.calc_diff at the iterate into self.data (timed); its total cost."""
+        t0 = clock()
+        cost = self.problem.calc_diff(self.data, self.xs, self.us, **kw)
+        run.timings.calc_diff += clock() - t0
+        return cost
+
+    # -- the direction -------------------------------------------------------------------
+    def compute_direction(self, run: SolveState) -> Direction | None:
+        """The backward pass at the iterate and its LQ model; None (status set) when the
+        regularization reached its ceiling without a positive definite Quu."""
+        o, data = self.options, self.data
+        fs = data.fs if self.gaps else self.fs_zero
+        feasible = not self.gaps or float(np.abs(data.fs).max()) <= o.th_gaptol
+        fail = self.factorize(run, fs, self.second_order(self.xs, self.us))
+        if fail >= 0:
+            run.status = "regularization_ceiling"
+            run.message = f"Quu not positive definite at knot {fail} with regularization {self.reg:.1e}"
+            return None
+        dg, dq = self.expected_improvement(fs, feasible)
+        run.stop = stop = abs(dg + 0.5 * dq)
+        return Direction(fs, feasible, dg, dq, stop, stop < o.th_stop)
+
+    def factorize(self, run: SolveState, fs, hess) -> int:
+        """Backward passes, raising the regularization until one succeeds (-1) or the
+        regularization is at reg_max (the failing knot)."""
+        tm = run.timings
+        while True:
+            t0 = clock()
+            fail = self.backward(fs, hess)
+            tm.backward += clock() - t0
+            tm.n_backward += 1
+            if fail < 0 or self.reg >= self.options.reg_max:
+                return fail
+            self.increase_reg()
+
+    def expected_improvement(self, fs, feasible: bool):
+        """(dg, dq) of the backward pass just run (Mastalli et al. 2020); the gap terms
+        vanish when feasible."""
+        R = self.riccati
+        dg = -float(np.vdot(R.Qu, R.k))
+        dq = -float(np.vdot(R.k, np.einsum("tij,tj->ti", R.Quu, R.k)))
+        if not feasible:
+            dg -= float(np.einsum("ti,ti->", R.Vx, fs))
+            dq += float(np.vdot(fs, np.einsum("tij,tj->ti", R.Vxx, fs)))  # (3-operand einsum: 5x slower)
+        return dg, dq
+
+    # -- the step ------------------------------------------------------------------------
+    def try_step(self, run: SolveState, d: Direction) -> Step:
+        """The line search along d; an accepted trial becomes the iterate, linearized."""
+        # a full step taken last time is likely taken again (Newton's method near a
+        # solution, MPC), unless the model expects it to remove most of the cost (far from
+        # a solution, e.g. from a static guess): then the full-step trial is linearized on
+        # the way (the dynamics derivatives cost ~6 us more per knot than the values;
+        # calc_diff afterwards would cost ~13). Not in the last iteration (converging: the
+        # solver stops after this step), which needs no derivatives.
+        speculate = run.full_step and not d.converging and d.stop < SPECULATE_BELOW * run.cost
+        step, tm = Step(), run.timings
+        cost_try = np.inf
+        for alpha in self.options.alphas:
+            t0 = clock()
+            cost_try = self.forward_pass(self.xs, self.us, d.fs, alpha, d.feasible, alpha == 1.0 and speculate)
+            tm.forward += clock() - t0
+            tm.n_forward += 1
+            step.alpha = alpha
+            if not np.isfinite(cost_try):
+                continue
+            step.dV, step.dV_exp, step.accepted = self.acceptance(run.cost, cost_try, d, alpha)
+            if step.accepted:
+                break
+        if step.accepted:
+            step.accepted = self.accept(run, d, alpha, cost_try)
+        if self.stale:  # a rejected speculative trial overwrote the linearization at xs
+            self.linearize(run, gaps=False)
+            self.stale = False
+        run.full_step = step.accepted and step.alpha == 1.0
+        return step
+
+    def acceptance(self, cost: float, cost_try: float, d: Direction, alpha: float):
+        """(dV, dV_exp, accepted) of the trial in xs_try: the actual and the expected cost
+        decrease, and the acceptance test on them."""
+        o, R = self.options, self.riccati
+        dv = 0.0
+        if not d.feasible:
+            dx = self.problem.state.diff(self.xs, self.xs_try)
+            dv = -float(np.vdot(d.fs, np.einsum("tij,tj->ti", R.Vxx, dx)))
+        d1, d2 = d.dg + dv, d.dq - 2.0 * dv
+        dV_exp = alpha * (d1 + 0.5 * alpha * d2)
+        dV = cost - cost_try
+        if dV_exp >= 0:
+            ok = abs(d1) < o.th_grad or dV > o.th_acceptstep * dV_exp
+        else:
+            ok = dV > o.th_acceptnegstep * dV_exp
+        return dV, dV_exp, ok
+
+    def accept(self, run: SolveState, d: Direction, alpha: float, cost_try: float) -> bool:
+        """Move the iterate to the accepted trial and linearize there (unless the forward
+        pass did, or nothing will read it); False: non-finite derivatives there, the
+        previous iterate restored."""
+        xs, us, data = self.xs, self.us, self.data
+        closed = d.feasible or alpha == 1.0
+        xs_prev, us_prev, fs_prev = xs.copy(), us.copy(), data.fs.copy()
+        xs[:], us[:] = self.xs_try, self.us_try
+        if self.trial_derivatives:  # forward_pass linearized the trial already
+            run.cost = cost_try
+        elif closed and d.converging:  # converged below: the solver stops at this iterate,
+            run.cost = cost_try  # so its derivatives would go unread (the values are the
+            # trial's, which costs_after_steps left in data)
+        else:
+            run.cost = self.linearize(run, gaps=not closed)
+        self.stale = False
+        if not (np.isfinite(run.cost) and _finite_derivatives(data)):
+            # finite trial cost but non-finite derivatives there: reject the step (back to
+            # the previous iterate; the regularization is then raised)
+            xs[:], us[:] = xs_prev, us_prev
+            run.cost = self.linearize(run)
+            data.fs[:] = fs_prev
+            return False
+        if closed:  # the rollout closed every gap: they are zero, not round-off
+            data.fs[:] = 0.0  # (and calc_diff did not compute them)
+        return True
+
     def forward_pass(self, xs, us, fs, alpha: float, feasible: bool, derivatives: bool = False) -> float:
         """Roll out u = us + alpha k + K (x (-) xs) with the gaps closed by the fraction
         alpha (FDDP); returns the trial cost, inf when anything is non-finite.
@@ -205,166 +400,50 @@ class ShootingSolver:
             cost = problem.costs_after_steps(self.data, xt, ut)
         return cost if np.isfinite(cost) else np.inf
 
-    # -- the loop ------------------------------------------------------------------------
-    def solve(self, xs=None, us=None, max_iter: int | None = None) -> SolverResult:
-        """Solve from the warm start (xs, us) (default: the default initial guess (docs/design.md section 1))."""
-        problem, o = self.problem, self.options
-        max_iter = o.max_iter if max_iter is None else max_iter
-        max_iter = as_int(max_iter, "max_iter", low=0)
-        xs, us = problem.warm_start(xs, us)
-        t_start = time.perf_counter()
-        clock = time.process_time
-        cpu_start = clock()
-        xs, us = self.prepare(xs, us)
-        self.xs, self.us = xs, us  # the current iterate (updated in place), for callbacks
-        data, R = self.data, self.riccati
-        history = []
-        self.reg = o.reg_init
-        status, message = "max_iter", ""
-        stop = np.inf
-        alpha = 0.0
-        it = 0
-        t_diff = t_bw = t_fw = 0.0
-        full_step = True  # the first trial speculates too (MPC warm starts take full steps)
-        n_bw = n_fw = 0
-        t0 = clock()
-        cost = problem.calc_diff(data, xs, us)
-        t_diff += clock() - t0
-        for it in range(1, max_iter + 1):
-            fs = data.fs if self.gaps else self.fs_zero
-            max_gap = float(np.abs(data.fs).max())
-            feasible = (max_gap <= o.th_gaptol) or not self.gaps
-            # checked once: later iterates are checked when accepted (a rejected step keeps
-            # the checked one)
-            if it == 1 and not (np.isfinite(cost) and _finite_derivatives(data)):
-                status, message = "non_finite", "non-finite cost or derivatives at the current trajectory"
-                it -= 1
-                break
-            hess = self.second_order(xs, us)
-            while True:
-                t0 = clock()
-                fail = self.backward(fs, hess)
-                t_bw += clock() - t0
-                n_bw += 1
-                if fail < 0:
-                    break
-                if self.reg >= o.reg_max:
-                    status = "regularization_ceiling"
-                    message = f"Quu not positive definite at knot {fail} with regularization {self.reg:.1e}"
-                    break
-                self._increase_reg()
-            if status == "regularization_ceiling":
-                it -= 1  # this iteration did not complete: iterations == len(history)
-                break
-            # expected improvement (Mastalli et al. 2020), gap terms vanish when feasible
-            dg = -float(np.vdot(R.Qu, R.k))
-            dq = -float(np.vdot(R.k, np.einsum("tij,tj->ti", R.Quu, R.k)))
-            if not feasible:
-                dg -= float(np.einsum("ti,ti->", R.Vx, fs))
-                dq += float(np.vdot(fs, np.einsum("tij,tj->ti", R.Vxx, fs)))  # (3-operand einsum: 5x slower)
-            stop = abs(dg + 0.5 * dq)
-            converging = stop < o.th_stop  # then the solver stops after this iteration if feasible
-            # a full step taken last time is likely taken again (Newton's method near a
-            # solution, MPC), unless the model expects it to remove most of the cost (far
-            # from a solution, e.g. from a static guess): then the full-step trial is
-            # linearized on the way (the dynamics derivatives cost ~6 us more per knot than
-            # the values; calc_diff afterwards would cost ~13). Not in the last iteration
-            # (stop < th_stop: the solver stops after this step), which needs no derivatives.
-            speculate = full_step and not converging and stop < SPECULATE_BELOW * cost
-            accepted = False
-            dV = dVexp = 0.0
-            for alpha in o.alphas:
-                t0 = clock()
-                cost_try = self.forward_pass(xs, us, fs, alpha, feasible, alpha == 1.0 and speculate)
-                t_fw += clock() - t0
-                n_fw += 1
-                if not np.isfinite(cost_try):
-                    continue
-                dv = 0.0
-                if not feasible:
-                    dx = self.problem.state.diff(xs, self.xs_try)
-                    dv = -float(np.vdot(fs, np.einsum("tij,tj->ti", R.Vxx, dx)))
-                d1, d2 = dg + dv, dq - 2.0 * dv
-                dVexp = alpha * (d1 + 0.5 * alpha * d2)
-                dV = cost - cost_try
-                if dVexp >= 0:
-                    ok = abs(d1) < o.th_grad or dV > o.th_acceptstep * dVexp
-                else:
-                    ok = dV > o.th_acceptnegstep * dVexp
-                if ok:
-                    accepted = True
-                    break
-            if accepted:
-                closed = feasible or alpha == 1.0
-                xs_prev, us_prev, fs_prev = xs.copy(), us.copy(), data.fs.copy()
-                xs[:], us[:] = self.xs_try, self.us_try
-                if self.trial_derivatives:  # forward_pass linearized the trial already
-                    cost = cost_try
-                elif closed and converging:  # converged below: the solver stops at this
-                    cost = cost_try  # iterate, so its derivatives would go unread (the values
-                    # are the trial's, which costs_after_steps left in data)
-                else:
-                    t0 = clock()
-                    cost = problem.calc_diff(data, xs, us, gaps=not closed)
-                    t_diff += clock() - t0
-                self.stale = False
-                if not (np.isfinite(cost) and _finite_derivatives(data)):
-                    # finite trial cost but non-finite derivatives there: reject the step
-                    # (back to the previous iterate) and raise the regularization
-                    accepted = False
-                    xs[:], us[:] = xs_prev, us_prev
-                    t0 = clock()
-                    cost = problem.calc_diff(data, xs, us)
-                    data.fs[:] = fs_prev
-                    t_diff += clock() - t0
-                elif closed:  # the rollout closed every gap: they are zero, not round-off
-                    data.fs[:] = 0.0  # (and calc_diff did not compute them)
-            if self.stale:  # a rejected speculative trial overwrote the linearization at xs
-                t0 = clock()
-                problem.calc_diff(data, xs, us, gaps=False)
-                t_diff += clock() - t0
-                self.stale = False
-            full_step = accepted and alpha == 1.0
-            if accepted and alpha > o.th_stepdec:
-                self._decrease_reg()
-            if not accepted or alpha <= o.th_stepinc:
-                self._increase_reg()
-            record = {
-                "iter": it, "cost": cost, "stop": stop, "step": alpha if accepted else 0.0,
-                "reg": self.reg, "max_gap": float(np.abs(data.fs).max()), "dV": dV, "dV_exp": dVexp,
-                "time_s": time.perf_counter() - t_start,
-            }
-            history.append(record)
-            log.info("%4d  cost %.8e  stop %.3e  step %.4f  reg %.1e  gap %.2e",
-                     it, cost, stop, record["step"], self.reg, record["max_gap"])
-            for cb in self.callbacks:
-                cb(self, record)
-            was_feasible = feasible or (accepted and alpha == 1.0)
-            if was_feasible and converging:
-                status = "converged"
-                break
-            if not accepted and self.reg >= o.reg_max:
-                status, message = "line_search_failed", "no step length decreased the cost, regularization at its ceiling"
-                break
-        else:
-            if max_iter == 0:
-                it = 0
-        elapsed = time.perf_counter() - t_start
-        max_gap = float(np.abs(data.fs).max()) if self.gaps else 0.0
-        finite = bool(np.isfinite(xs).all() and np.isfinite(us).all() and np.isfinite(cost))
-        converged = status == "converged" and finite
+    # -- bookkeeping ---------------------------------------------------------------------
+    def record(self, run: SolveState, it: int, d: Direction, step: Step) -> None:
+        """The history record of iteration `it`; the log line; the callbacks cb(solver, record)."""
+        rec = {
+            "iter": it, "cost": run.cost, "stop": d.stop, "step": step.alpha if step.accepted else 0.0,
+            "reg": self.reg, "max_gap": float(np.abs(self.data.fs).max()), "dV": step.dV,
+            "dV_exp": step.dV_exp, "time_s": time.perf_counter() - run.t_start,
+        }
+        run.history.append(rec)
+        log.info("%4d  cost %.8e  stop %.3e  step %.4f  reg %.1e  gap %.2e",
+                 it, run.cost, d.stop, rec["step"], self.reg, rec["max_gap"])
+        for cb in self.callbacks:
+            cb(self, rec)
+
+    def stopping_criteria(self, run: SolveState, d: Direction, step: Step) -> bool:
+        """True (status set) when the solve ends after this iteration: converged (a
+        feasible iterate and stop < th_stop) or no step accepted at the regularization ceiling."""
+        if (d.feasible or (step.accepted and step.alpha == 1.0)) and d.converging:
+            run.status = "converged"
+            return True
+        if not step.accepted and self.reg >= self.options.reg_max:
+            run.status = "line_search_failed"
+            run.message = "no step length decreased the cost, regularization at its ceiling"
+            return True
+        return False
+
+    def finish(self, run: SolveState) -> SolverResult:
+        """The result at the iterate, with the final status and message."""
+        o, R, xs, us = self.options, self.riccati, self.xs, self.us
+        elapsed = time.perf_counter() - run.t_start
+        max_gap = float(np.abs(self.data.fs).max()) if self.gaps else 0.0
+        finite = bool(np.isfinite(xs).all() and np.isfinite(us).all() and np.isfinite(run.cost))
+        status, stop = run.status, run.stop
         if status == "converged" and not finite:
             status = "non_finite"
-        if not message:
-            message = {"converged": f"converged: expected improvement {stop:.2e} < th_stop = {o.th_stop:.1e}",
-                       "max_iter": f"reached max_iter = {max_iter} (expected improvement {stop:.2e} >= th_stop = {o.th_stop:.1e})"}.get(status, status)
+        message = run.message or {
+            "converged": f"converged: expected improvement {stop:.2e} < th_stop = {o.th_stop:.1e}",
+            "max_iter": f"reached max_iter = {run.max_iter} (expected improvement {stop:.2e} >= th_stop = {o.th_stop:.1e})",
+        }.get(status, status)
         return SolverResult(
-            xs=xs, us=us, K=R.K.copy(), k=R.k.copy(), cost=float(cost), iterations=int(it),
-            converged=converged, status=status, max_gap=max_gap, stop=float(stop), solver=self.name,
-            history=history, solve_time_s=elapsed, reg=self.reg, message=message,
-            timings=dict(calc_diff=t_diff, backward=t_bw, forward=t_fw,
-                         other=clock() - cpu_start - t_diff - t_bw - t_fw, n_backward=n_bw,
-                         n_forward=n_fw),
+            xs=xs, us=us, K=R.K.copy(), k=R.k.copy(), cost=float(run.cost), iterations=len(run.history),
+            converged=status == "converged", status=status, max_gap=max_gap, stop=float(stop),
+            solver=self.name, history=run.history, solve_time_s=elapsed, reg=self.reg, message=message,
+            timings=run.timings.as_dict(),
         )
 
 

@@ -35,6 +35,7 @@ import numpy as np
 
 from ..core.backward import backward_pass
 from .base import ShootingSolver
+from .thresholds import HESSIAN_FD_STEP
 
 __all__ = ["DDP", "SecondOrderModel"]
 
@@ -47,7 +48,7 @@ class SecondOrderModel:
     (dt included) in z = (dx, du); HlT (ndx, ndx) the terminal cost's Hessian.
     """
 
-    def __init__(self, problem, eps: float = 1e-5):
+    def __init__(self, problem, eps: float = HESSIAN_FD_STEP):
         self.problem, self.eps = problem, eps
         st = problem.state
         T, ndx, nu = problem.T, st.ndx, problem.nu
@@ -55,8 +56,9 @@ class SecondOrderModel:
         self.Hf = np.zeros((T, ndx, self.nz, self.nz))
         self.Hl = np.zeros((T, self.nz, self.nz))
         self.HlT = np.zeros((ndx, ndx))
-        self.scratch = [(m, a, b, m.create_data(b - a)) for m, a, b in problem.segments]
-        self.terminal = problem.terminal_model.create_data(1)
+        # the scratch data the perturbed points are evaluated in (a penalty installed in
+        # the solver's data must be installed here too: DDP.evaluation_data)
+        self.data = problem.create_data()
         self.Lxx = np.zeros((T + 1, ndx, ndx))
         self.Lxu = np.zeros((T, ndx, nu))
         self.Luu = np.zeros((T, nu, nu))
@@ -66,31 +68,19 @@ class SecondOrderModel:
         T, ndx = self.problem.T, self.problem.state.ndx
         F = np.empty((T, ndx, self.nz))
         G = np.empty((T, self.nz))
-        for m, a, b, d in self.scratch:
+        for m, a, b, d in self.data.segments:
             m.calc_diff(d, X[a:b], U[a:b])
             F[a:b, :, :ndx], F[a:b, :, ndx:] = d.Fx, d.Fu
             G[a:b, :ndx], G[a:b, ndx:] = d.Lx, d.Lu
         return F, G
 
     def _terminal_gradient(self, x):
-        self.problem.terminal_model.calc_diff(self.terminal, x[None])
-        return self.terminal.Lx[0].copy()
+        terminal = self.data.terminal
+        self.problem.terminal_model.calc_diff(terminal, x[None])
+        return terminal.Lx[0].copy()
 
-    def _share_multipliers(self, data) -> None:
-        """Point the scratch penalty data at the multipliers of the solver's ProblemData
-        (the AL loop binds `lam` there; the Hessian must see the same penalty)."""
-        pairs = [(d2, d) for (_, _, _, d2), (_, _, _, d) in zip(self.scratch, data.segments)]
-        pairs.append((self.terminal, data.terminal))
-        for d2, d in pairs:
-            for pd2, pd in zip(d2.penalties, d.penalties):
-                if hasattr(pd, "lam"):
-                    pd2.lam = pd.lam
-
-    def compute(self, xs, us, data=None) -> None:
-        """Hessians at (xs, us); `data`: the solver's ProblemData, whose penalty
-        multipliers are shared (None: the scratch data's own)."""
-        if data is not None:
-            self._share_multipliers(data)
+    def compute(self, xs, us) -> None:
+        """Hessians at (xs, us) (of the cost plus any penalty installed in self.data)."""
         st, eps, ndx = self.problem.state, self.eps, self.problem.state.ndx
         X, U, xT = xs[:-1], us, xs[-1]
         for j in range(self.nz):
@@ -148,8 +138,11 @@ class DDP(ShootingSolver):
     def second_order(self, xs, us):
         if self._hessian is None:
             return None
-        self._hessian.compute(xs, us, self.data)
+        self._hessian.compute(xs, us)
         return self._hessian
+
+    def evaluation_data(self) -> list:
+        return [self.data] if self._hessian is None else [self.data, self._hessian.data]
 
     def backward(self, fs, hess) -> int:
         if hess is None:

@@ -217,14 +217,10 @@ class Task:
         if self.th_stop is not None:
             opts["th_stop"] = self.th_stop
         extra = {"second_order": True} if (self.second_order and name == "ddp") else {}
-        if self.constraints:
-            try:
-                from ..solvers.al import AugmentedLagrangian
-            except ImportError as exc:
-                raise TaskError(f"{self.source}: [[constraint]] tables need pinddp.solvers.al, which this "
-                                f"installation lacks ({exc})") from None
-            return AugmentedLagrangian(problem, name, options=SolverOptions(**opts),
-                                       callbacks=list(callbacks), **extra, **self.al_options)
+        if self.constraints and name != "al":  # the Augmented Lagrangian around the named solver
+            extra["inner"], name = name, "al"
+        if name == "al":
+            extra.update(self.al_options)
         return SOLVERS[name](problem, SolverOptions(**opts), list(callbacks), **extra)
 
     def build(self, solver: str | None = None, max_iter: int | None = None,
