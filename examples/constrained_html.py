@@ -103,13 +103,14 @@ def main(argv=None) -> int:
         pathlib.Path(args.json).write_text(json.dumps(doc, indent=1))
     if args.html:
         from pinddp.viz.html import export_html
+        from pinddp.viz.scene import problem_markers
 
         m = robot.model
         report = {"history": res.history, "q": res.xs[:, : m.nq], "q_lower": m.lowerPositionLimit,
                   "q_upper": m.upperPositionLimit, "tau": res.us, "tau_limit": m.effortLimit,
                   "summary": {k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in summary.items()}}
         export_html(args.html, m, robot.visual_model, res.xs[:, : m.nq], task.dt,
-                    target=task.target()[1], obstacles=task.obstacles(), path_frame="panda_hand_tcp",
+                    **problem_markers(task.build_problem()),  # target, panda_hand_tcp path, sphere
                     report=report, title="pinddp: panda_collision around a sphere (AL + FDDP)")
     return 0 if res.converged else 3
 

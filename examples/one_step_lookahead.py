@@ -31,6 +31,7 @@ except ImportError:  # run from a checkout without installing
 
 from pinddp.control import lookahead as la  # noqa: E402
 from pinddp.bench import reaching  # noqa: E402
+from pinddp.errors import InputError  # noqa: E402
 
 log = logging.getLogger("one_step_lookahead")
 
@@ -218,7 +219,7 @@ def main(argv=None) -> int:
                 variants[label] = [reaching.simulate_reaching(setup, law, q, v, args.dt, args.duration)
                                    for q, v in starts]
                 rows.append((label + " *", variants[label]))
-    except la.InputError as exc:
+    except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     law = comparison.lookahead_law

@@ -21,6 +21,12 @@ import tomllib
 
 import numpy as np
 
+from . import __version__
+from .errors import PinddpError
+from .tasks.catalogue import bundled_tasks
+from .tasks.loader import load_task, solve_task
+from .viz.html import export_task_html
+
 __all__ = ["main", "EXIT_OK", "EXIT_NOT_CONVERGED", "EXIT_BAD_INPUT"]
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 0, 2, 3
@@ -39,8 +45,6 @@ class _Parser(argparse.ArgumentParser):
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="pinddp", description="Trajectory optimization for rigid-body robots: "
                 "DDP/FDDP + Augmented Lagrangian on Pinocchio's analytic derivatives.")
-    from . import __version__
-
     p.add_argument("--version", action="version", version=f"pinddp {__version__}")
     sub = p.add_subparsers(dest="command", metavar="{solve,robots,bench}", parser_class=_Parser)
     s = sub.add_parser("solve", help="solve a task file or a bundled robot's task",
@@ -118,42 +122,8 @@ def _save_npz(path: str, result) -> None:
         np.savez(fh, **arrays)
 
 
-def _report(task, result) -> dict:
-    """The side panel of the HTML page: convergence history, joint positions and torques."""
-    import pinocchio as pin
-
-    robot = task.robot
-    model = robot.model
-    nq, nv = model.nq, model.nv
-    xs, us = result.xs, result.us
-    if task.dynamics == "forward" and us.shape[1] == nv:
-        tau = us
-    else:  # inverse dynamics: torques from RNEA along the trajectory
-        data = model.createData()
-        tau = np.array([pin.rnea(model, data, xs[t, :nq], xs[t, nq:], us[t]) for t in range(len(us))])
-    summary = {k: v for k, v in result.to_json().items() if k != "history"}
-    return {
-        "history": result.history, "q": xs[:, :nq], "q_lower": np.array(model.lowerPositionLimit),
-        "q_upper": np.array(model.upperPositionLimit), "tau": tau,
-        "tau_limit": np.array(model.effortLimit), "summary": summary,
-    }
-
-
-def _export_html(path: str, task, result) -> None:
-    from .viz.html import export_html
-
-    robot = task.robot
-    target = task.target()
-    export_html(path, robot.model, robot.visual_model, result.xs[:, : robot.model.nq], task.dt,
-                target=None if target is None else target[1], obstacles=task.obstacles(),
-                path_frame=None if target is None else target[0], report=_report(task, result),
-                title=f"pinddp: {task.name}")
-
-
 # -- commands ----------------------------------------------------------------------------------
 def _solve(args) -> int:
-    from .tasks.loader import load_task, solve_task
-
     task = load_task(args.task)
     for option, path in (("--json", args.json), ("--save", args.save), ("--html", args.html)):
         if path and path != "-":
@@ -170,7 +140,7 @@ def _solve(args) -> int:
     if args.save:
         _save_npz(args.save, result)
     if args.html:
-        _export_html(args.html, task, result)
+        export_task_html(args.html, task, result)
     if not args.quiet:
         print(f"{task.name}: {result.status} after {result.iterations} iterations, cost {result.cost:.8e}, "
               f"max gap {result.max_gap:.2e}, max violation {result.max_violation:.2e}, "
@@ -179,8 +149,6 @@ def _solve(args) -> int:
 
 
 def _robots(args) -> int:
-    from .tasks.catalogue import bundled_tasks
-
     for name in bundled_tasks():
         print(name)
     return EXIT_OK
@@ -196,8 +164,6 @@ def _bench(argv) -> int:
 
 def main(argv=None) -> int:
     """Run the command; returns the exit status (the console script passes it to sys.exit)."""
-    from .errors import PinddpError
-
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         if argv and argv[0] == "bench":  # its own options belong to pinddp.bench

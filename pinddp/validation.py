@@ -1,9 +1,14 @@
-"""Checks at the boundary: values in, a PinddpError naming the value and what is allowed
-out, so that no TypeError/ValueError from numpy or float() leaks.
+"""Checks at the boundary, in one place: values in, a PinddpError naming the value and what
+is allowed out, so that no TypeError/ValueError from numpy or float() leaks.
 
-- API arguments (`as_float`, `as_int`, `as_array`): InputError.
-- Task-file tables (`TaskTable` and `table_number`, `table_vector`, `table_rotation`, used
-  by pinddp.tasks.loader): TaskError, every message starting with the location in the file.
+- API arguments (`as_float`, `as_int`, `as_number`, `as_array`, `as_vector`, `as_rotation`):
+  InputError by default; the `error` argument of as_number / as_vector / as_rotation lets
+  the task-file checks raise TaskError with the same rule and message.
+- Obstacles (`OBSTACLE_SHAPES`, `obstacle_fields`): the one schema of a sphere / box /
+  capsule obstacle, used by pinddp.multibody.collision.Obstacle, the [[constraint]] tables
+  and the HTML export.
+- Task-file tables (`TaskTable` and `table_vector`, `table_rotation`, `unique_name`, used by
+  pinddp.tasks): TaskError, every message starting with the location in the file.
 """
 from __future__ import annotations
 
@@ -15,8 +20,9 @@ import numpy as np
 
 from .errors import InputError, TaskError, closest, names_list
 
-__all__ = ["as_float", "as_int", "as_array", "first_non_finite",
-           "TaskTable", "is_number", "type_name", "table_number", "table_vector", "table_rotation"]
+__all__ = ["as_float", "as_int", "as_number", "as_array", "as_vector", "as_rotation", "first_non_finite",
+           "OBSTACLE_SHAPES", "obstacle_fields",
+           "TaskTable", "is_number", "type_name", "table_vector", "table_rotation", "unique_name"]
 
 
 def as_float(value, name: str, *, low: float | None = None, high: float | None = None,
@@ -70,6 +76,54 @@ def as_array(value, name: str, shape: tuple | None = None, *, finite: bool = Tru
     return a
 
 
+def as_vector(value, name: str, n: int | None = None, *, allow_inf: bool = False,
+              error: type = InputError) -> np.ndarray:
+    """`value` as a fresh flat float vector of n entries (None: any), every entry finite
+    (allow_inf: +-inf allowed, e.g. a missing bound; NaN never)."""
+    try:
+        a = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        want = f" ({n} entries)" if n is not None else ""
+        raise error(f"{name} must be an array of numbers{want}, got {_short(value)}") from None
+    if n is not None and a.shape != (n,):
+        raise error(f"{name} must have {n} entries, got {a.size}")
+    if np.any(np.isnan(a)) or (not allow_inf and not np.all(np.isfinite(a))):
+        allowed = "numbers (inf allowed), not nan" if allow_inf else "finite"
+        raise error(f"{name} has non-finite entries {_short(a.tolist())}; every entry must be {allowed}")
+    return a
+
+
+def as_rotation(value, name: str = "rotation", *, error: type = InputError) -> np.ndarray:
+    """`value` as a (3, 3) rotation matrix (R^T R = I to 1e-6, det R = +1)."""
+    try:
+        R = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise error(f"{name} must be a 3x3 rotation matrix of numbers, got {_short(value)}") from None
+    if R.shape != (3, 3):
+        raise error(f"{name} must be a 3x3 matrix, got shape {R.shape}")
+    if not np.all(np.isfinite(R)):
+        raise error(f"{name} has non-finite entries; every entry must be finite")
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise error(f"{name} is not a rotation matrix (needs R^T R = I and det R = 1)")
+    return R
+
+
+def as_number(value, name: str, *, positive: bool = False, nonnegative: bool = False,
+              error: type = InputError) -> float:
+    """`value` (a real number, not a bool) as a finite float, > 0 (positive) or >= 0
+    (nonnegative) when asked."""
+    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.floating, np.integer)):
+        raise error(f"{name} must be a number, got {type_name(value)} {_short(value)}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise error(f"{name} must be a finite number, got {v!r}")
+    if positive and v <= 0:
+        raise error(f"{name} must be > 0, got {v!r}")
+    if nonnegative and v < 0:
+        raise error(f"{name} must be >= 0, got {v!r}")
+    return v
+
+
 def first_non_finite(a: np.ndarray):
     """(index tuple or int, value) of the first non-finite entry of `a`, or None."""
     bad = ~np.isfinite(a)
@@ -96,6 +150,50 @@ def _range_text(low, high, low_open, high_open, finite) -> str:
 def _short(value, limit: int = 80) -> str:
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+# -- obstacles: one schema for the API, the task tables and the HTML export --------------------
+#: shape -> its required parameters; every shape also takes an optional `rotation`.
+OBSTACLE_SHAPES = {"sphere": ("center", "radius"), "box": ("center", "size"),
+                   "capsule": ("center", "radius", "length")}
+_OBSTACLE_PARAMETERS = ("center", "radius", "size", "length", "rotation")
+
+
+def obstacle_fields(values: dict, where: str = "", *, error: type = InputError,
+                    strict: bool = False) -> dict:
+    """The validated parameters of an obstacle description `values` (a dict with "shape"
+    and the shape's keys, see OBSTACLE_SHAPES): {"shape", "center" (3,) [m], "radius" [m]
+    or None, "size" (3,) full side lengths [m] or None, "length" [m] (capsule segment along
+    local z) or None, "rotation" (3, 3)}. `where` prefixes the key names in messages;
+    strict: a parameter of another shape is an error (task tables), else it is ignored."""
+    key = (lambda k: f"{where}.{k}") if where else (lambda k: k)
+    shape = values.get("shape", "sphere")
+    if shape not in OBSTACLE_SHAPES:
+        raise error(f"{key('shape')}: unknown shape {shape!r}{closest(str(shape), OBSTACLE_SHAPES)}; "
+                    f"valid: {names_list(OBSTACLE_SHAPES)}")
+    need = OBSTACLE_SHAPES[shape]
+    for k in need:
+        if values.get(k) is None:
+            raise error(f"{where or 'obstacle'}: a {shape} obstacle needs key {k!r} (needs: {', '.join(need)})")
+    if strict:
+        for k in _OBSTACLE_PARAMETERS:
+            if k not in need and k != "rotation" and values.get(k) is not None:
+                raise error(f"{key(k)}: not a parameter of a {shape} obstacle "
+                            f"(it takes: {', '.join(need)}, rotation)")
+    rotation = values.get("rotation")
+    out = {"shape": shape, "center": as_vector(values["center"], key("center"), 3, error=error),
+           "rotation": np.eye(3) if rotation is None else as_rotation(rotation, key("rotation"), error=error),
+           "radius": None, "size": None, "length": None}
+    if "radius" in need:
+        out["radius"] = as_number(values["radius"], key("radius"), positive=True, error=error)
+    if "size" in need:
+        size = as_vector(values["size"], key("size"), 3, error=error)
+        if np.any(size <= 0):
+            raise error(f"{key('size')} must have entries > 0 (full side lengths [m]), got {size.tolist()}")
+        out["size"] = size
+    if "length" in need:
+        out["length"] = as_number(values["length"], key("length"), nonnegative=True, error=error)
+    return out
 
 
 # -- task-file tables: every message starts with the location ---------------------------------
@@ -163,7 +261,7 @@ class TaskTable:
         v = self.raw(name, default, required)
         if v is None:
             return v
-        return table_number(v, self.key(name), positive, nonnegative)
+        return as_number(v, self.key(name), positive=positive, nonnegative=nonnegative, error=TaskError)
 
     def boolean(self, name: str, default=None):
         v = self.raw(name, default)
@@ -177,35 +275,18 @@ class TaskTable:
             raise TaskError(f"{self.key(name)} must be a list of strings, got {v!r}")
         return tuple(v)
 
-    def vector(self, name: str, n: int | None = None, default=None, required=False):
+    def vector(self, name: str, n: int | None = None, default=None, required=False, allow_inf=False):
         v = self.raw(name, default, required)
         if v is None:
             return v
-        return table_vector(v, self.key(name), n)
+        return table_vector(v, self.key(name), n, allow_inf=allow_inf)
 
 
-def table_number(v, where: str, positive=False, nonnegative=False) -> float:
-    if not is_number(v):
-        raise TaskError(f"{where} must be a number, got {type_name(v)} {v!r}")
-    v = float(v)
-    if not math.isfinite(v):
-        raise TaskError(f"{where} must be a finite number, got {v!r}")
-    if positive and v <= 0:
-        raise TaskError(f"{where} must be > 0, got {v!r}")
-    if nonnegative and v < 0:
-        raise TaskError(f"{where} must be >= 0, got {v!r}")
-    return v
-
-
-def table_vector(v, where: str, n: int | None = None) -> np.ndarray:
+def table_vector(v, where: str, n: int | None = None, allow_inf: bool = False) -> np.ndarray:
+    """A TOML list of numbers (not strings or booleans numpy would convert) as a vector."""
     if not isinstance(v, (list, tuple)) or not all(is_number(x) for x in v):
-        raise TaskError(f"{where} must be a list of numbers, got {v!r}")
-    if n is not None and len(v) != n:
-        raise TaskError(f"{where} must have {n} entries, got {len(v)}")
-    a = np.array(v, dtype=float)
-    if not np.all(np.isfinite(a)):
-        raise TaskError(f"{where} must contain finite numbers, got {list(v)!r}")
-    return a
+        raise TaskError(f"{where} must be a list of numbers, got {_short(v)}")
+    return as_vector(v, where, n, allow_inf=allow_inf, error=TaskError)
 
 
 def table_rotation(v, where: str):
@@ -219,6 +300,18 @@ def table_rotation(v, where: str):
             and all(isinstance(row, (list, tuple)) for row in v)):
         raise TaskError(f"{where} must be \"initial\" or a 3x3 rotation matrix (list of 3 rows of 3 numbers), got {v!r}")
     R = np.array([table_vector(row, f"{where} row {i + 1}", 3) for i, row in enumerate(v)])
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-        raise TaskError(f"{where} is not a rotation matrix (needs R^T R = I and det R = 1)")
-    return R
+    return as_rotation(R, where, error=TaskError)
+
+
+def unique_name(given, default: str, taken, where: str, what: str) -> str:
+    """The name of a table among its kind's (costs, constraints): `given` if set (an error
+    when `taken` holds it already), else `default` numbered default_2, default_3, ...
+    past the names taken."""
+    if given is not None:
+        if given in taken:
+            raise TaskError(f"{where}.name: the name {given!r} is used by another {what}")
+        return given
+    name, k = default, 2
+    while name in taken:
+        name, k = f"{default}_{k}", k + 1
+    return name

@@ -173,14 +173,12 @@ def test_bad_input_raises_input_error():
     with pytest.raises(InputError, match="kp"):
         la.CartesianPD(-1.0)
     with pytest.raises(InputError, match="frame"):
-        la.panda_setup(frame="panda_hand_tpc")
+        reaching.panda_setup(frame="panda_hand_tpc")
 
 
-def test_bench_names_stay_importable_from_lookahead():
-    from pinddp.control.lookahead import ReachingMetrics
-
-    assert ReachingMetrics is reaching.ReachingMetrics
-    assert la.compare_controllers is reaching.compare_controllers
+def test_control_does_not_depend_on_the_bench():
+    """pinddp.bench.reaching builds on pinddp.control.lookahead, never the other way round."""
+    assert not hasattr(la, "ReachingMetrics") and not hasattr(la, "compare_controllers")
     with pytest.raises(AttributeError, match="no_such_name"):
         la.no_such_name  # noqa: B018
 

@@ -16,7 +16,8 @@ import pinddp
 import pinddp.tasks.loader
 from pinddp.errors import FrameNotFound, InputError, JointNotFound, RobotNotFound, TaskError
 from pinddp.tasks.catalogue import bundled_tasks
-from pinddp.tasks.loader import COST_KINDS, Task, load_task, solve_task
+from pinddp.tasks.loader import Task, load_task, solve_task
+from pinddp.tasks.schema import COST_KINDS
 
 PANDA = bundled_tasks()["panda"]
 _load_robot = functools.cache(pinddp.tasks.loader.load_robot)
@@ -92,11 +93,11 @@ def test_rotation_initial_is_the_frame_orientation_at_q0(doc):
     doc["cost"][0]["rotation"] = "initial"
     problem, _ = load_task(doc).build()
     res = problem.terminal_model.costs["frame_placement"].residual
-    np.testing.assert_allclose(res.rotation, data.oMf[fid].rotation, atol=1e-15)
+    np.testing.assert_allclose(res.rotation, data.oMf[fid].rotation, atol=1e-15)  # rotation entries are <= 1
     # the goal is the pose at q0: the terminal cost vanishes at x0
     td = problem.terminal_model.create_data(1)
     cost = problem.terminal_model.calc(td, problem.x0[None])
-    assert cost[0] == pytest.approx(0.0, abs=1e-20)
+    assert cost[0] == pytest.approx(0.0, abs=1e-20)  # r ~ 1e-16 (round-off of a rotation), squared
 
 
 def test_every_cost_kind_builds_its_residual(doc):
@@ -122,6 +123,30 @@ def test_every_cost_kind_builds_its_residual(doc):
     np.testing.assert_array_equal(run["control"].residual.reference, np.ones(7))
     np.testing.assert_array_equal(run["state"].residual.reference, np.zeros(14))
     assert run["frame_rotation"].residual.frame_id == load_task(doc).robot.frame_id("panda_hand_tcp")
+
+
+def test_unnamed_costs_of_one_kind_with_array_parameters(doc):
+    """Two unnamed frame_translation costs, equal but for their (array) translations: they
+    load (comparing the tables must not compare arrays), get distinct names, both are summed."""
+    goals = ([0.5, 0.1, 0.4], [0.3, -0.2, 0.6])
+    doc["cost"] = [{"kind": "frame_translation", "frame": "panda_hand_tcp", "translation": g,
+                    "weight": 1.0, "terminal_weight": 10.0} for g in goals]
+    task = load_task(doc)
+    assert [c.name for c in task.costs] == ["frame_translation", "frame_translation_2"]
+    problem = task.build_problem()
+    for model in (problem.running_models[0], problem.terminal_model):
+        terms = model.costs.terms
+        assert list(terms) == ["frame_translation", "frame_translation_2"]
+        for name, goal in zip(terms, goals):
+            np.testing.assert_array_equal(terms[name].residual.translation, goal)
+    # the terminal sum holds both: 10/2 |p - goal|^2 each at x0, from an independent forward kinematics
+    robot = task.robot
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, problem.x0[: robot.model.nq])
+    p = data.oMf[robot.frame_id("panda_hand_tcp")].translation
+    expected = sum(10.0 / 2 * np.sum((p - np.array(g)) ** 2) for g in goals)
+    td = problem.terminal_model.create_data(1)
+    assert problem.terminal_model.calc(td, problem.x0[None])[0] == pytest.approx(expected, rel=1e-12)
 
 
 def test_inverse_dynamics_rk4_and_solver_table():
@@ -261,13 +286,13 @@ def test_non_finite_numbers(doc):
         assert "[problem].dt must be a finite number" in error(d)
     d = copy.deepcopy(doc)
     d["cost"][0]["translation"] = [0.5, math.nan, 0.5]
-    assert "translation must contain finite numbers" in error(d)
+    assert "translation has non-finite entries [0.5, nan, 0.5]; every entry must be finite" in error(d)
     d = copy.deepcopy(doc)
     d["cost"][1]["terminal_weight"] = math.inf
     assert "(state).terminal_weight must be a finite number" in error(d)
     d = copy.deepcopy(doc)
     d["robot"]["q0"] = [0.0] * 6 + [math.inf]
-    assert "[robot].q0 must contain finite numbers" in error(d)
+    assert "[robot].q0 has non-finite entries" in error(d)
 
 
 def test_negative_weights(doc):

@@ -12,11 +12,13 @@ import logging
 import math
 from typing import Callable, Sequence
 
+import example_robot_data
 import numpy as np
 import pinocchio as pin
 
 from ..errors import FrameNotFound, InputError, closest, names_list
-from ..control.lookahead import CartesianPD, LookaheadLaw, _positive, _vector
+from ..control.lookahead import CartesianPD, LookaheadLaw
+from ..validation import as_float, as_int, as_vector
 
 __all__ = [
     "ReachingSetup",
@@ -52,8 +54,6 @@ def panda_setup(p_goal=None, frame: str = "panda_hand_tcp") -> ReachingSetup:
     p_goal defaults to the frame's position at the reference posture `q_ref` (the SRDF
     default), well inside the workspace.
     """
-    import example_robot_data
-
     robot = example_robot_data.load("panda")
     locked = [robot.model.getJointId(n) for n in ("panda_finger_joint1", "panda_finger_joint2")]
     model, visual = pin.buildReducedModel(robot.model, robot.visual_model, locked, robot.q0)
@@ -68,7 +68,7 @@ def panda_setup(p_goal=None, frame: str = "panda_hand_tcp") -> ReachingSetup:
         data = model.createData()
         pin.framesForwardKinematics(model, data, q_ref)
         p_goal = data.oMf[fid].translation.copy()
-    return ReachingSetup(model, visual, frame, fid, q_ref, _vector("p_goal", p_goal, 3))
+    return ReachingSetup(model, visual, frame, fid, q_ref, as_vector(p_goal, "p_goal", 3))
 
 
 def random_starts(
@@ -82,8 +82,7 @@ def random_starts(
     """`n` seeded starting states (q, v): q = q_ref + U(-spread, spread) [rad] inside the
     joint limits, kept when the frame is `distance` [m] (min, max) from the goal;
     v ~ N(0, joint_speed^2) [rad/s] per joint."""
-    if int(n) < 1:
-        raise InputError(f"n must be >= 1, got {n!r}")
+    n = as_int(n, "n", low=1)
     model, lo, hi = setup.model, setup.model.lowerPositionLimit, setup.model.upperPositionLimit
     data = model.createData()
     rng = np.random.default_rng(seed)
@@ -94,7 +93,7 @@ def random_starts(
         r = np.linalg.norm(data.oMf[setup.frame_id].translation - setup.p_goal)
         if distance[0] <= r <= distance[1]:
             starts.append((q, joint_speed * rng.standard_normal(model.nv)))
-            if len(starts) == int(n):
+            if len(starts) == n:
                 return starts
     raise InputError(f"could not find {n} starts {distance} m from the goal; widen spread")
 
@@ -187,13 +186,13 @@ def simulate_reaching(
     `v+ = v + dt qdd`, `q+ = q (+) dt v+`.
     """
     model, fid = setup.model, setup.frame_id
-    dt = _positive("dt", dt)
-    duration = _positive("duration", duration)
-    damping = _positive("damping", damping)
-    kq = _positive("posture_gain", posture_gain)
+    dt = as_float(dt, "dt", low=0.0, low_open=True)
+    duration = as_float(duration, "duration", low=0.0, low_open=True)
+    damping = as_float(damping, "damping", low=0.0, low_open=True)
+    kq = as_float(posture_gain, "posture_gain", low=0.0, low_open=True)
     dq = 2.0 * math.sqrt(kq)
-    q = _vector("q0", q0, model.nq).copy()
-    v = np.zeros(model.nv) if v0 is None else _vector("v0", v0, model.nv).copy()
+    q = as_vector(q0, "q0", model.nq)
+    v = np.zeros(model.nv) if v0 is None else as_vector(v0, "v0", model.nv)
     data = model.createData()
     steps = int(round(duration / dt))
     zero = np.zeros(model.nv)
@@ -259,7 +258,7 @@ def match_pd_gain(peak: float, x0s, xd0s, dt: float = 1e-3, duration: float = 3.
     clipping), so the arm runs report the realized peaks of both controllers. The PD peak
     comes within its first time constants; the search simulates min(duration, 1 s).
     """
-    peak = _positive("peak", peak)
+    peak = as_float(peak, "peak", low=0.0, low_open=True)
     horizon = min(duration, 1.0)
     lo, hi = 1e-2, 1e5
     for _ in range(40):

@@ -31,7 +31,7 @@ Behaviour that follows from the formula (no tuning changes it):
 
 `CartesianPD` is the critically damped PD it is compared with. The arm bench that runs
 both (operational-space computed torque, the fair gain rule, the measures) is
-pinddp.bench.reaching; its names stay importable from here.
+pinddp.bench.reaching, which builds on this module (never the other way round).
 """
 from __future__ import annotations
 
@@ -41,6 +41,7 @@ import math
 import numpy as np
 
 from ..errors import InputError
+from ..validation import as_float, as_vector
 
 __all__ = [
     "SmoothDistance",
@@ -67,25 +68,6 @@ DEFAULT_LAMBDA = 0.002
 DEFAULT_LENGTH_SCALE = 0.1
 
 
-def _vector(name, value, size=None) -> np.ndarray:
-    a = np.asarray(value, dtype=float).reshape(-1)
-    if size is not None and a.shape != (size,):
-        raise InputError(f"{name} must have {size} entries, got shape {np.shape(value)}")
-    if not np.all(np.isfinite(a)):
-        raise InputError(f"{name} must be finite, got {a.tolist()}")
-    return a
-
-
-def _positive(name, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be a positive number, got {value!r}") from None
-    if not (math.isfinite(v) and v > 0.0):
-        raise InputError(f"{name} must be a positive finite number, got {value!r}")
-    return v
-
-
 # --------------------------------------------------------------------------- potentials
 
 
@@ -99,7 +81,7 @@ class SmoothDistance:
     uses_velocity = False
 
     def __init__(self, length_scale: float = DEFAULT_LENGTH_SCALE):
-        self.length_scale = _positive("length_scale", length_scale)
+        self.length_scale = as_float(length_scale, "length_scale", low=0.0, low_open=True)
 
     def value(self, x) -> float:
         r = float(np.linalg.norm(x)) / self.length_scale
@@ -135,10 +117,7 @@ class Distance:
     uses_velocity = False
 
     def __init__(self, eps: float = 0.0):
-        eps = float(eps)
-        if not (math.isfinite(eps) and eps >= 0.0):
-            raise InputError(f"eps must be a finite number >= 0, got {eps!r}")
-        self.eps = eps
+        self.eps = as_float(eps, "eps", low=0.0)
 
     def _s(self, x, what="x") -> float:
         s = math.sqrt(float(np.dot(x, x)) + self.eps**2)
@@ -175,7 +154,7 @@ class DistanceSpeed:
     uses_velocity = True
 
     def __init__(self, gamma: float, eps: float = 0.0):
-        self.gamma = _positive("gamma", gamma)
+        self.gamma = as_float(gamma, "gamma", low=0.0, low_open=True)
         self._norm = Distance(eps)
 
     @property
@@ -251,10 +230,10 @@ def quadratic_model(potential, x, xd, h: float, lam: float) -> QuadraticModel:
 
     (for a position-only potential `z = d`). Returned as `c + b.u + 1/2 u^T Q u`.
     """
-    h = _positive("h", h)
-    lam = _positive("lam", lam)
-    x = _vector("x", x)
-    xd = _vector("xd", xd, x.size)
+    h = as_float(h, "h", low=0.0, low_open=True)
+    lam = as_float(lam, "lam", low=0.0, low_open=True)
+    x = as_vector(x, "x")
+    xd = as_vector(xd, "xd", x.size)
     n = x.size
     eye = np.eye(n)
     if potential.uses_velocity:
@@ -289,8 +268,8 @@ class LookaheadLaw:
 
     def __init__(self, potential=None, h: float = DEFAULT_HORIZON, lam: float = DEFAULT_LAMBDA):
         self.potential = SmoothDistance() if potential is None else potential
-        self.h = _positive("h", h)
-        self.lam = _positive("lam", lam)
+        self.h = as_float(h, "h", low=0.0, low_open=True)
+        self.lam = as_float(lam, "lam", low=0.0, low_open=True)
 
     def __call__(self, x, xd) -> np.ndarray:
         return lookahead_acceleration(self.potential, x, xd, self.h, self.lam)
@@ -303,26 +282,11 @@ class CartesianPD:
     """`xdd = -kp x - kd xd`; kd defaults to critical damping `2 sqrt(kp)`. kp [1/s^2]."""
 
     def __init__(self, kp: float, kd: float | None = None):
-        self.kp = _positive("kp", kp)
-        self.kd = 2.0 * math.sqrt(self.kp) if kd is None else _positive("kd", kd)
+        self.kp = as_float(kp, "kp", low=0.0, low_open=True)
+        self.kd = 2.0 * math.sqrt(self.kp) if kd is None else as_float(kd, "kd", low=0.0, low_open=True)
 
     def __call__(self, x, xd) -> np.ndarray:
         return -self.kp * np.asarray(x, dtype=float) - self.kd * np.asarray(xd, dtype=float)
 
     def __repr__(self) -> str:
         return f"CartesianPD(kp={self.kp:.4g}, kd={self.kd:.4g})"
-
-
-# The arm bench moved to pinddp.bench.reaching; its names are still served from here, lazily
-# (pinddp.bench.reaching imports this module, so an eager import would be circular).
-_REACHING = frozenset({"ReachingSetup", "panda_setup", "random_starts", "ReachingMetrics", "Reaching",
-                       "simulate_reaching", "reaching_metrics", "match_pd_gain", "Comparison",
-                       "compare_controllers"})
-
-
-def __getattr__(name):
-    if name in _REACHING:
-        from ..bench import reaching
-
-        return getattr(reaching, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -27,8 +27,6 @@ __all__ = [
     "violation",
 ]
 
-_BIG = 1e10
-
 
 def violation(constraint, g) -> np.ndarray:
     """Per-entry violation of g (N, nc): |h| for equalities, max(0, -g) for inequalities."""
@@ -70,21 +68,6 @@ class Constraint:
 
     def __repr__(self):
         return f"{type(self).__name__}({self.name!r}, nc={self.nc})"
-
-
-def _bound_vector(value, n, default, name):
-    if value is None:
-        return np.array(default, dtype=float)
-    a = np.asarray(value, dtype=float).reshape(-1)
-    if a.shape != (n,):
-        raise InputError(f"{name} must have {n} entries, got {a.size}")
-    if np.any(np.isnan(a)):
-        raise InputError(f"{name} has NaN entries")
-    return a
-
-
-def _finite(b):
-    return np.isfinite(b) & (np.abs(b) < _BIG)
 
 
 class ResidualEquality(Constraint):

@@ -11,77 +11,44 @@ robot is from it:
   unit normal; d(distance)/d(witness point motion) = -normal (coal's normal points from
   the robot geometry to the obstacle).
 
-Shapes follow `pinddp.viz.html.export_html`'s obstacle dicts: `size` = the box's full
-side lengths, `length` = the capsule's segment length along its local z axis, `rotation`
-= 3x3 world orientation.
+The parameters (pinddp.validation.OBSTACLE_SHAPES, shared with the task tables and the
+HTML export): `size` = the box's full side lengths, `length` = the capsule's segment
+length along its local z axis, `rotation` = 3x3 world orientation.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from ..errors import InputError
+from ..validation import OBSTACLE_SHAPES, obstacle_fields
 
 __all__ = ["Obstacle", "SHAPES", "closest_segments"]
 
-SHAPES = ("sphere", "box", "capsule")
-
-
-def _vec(value, n, name):
-    a = np.asarray(value, dtype=float).reshape(-1)
-    if a.shape != (n,) or not np.all(np.isfinite(a)):
-        raise InputError(f"{name} must be {n} finite numbers, got {value!r}")
-    return a
+SHAPES = tuple(OBSTACLE_SHAPES)
 
 
 class Obstacle:
     """shape: sphere | box | capsule; center: (3,) [m]; radius [m] (sphere, capsule);
     size: (3,) full side lengths [m] (box); length: segment length [m] (capsule, along
-    local z); rotation: (3, 3) world orientation (default identity)."""
+    local z); rotation: (3, 3) world orientation (default identity). Parameters of other
+    shapes are ignored; the checks are pinddp.validation.obstacle_fields."""
 
     def __init__(self, shape="sphere", center=(0, 0, 0), radius=None, size=None, length=None, rotation=None):
-        if shape not in SHAPES:
-            raise InputError(f"unknown obstacle shape {shape!r}; valid: {', '.join(SHAPES)}")
-        self.shape = shape
-        self.center = _vec(center, 3, "center")
-        R = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
-        if R.shape != (3, 3) or not np.all(np.isfinite(R)) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) \
-                or np.linalg.det(R) < 0:
-            raise InputError(f"rotation must be a 3x3 rotation matrix, got {rotation!r}")
-        self.rotation = R
-        self.radius = self.size = self.length = None
-        if shape in ("sphere", "capsule"):
-            if radius is None:
-                raise InputError(f"a {shape} obstacle needs a radius [m]")
-            r = float(radius)
-            if not (np.isfinite(r) and r > 0):
-                raise InputError(f"radius must be a finite number > 0 [m], got {radius!r}")
-            self.radius = r
-        if shape == "box":
-            if size is None:
-                raise InputError("a box obstacle needs size = [lx, ly, lz] (full side lengths [m])")
-            s = _vec(size, 3, "size")
-            if np.any(s <= 0):
-                raise InputError(f"size must be > 0 [m], got {s.tolist()}")
-            self.size = s
-        if shape == "capsule":
-            if length is None:
-                raise InputError("a capsule obstacle needs a length [m] (its segment, along local z)")
-            L = float(length)
-            if not (np.isfinite(L) and L >= 0):
-                raise InputError(f"length must be a finite number >= 0 [m], got {length!r}")
-            self.length = L
+        fields = obstacle_fields({"shape": shape, "center": center, "radius": radius, "size": size,
+                                  "length": length, "rotation": rotation})
+        self.shape, self.center, self.rotation = fields["shape"], fields["center"], fields["rotation"]
+        self.radius, self.size, self.length = fields["radius"], fields["size"], fields["length"]
         self._coal = None
 
-    def as_dict(self) -> dict:
-        """The obstacle as an export_html obstacle dict."""
-        d = {"shape": self.shape, "center": self.center.copy(), "rotation": self.rotation.copy()}
-        if self.radius is not None:
-            d["radius"] = self.radius
-        if self.size is not None:
-            d["size"] = self.size.copy()
-        if self.length is not None:
-            d["length"] = self.length
-        return d
+    @classmethod
+    def from_dict(cls, values: dict, where: str = "", *, error: type = InputError,
+                  strict: bool = False) -> "Obstacle":
+        """An Obstacle from a dict {"shape", "center", "radius", ...}; `where` prefixes the
+        key names in messages, error is the class raised, strict rejects the parameters of
+        other shapes (pinddp.validation.obstacle_fields)."""
+        if not isinstance(values, dict):
+            raise error(f"{where or 'obstacle'} must be a dict, got {type(values).__name__}")
+        return cls(**obstacle_fields(values, where, error=error, strict=strict))
 
     # -- closed form for points ----------------------------------------------------------
     def signed_distance_points(self, P):
@@ -115,7 +82,7 @@ class Obstacle:
     def coal_object(self):
         """(coal geometry, coal.Transform3s) of the obstacle (built once)."""
         if self._coal is None:
-            import coal
+            import coal  # optional dependency (ships with the pin wheels): only the coal paths need it
 
             if self.shape == "sphere":
                 g = coal.Sphere(self.radius)
@@ -130,7 +97,7 @@ class Obstacle:
         """Signed distance between a coal geometry at placement M (4x4 or pin.SE3) and the
         obstacle: (d, witness point on the geometry (3,), unit normal from it to the
         obstacle (3,))."""
-        import coal
+        import coal  # optional dependency, as in coal_object
 
         g, tf = self.coal_object()
         H = np.asarray(M.homogeneous if hasattr(M, "homogeneous") else M)

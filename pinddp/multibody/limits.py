@@ -17,11 +17,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.constraints import Constraint, _bound_vector, _finite
+from ..core.constraints import Constraint
 from ..errors import InputError, JointNotFound, closest, names_list
+from ..validation import as_vector
 from ..core.request import KinematicsRequest
 
 __all__ = ["JointPositionLimits", "JointVelocityLimits", "TorqueLimits", "FrameBox"]
+
+_NO_LIMIT = 1e10  # |bound| at or above it: no bound (Pinocchio's default limits are ~1.8e308)
+
+
+def _bounds(value, n, default, name):
+    """(n,) bound vector: `value`, or `default` when None; +-inf allowed, NaN not."""
+    return as_vector(default if value is None else value, name, n, allow_inf=True)
+
+
+def _finite(b):
+    return np.isfinite(b) & (np.abs(b) < _NO_LIMIT)
 
 
 class _Box(Constraint):
@@ -53,8 +65,8 @@ class JointPositionLimits(_Box):
     def __init__(self, state, nu, lower=None, upper=None, joints=None, name=None):
         super().__init__(state, nu, 0, name)
         model = state.model
-        lower = _bound_vector(lower, model.nq, model.lowerPositionLimit, "lower")
-        upper = _bound_vector(upper, model.nq, model.upperPositionLimit, "upper")
+        lower = _bounds(lower, model.nq, model.lowerPositionLimit, "lower")
+        upper = _bounds(upper, model.nq, model.upperPositionLimit, "upper")
         ids = _joint_ids(model, joints)
         qi, self.vidx = [], {}
         for j in ids:
@@ -87,8 +99,8 @@ class JointVelocityLimits(_Box):
         super().__init__(state, nu, 0, name)
         model = state.model
         vmax = np.where(np.asarray(model.velocityLimit) > 0, model.velocityLimit, np.inf)
-        upper = _bound_vector(upper, model.nv, vmax, "upper")
-        lower = _bound_vector(lower, model.nv, -vmax, "lower")
+        upper = _bounds(upper, model.nv, vmax, "upper")
+        lower = _bounds(lower, model.nv, -vmax, "lower")
         self._set_rows(_v_indices(model, joints), lower, upper)
 
     def create_data(self, N):
@@ -126,8 +138,8 @@ class TorqueLimits(_Box):
             keep = set(_v_indices(model, joints))
             vsel = [i for i in range(n) if int(act[i]) in keep]
         self.uses_x = self.inverse
-        upper = _bound_vector(upper, n, default, "upper")
-        lower = _bound_vector(lower, n, -default, "lower")
+        upper = _bounds(upper, n, default, "upper")
+        lower = _bounds(lower, n, -default, "lower")
         self._set_rows(vsel, lower, upper)
 
     def create_data(self, N):
@@ -179,8 +191,8 @@ class FrameBox(Constraint):
     def __init__(self, state, nu, frame_id, lower, upper, name=None):
         super().__init__(state, nu, 0, name)
         self.frame_id = int(frame_id)
-        lower = _bound_vector(lower, 3, None, "lower")
-        upper = _bound_vector(upper, 3, None, "upper")
+        lower = _bounds(lower, 3, np.full(3, -np.inf), "lower")
+        upper = _bounds(upper, 3, np.full(3, np.inf), "upper")
         box = _Box(state, nu, 0, self.name)
         box._set_rows([0, 1, 2], lower, upper)
         self.rows, self.sign, self.offset, self.nc = box.rows, box.sign, box.offset, box.nc

@@ -16,6 +16,7 @@ import pinocchio as pin
 from .collision import Obstacle, closest_segments
 from ..core.constraints import Constraint
 from ..errors import InputError, closest, names_list
+from ..validation import as_float, as_int, as_vector
 from ..core.request import KinematicsRequest
 
 __all__ = ["ObstacleAvoidance", "FrameSpheresObstacle"]
@@ -56,9 +57,9 @@ class ObstacleAvoidance(Constraint):
         if not objs:
             raise InputError("the robot has no collision geometry to keep away from the obstacle")
         super().__init__(state, nu, len(objs), name)
-        import coal
+        import coal  # optional dependency (ships with the pin wheels): geometry distances only
 
-        self.obstacle, self.margin = obstacle, float(margin)
+        self.obstacle, self.margin = _check_obstacle(obstacle), as_float(margin, "margin")
         self.geoms = objs
         self.geometry_names = [g.name for g in objs]
         self.frames, self.offsets, self.prims = [], [], []
@@ -149,6 +150,12 @@ class ObstacleAvoidance(Constraint):
         data.Gx[:, :, :nv] = _point_gradient(H, J, data.P, data.n)
 
 
+def _check_obstacle(obstacle) -> Obstacle:
+    if not isinstance(obstacle, Obstacle):
+        raise InputError(f"obstacle must be a pinddp.multibody.collision.Obstacle, got {type(obstacle).__name__}")
+    return obstacle
+
+
 def _joint_frame(model, joint_id):
     for f, fr in enumerate(model.frames):
         if fr.parentJoint == joint_id and fr.type == pin.FrameType.JOINT:
@@ -170,12 +177,19 @@ class FrameSpheresObstacle(Constraint):
         if not spheres:
             raise InputError("give at least one sphere (frame id, radius [m], offset (3,))")
         super().__init__(state, nu, len(spheres), name)
-        self.obstacle, self.margin = obstacle, float(margin)
-        self.frames = [int(s[0]) for s in spheres]
-        self.radii = np.array([float(s[1]) for s in spheres])
-        if np.any(~np.isfinite(self.radii)) or np.any(self.radii < 0):
-            raise InputError(f"sphere radii must be finite and >= 0, got {self.radii.tolist()}")
-        self.offsets = [np.asarray(s[2] if len(s) > 2 else np.zeros(3), float).reshape(3) for s in spheres]
+        self.obstacle, self.margin = _check_obstacle(obstacle), as_float(margin, "margin")
+        self.frames, radii, self.offsets = [], [], []
+        for k, s in enumerate(spheres):
+            if not isinstance(s, (tuple, list)) or len(s) not in (2, 3):
+                raise InputError(f"spheres[{k}] must be (frame id, radius [m]) or (frame id, radius, offset (3,)), "
+                                 f"got {s!r}")
+            f = as_int(s[0], f"spheres[{k}] frame id", low=0)
+            if f >= state.model.nframes:
+                raise InputError(f"spheres[{k}] frame id {f} out of range [0, {state.model.nframes})")
+            self.frames.append(f)
+            radii.append(as_float(s[1], f"spheres[{k}] radius", low=0.0))
+            self.offsets.append(as_vector(s[2] if len(s) > 2 else np.zeros(3), f"spheres[{k}] offset", 3))
+        self.radii = np.array(radii)
 
     def request(self):
         req = KinematicsRequest()

@@ -13,7 +13,7 @@ import pinocchio as pin
 from ..core.request import KinematicsRequest
 from ..core.residuals import Residual, ResidualData, diagonals
 from ..errors import InputError
-from ..validation import as_array, as_int
+from ..validation import as_int, as_rotation, as_vector
 from . import se3
 
 __all__ = [
@@ -26,26 +26,6 @@ __all__ = [
     "ControlGravityResidual",
     "RESIDUAL_KINDS",
 ]
-
-
-def _vector(value, n: int, name: str) -> np.ndarray:
-    a = as_array(value, name, None, finite=False).reshape(-1)
-    if a.shape != (n,):
-        raise InputError(f"{name} must have {n} entries, got {a.size}")
-    if not np.all(np.isfinite(a)):
-        raise InputError(f"{name} has non-finite entries: {a.tolist()}; every entry must be finite")
-    return a.copy()
-
-
-def _rotation(value, name: str = "rotation") -> np.ndarray:
-    R = as_array(value, name, None, finite=False)
-    if R.shape != (3, 3):
-        raise InputError(f"{name} must be a 3x3 matrix, got shape {R.shape}")
-    if not np.all(np.isfinite(R)):
-        raise InputError(f"{name} has non-finite entries")
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-        raise InputError(f"{name} is not a rotation matrix (R^T R = I, det R = 1)")
-    return R
 
 
 class _Checked:
@@ -89,8 +69,8 @@ class FramePlacementResidual(_FrameResidual):
     """r = log6(M_ref^-1 oMf) (6: linear, angular; LOCAL); Rq = Jlog6(r) J_local."""
 
     kind = "frame_placement"
-    translation = _Checked(lambda self, v, name: _vector(v, 3, name))
-    rotation = _Checked(lambda self, v, name: np.eye(3) if v is None else _rotation(v, name))
+    translation = _Checked(lambda self, v, name: as_vector(v, name, 3))
+    rotation = _Checked(lambda self, v, name: np.eye(3) if v is None else as_rotation(v, name))
 
     def __init__(self, state, nu: int, frame_id: int, translation=(0, 0, 0), rotation=None):
         super().__init__(state, nu, 6, frame_id)
@@ -126,7 +106,7 @@ class FrameTranslationResidual(_FrameResidual):
     """r = p_f - p_ref (world); Rq = R_f J_local[:3]."""
 
     kind = "frame_translation"
-    translation = _Checked(lambda self, v, name: _vector(v, 3, name))
+    translation = _Checked(lambda self, v, name: as_vector(v, name, 3))
 
     def __init__(self, state, nu: int, frame_id: int, translation=(0, 0, 0)):
         super().__init__(state, nu, 3, frame_id)
@@ -145,7 +125,7 @@ class FrameRotationResidual(_FrameResidual):
     """r = log3(R_ref^T R_f); Rq = Jlog3(r) J_local[3:]."""
 
     kind = "frame_rotation"
-    rotation = _Checked(lambda self, v, name: np.eye(3) if v is None else _rotation(v, name))
+    rotation = _Checked(lambda self, v, name: np.eye(3) if v is None else as_rotation(v, name))
 
     def __init__(self, state, nu: int, frame_id: int, rotation=None):
         super().__init__(state, nu, 3, frame_id)
@@ -165,7 +145,7 @@ class FrameVelocityResidual(Residual):
 
     kind = "frame_velocity"
     uses_q = uses_v = True
-    velocity = _Checked(lambda self, v, name: _vector(v, 6, name))
+    velocity = _Checked(lambda self, v, name: as_vector(v, name, 6))
 
     def __init__(self, state, nu: int, frame_id: int, velocity=(0, 0, 0, 0, 0, 0)):
         super().__init__(state, nu, 6)
@@ -233,7 +213,7 @@ class ControlResidual(Residual):
     kind = "control"
     uses_u = True
     reference = _Checked(lambda self, v, name: np.zeros(self.nu) if v is None
-                         else _vector(v, self.nu, "control reference"))
+                         else as_vector(v, "control reference", self.nu))
 
     def __init__(self, state, nu: int, reference=None):
         super().__init__(state, nu, nu)

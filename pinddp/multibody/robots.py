@@ -13,10 +13,12 @@ from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
+from example_robot_data.robots_loader import ROBOTS
 
-from ..errors import InputError, JointNotFound, RobotNotFound, closest, names_list
+from ..errors import FrameNotFound, InputError, JointNotFound, RobotNotFound, closest, names_list
+from ..validation import as_vector
 
-__all__ = ["Robot", "load_robot", "example_robot_names", "catalogue_dir", "bundled_tasks"]
+__all__ = ["Robot", "load_robot", "example_robot_names"]
 
 log = logging.getLogger(__name__)
 
@@ -41,8 +43,6 @@ class Robot:
 
     def frame_id(self, name: str) -> int:
         """Index of frame `name`; FrameNotFound listing the valid names otherwise."""
-        from ..errors import FrameNotFound
-
         if not isinstance(name, str) or not self.model.existFrame(name):
             valid = [f.name for f in self.model.frames]
             raise FrameNotFound(
@@ -64,20 +64,22 @@ class Robot:
                 f"robot {self.name!r} has no reference configuration {q0!r}"
                 f"{closest(q0, valid)}; valid: {names_list(valid)}"
             )
-        q = np.asarray(q0, dtype=float).reshape(-1)
+        q = as_vector(q0, f"q0 for robot {self.name!r}")
         if q.shape != (model.nq,):
             raise InputError(
                 f"q0 for robot {self.name!r} must have nq = {model.nq} entries, got {q.size}"
             )
-        if not np.all(np.isfinite(q)):
-            raise InputError(f"q0 for robot {self.name!r} has non-finite entries: {q.tolist()}")
         return q
+
+    def frame_placement(self, frame_id: int, q) -> pin.SE3:
+        """World placement of frame `frame_id` at configuration q (nq,)."""
+        data = self.model.createData()
+        pin.framesForwardKinematics(self.model, data, np.asarray(q, dtype=float))
+        return pin.SE3(data.oMf[frame_id])
 
 
 def example_robot_names() -> list[str]:
     """Every robot name example-robot-data can load (fixed-base or not)."""
-    from example_robot_data.robots_loader import ROBOTS
-
     return sorted(ROBOTS)
 
 
@@ -89,8 +91,6 @@ def _reference_map(configurations) -> dict:
 
 
 def _load_example_robot(name: str):
-    from example_robot_data.robots_loader import ROBOTS
-
     if name not in ROBOTS:
         valid = sorted(ROBOTS)
         raise RobotNotFound(
@@ -167,7 +167,7 @@ def load_robot(
             if model.getJointId(j) in ids:
                 raise InputError(f"locked_joints names joint {j!r} twice: {list(locked)!r}; list each joint once")
             ids.append(model.getJointId(j))
-        q_lock = q0 if lock_configuration is None else np.asarray(lock_configuration, float)
+        q_lock = q0 if lock_configuration is None else as_vector(lock_configuration, "lock_configuration", model.nq)
         geoms = [collision, visual]
         reduced, reduced_geoms = pin.buildReducedModel(model, geoms, ids, q_lock)
         keep = _kept_q_indices(model, ids)

@@ -10,8 +10,9 @@ each message starting with where the problem is (`panda.toml: [[cost]] #2 ...`).
     problem, solver = task.build()            # fresh objects, ready to solve
     result = solve_task(task, solver="ddp")   # TaskResult: xs, us, cost, converged, ...
 
-`Task` keeps the validated values; the API objects are built from them, so this module
-is only the translation from the file format to the Python API.
+pinddp.tasks.schema checks the tables into the fields of a `Task`; this module builds the
+API objects (problem, solver) from them and solves, so it is only the translation from
+the file format to the Python API.
 """
 from __future__ import annotations
 
@@ -23,65 +24,35 @@ import tomllib
 from typing import Any, Callable, Sequence
 
 import numpy as np
-import pinocchio as pin
 
 from ..core.action import ActionModel
 from ..core.costs import CostSum
-from ..multibody.dynamics import ForwardDynamics, InverseDynamics
-from ..errors import InputError, TaskError, closest, names_list
-from ..core.integrators import INTEGRATORS
 from ..core.problem import ShootingProblem
+from ..errors import InputError, TaskError, closest, names_list
+from ..multibody.dynamics import ForwardDynamics, InverseDynamics
 from ..multibody.residuals import (ControlGravityResidual, ControlResidual, FramePlacementResidual,
-                        FrameRotationResidual, FrameTranslationResidual, FrameVelocityResidual,
-                        StateResidual)
+                                   FrameRotationResidual, FrameTranslationResidual, FrameVelocityResidual,
+                                   StateResidual)
 from ..multibody.robots import Robot, load_robot
-from .catalogue import bundled_tasks
+from ..multibody.state import StateMultibody
 from ..solvers import SOLVERS, SolverOptions
-from ..validation import TaskTable, table_rotation, table_vector, type_name
+from .catalogue import bundled_tasks
 from .constraints import build_constraints
+from .schema import CostSpec, parse_task
 
-__all__ = ["Task", "TaskResult", "load_task", "solve_task", "COST_KINDS", "DYNAMICS"]
+__all__ = ["Task", "TaskResult", "load_task", "solve_task"]
 
 log = logging.getLogger(__name__)
 
-DYNAMICS = ("forward", "inverse")
-# cost kind -> (keys besides kind/name/weight/terminal_weight, required ones)
-COST_KINDS = {
-    "frame_placement": (("frame", "translation", "rotation"), ("frame", "translation")),
-    "frame_translation": (("frame", "translation"), ("frame", "translation")),
-    "frame_rotation": (("frame", "rotation"), ("frame",)),
-    "frame_velocity": (("frame", "velocity"), ("frame",)),
-    "state": (("reference",), ()),
-    "control": (("reference",), ()),
-    "control_gravity": ((), ()),
-}
-_COMMON_COST_KEYS = ("kind", "name", "weight", "terminal_weight")
-_TOP_KEYS = ("name", "description", "robot", "problem", "cost", "constraint", "solver")
-_ROBOT_KEYS = ("model", "urdf", "package_dirs", "locked_joints", "q0")
-_PROBLEM_KEYS = ("T", "dt", "integrator", "dynamics")
-_SOLVER_KEYS = ("name", "max_iter", "second_order", "th_stop", "al")
-
 
 # -- the validated task ------------------------------------------------------------------
-@dataclasses.dataclass
-class CostSpec:
-    """One [[cost]] table, validated. params: the kind's own keys (arrays, 'initial')."""
-
-    kind: str
-    name: str
-    weight: float
-    terminal_weight: float
-    params: dict
-    where: str
-
-
 @dataclasses.dataclass
 class Task:
     """A validated task (docs/design.md section 2). `robot` is loaded on first use and cached.
 
     model / urdf: robot source; q0: SRDF name or (nq,) list; T: knots; dt: [s];
-    costs: CostSpec list; constraints: the [[constraint]] tables (pinddp.core.constraints
-    validates them); solver: "ddp" | "fddp"; max_iter: iteration budget of the whole solve.
+    costs: CostSpec list; constraints: the [[constraint]] tables (pinddp.tasks.constraints
+    checks them against the robot); solver: "ddp" | "fddp"; max_iter: iteration budget of the whole solve.
     """
 
     name: str
@@ -95,7 +66,7 @@ class Task:
     dt: float
     integrator: str
     dynamics: str
-    costs: list
+    costs: list[CostSpec]
     constraints: list
     solver: str = "fddp"
     max_iter: int = 100
@@ -130,8 +101,6 @@ class Task:
     # -- building ------------------------------------------------------------------------
     def build_problem(self) -> ShootingProblem:
         """A fresh ShootingProblem (its models carry the constraints, if any)."""
-        from ..multibody.state import StateMultibody
-
         robot = self.robot
         state = StateMultibody(robot.model)
         x0 = self.x0
@@ -165,9 +134,7 @@ class Task:
         if spec.kind in ("frame_placement", "frame_rotation"):
             rot = p.get("rotation", "initial")
             if isinstance(rot, str):  # "initial": the frame's orientation at q0
-                data = robot.model.createData()
-                pin.framesForwardKinematics(robot.model, data, x0[: state.nq])
-                rot = data.oMf[fid].rotation.copy()
+                rot = robot.frame_placement(fid, x0[: state.nq]).rotation
         if spec.kind == "frame_placement":
             make = lambda: FramePlacementResidual(state, nu, fid, p["translation"], rot)
         elif spec.kind == "frame_translation":
@@ -229,156 +196,6 @@ class Task:
         problem = self.build_problem()
         return problem, self.make_solver(problem, solver, max_iter, callbacks)
 
-    def target(self):
-        """(frame name, pinocchio.SE3 or 3-vector) of the task's reaching goal, or None:
-        the first frame_placement / frame_translation cost (terminal ones first)."""
-        frames = [c for c in self.costs if c.kind in ("frame_placement", "frame_translation")]
-        frames.sort(key=lambda c: c.terminal_weight <= 0)
-        if not frames:
-            return None
-        c = frames[0]
-        return c.params["frame"], np.array(c.params["translation"], float)
-
-    def obstacles(self) -> list[dict]:
-        """The obstacle constraints as export_html obstacle dicts."""
-        out = []
-        for c in self.constraints:
-            if c.get("kind") == "obstacle":
-                ob = {k: c[k] for k in ("shape", "center", "radius", "size", "length", "rotation") if k in c}
-                ob.setdefault("shape", "sphere")
-                out.append(ob)
-        return out
-
-
-# -- parsing -----------------------------------------------------------------------------
-def _parse_cost(i: int, value, src: str) -> CostSpec:
-    where = f"{src}: [[cost]] #{i + 1}"
-    if not isinstance(value, dict):
-        raise TaskError(f"{where} must be a table, got {type_name(value)}")
-    kind = value.get("kind")
-    if kind is None:
-        raise TaskError(f"{where}: missing key 'kind'; valid kinds: {names_list(COST_KINDS)}")
-    if not isinstance(kind, str) or kind not in COST_KINDS:
-        raise TaskError(f"{where}.kind: unknown cost kind {kind!r}{closest(kind, COST_KINDS)}; "
-                        f"valid kinds: {names_list(COST_KINDS)}")
-    where = f"{src}: [[cost]] #{i + 1} ({kind})"
-    own, required = COST_KINDS[kind]
-    t = TaskTable(value, where, _COMMON_COST_KEYS + own)
-    name = t.string("name", default=kind)
-    weight = t.number("weight", 0.0, nonnegative=True)
-    tweight = t.number("terminal_weight", 0.0, nonnegative=True)
-    for key in required:
-        t.raw(key, required=True)
-    params: dict = {}
-    if "frame" in own:
-        params["frame"] = t.string("frame", required=True)
-    if t.has("translation"):
-        params["translation"] = t.vector("translation", 3)
-    if t.has("rotation"):
-        params["rotation"] = table_rotation(t.raw("rotation"), t.key("rotation"))
-    if t.has("velocity"):
-        params["velocity"] = t.vector("velocity", 6)
-    if t.has("reference"):
-        params["reference"] = t.vector("reference")
-    if kind in ("control", "control_gravity") and tweight > 0:
-        raise TaskError(f"{where}.terminal_weight: a {kind} cost depends on the control, which the "
-                        "terminal knot does not have; use weight only")
-    return CostSpec(kind, name, weight, tweight, params, where)
-
-
-def _parse(doc: dict, src: str, name: str, base: pathlib.Path | None) -> Task:
-    top = TaskTable(doc, src, _TOP_KEYS)
-    for section in ("robot", "problem"):
-        if not top.has(section):
-            raise TaskError(f"{src}: missing table [{section}]")
-    r = TaskTable(doc["robot"], f"{src}: [robot]", _ROBOT_KEYS)
-    model = r.string("model")
-    urdf = r.string("urdf")
-    if (model is None) == (urdf is None):
-        raise TaskError(f"{src}: [robot] needs exactly one of 'model' (an example-robot-data name) "
-                        "or 'urdf' (a path to a URDF file)")
-    if urdf is not None and base is not None and not pathlib.Path(urdf).expanduser().is_absolute():
-        urdf = str(base / urdf)  # relative to the task file
-    package_dirs = r.strings("package_dirs")
-    locked = r.strings("locked_joints")
-    q0 = r.raw("q0", "default")
-    if not isinstance(q0, str):
-        q0 = table_vector(q0, r.key("q0"))
-
-    p = TaskTable(doc["problem"], f"{src}: [problem]", _PROBLEM_KEYS)
-    T = p.integer("T", required=True, minimum=1)
-    dt = p.number("dt", required=True, positive=True)
-    integrator = p.string("integrator", "euler", choices=tuple(INTEGRATORS))
-    dynamics = p.string("dynamics", "forward", choices=DYNAMICS)
-
-    costs_raw = top.raw("cost", [])
-    if not isinstance(costs_raw, list):
-        raise TaskError(f"{src}: 'cost' must be an array of tables ([[cost]]), got {type_name(costs_raw)}")
-    costs = [_parse_cost(i, c, src) for i, c in enumerate(costs_raw)]
-    if not costs:
-        raise TaskError(f"{src}: the task has no [[cost]] table; kinds: {names_list(COST_KINDS)}")
-    seen = {}
-    for c in costs:  # unique names: kind, kind_2, ... unless given
-        if c.name in seen and "name" not in costs_raw[costs.index(c)]:
-            k = 2
-            while f"{c.name}_{k}" in seen:
-                k += 1
-            c.name = f"{c.name}_{k}"
-        if c.name in seen:
-            raise TaskError(f"{c.where}.name: the name {c.name!r} is used by another cost")
-        seen[c.name] = c
-    if all(c.weight == 0 and c.terminal_weight == 0 for c in costs):
-        raise TaskError(f"{src}: every [[cost]] has weight = terminal_weight = 0: nothing to minimize")
-
-    cons_raw = top.raw("constraint", [])
-    if not isinstance(cons_raw, list) or not all(isinstance(c, dict) for c in cons_raw):
-        raise TaskError(f"{src}: 'constraint' must be an array of tables ([[constraint]])")
-    for i, c in enumerate(cons_raw):
-        if not isinstance(c.get("kind"), str):
-            raise TaskError(f"{src}: [[constraint]] #{i + 1}: missing or non-string key 'kind'")
-
-    s = TaskTable(top.raw("solver", {}), f"{src}: [solver]", _SOLVER_KEYS)
-    solver = s.string("name", "fddp", choices=tuple(SOLVERS))
-    max_iter = s.integer("max_iter", 100, minimum=0)
-    second_order = s.boolean("second_order", False)
-    if second_order and solver != "ddp":
-        raise TaskError(f"{s.key('second_order')}: only the ddp solver has second-order terms "
-                        f"(name = {solver!r}); set name = \"ddp\" or remove second_order")
-    th_stop = s.number("th_stop", None, positive=True)
-    al_options = _parse_al(s.raw("al"), s.key("al"), bool(cons_raw)) if s.has("al") else {}
-    return Task(
-        name=top.string("name", name), source=src, model=model, urdf=urdf,
-        package_dirs=package_dirs, locked_joints=locked, q0=q0, T=T, dt=dt,
-        integrator=integrator, dynamics=dynamics, costs=costs, constraints=[dict(c) for c in cons_raw],
-        solver=solver, max_iter=max_iter, second_order=second_order, th_stop=th_stop,
-        al_options=al_options, description=top.string("description", ""),
-    )
-
-
-def _parse_al(value, where: str, constrained: bool) -> dict:
-    """[solver.al]: options of the Augmented Lagrangian loop (pinddp.solvers.al.ALOptions fields)."""
-    if not constrained:
-        raise TaskError(f"{where}: Augmented Lagrangian options need [[constraint]] tables, and the task has none")
-    try:
-        from ..solvers.al import ALOptions
-    except ImportError as exc:
-        raise TaskError(f"{where}: needs pinddp.solvers.al, which this installation lacks ({exc})") from None
-    fields = {f.name: f.default for f in dataclasses.fields(ALOptions)}
-    t = TaskTable(value, where, tuple(fields))
-    out = {}
-    for key, default in fields.items():
-        if not t.has(key):
-            continue
-        if isinstance(default, int) and not isinstance(default, bool):
-            out[key] = t.integer(key, minimum=1)
-        else:
-            out[key] = t.number(key, positive=True)
-    try:
-        ALOptions(**out).validate()
-    except InputError as exc:
-        raise TaskError(f"{where}: {exc}") from None
-    return out
-
 
 def _read_toml(path: pathlib.Path) -> dict:
     try:
@@ -422,7 +239,7 @@ def load_task(task, validate: bool = True) -> Task:
                 raise TaskError(f"task file not found: {text!r}")
     else:
         raise TaskError(f"a task is a file path, a bundled robot name or a dict, got {type(task).__name__}")
-    t = _parse(doc, src, name, base)
+    t = Task(**parse_task(doc, src, name, base))
     if validate:
         t.build_problem()
     return t

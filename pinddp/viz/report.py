@@ -1,8 +1,9 @@
 """The SVG report panel of the HTML export: convergence plots, joint position / torque
 small multiples with their limits, and the summary table, as escaped inline HTML/SVG.
 
-`report_html(report, model, dt, title)` turns the `report` dict `export_html` accepts into
-the panel's HTML; nothing here touches MeshCat.
+`task_report(problem, result)` makes the `report` dict `export_html` accepts from a solved
+problem; `report_html(report, model, dt, title)` turns it into the panel's HTML; nothing
+here touches MeshCat.
 """
 from __future__ import annotations
 
@@ -10,10 +11,11 @@ import html
 import math
 
 import numpy as np
+import pinocchio as pin
 
 from ..errors import InputError
 
-__all__ = ["report_html"]
+__all__ = ["report_html", "task_report"]
 
 _COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2"]
 
@@ -25,6 +27,26 @@ def _num(value):
     except (TypeError, ValueError):
         return None
     return value if math.isfinite(value) else None
+
+
+def task_report(problem, result) -> dict:
+    """The report dict of export_html for a solved ShootingProblem on a StateMultibody:
+    result (a pinddp.tasks.TaskResult) gives xs (T+1, nx), us (T, nu), the history and the
+    summary (its JSON document without the history). Torques [N m] (T, nv): S u under
+    forward dynamics, RNEA(q, v, u) along the trajectory under inverse dynamics."""
+    model = problem.state.model
+    nq = model.nq
+    xs, us = np.asarray(result.xs), np.asarray(result.us)
+    dynamics = problem.running_models[0].dynamics
+    if dynamics.kind == "forward":
+        tau = us @ dynamics.actuation.S.T
+    else:
+        data = model.createData()
+        tau = np.array([pin.rnea(model, data, xs[t, :nq], xs[t, nq:], us[t]) for t in range(len(us))])
+    summary = {k: v for k, v in result.to_json().items() if k != "history"}
+    return {"history": result.history, "q": xs[:, :nq], "q_lower": np.array(model.lowerPositionLimit),
+            "q_upper": np.array(model.upperPositionLimit), "tau": tau,
+            "tau_limit": np.array(model.effortLimit), "summary": summary}
 
 
 def _nice_ticks(lo, hi, n=5):

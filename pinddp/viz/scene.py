@@ -1,0 +1,273 @@
+"""The MeshCat scene of the HTML export: robot geometry and its animation, obstacles,
+target and path markers, the camera, as MeshCat commands (pinddp.viz.html writes them
+into the page), and `problem_markers`, what a ShootingProblem asks to be drawn.
+"""
+from __future__ import annotations
+
+import base64
+import logging
+import mimetypes
+import pathlib
+import re
+
+import meshcat.animation as mca
+import meshcat.commands as mcc
+import meshcat.geometry as mcg
+import numpy as np
+import pinocchio as pin
+import umsgpack
+from meshcat.path import Path as ScenePath
+
+from ..multibody.residuals import FramePlacementResidual, FrameTranslationResidual
+
+try:  # coal ships with the pin wheels; without it only mesh files are drawn
+    import coal
+except ImportError:  # pragma: no cover
+    coal = None
+
+__all__ = ["ROOT", "robot_commands", "obstacle_commands", "marker_commands", "camera", "problem_markers"]
+
+log = logging.getLogger(__name__)
+
+ROOT = ScenePath(("pinddp",))
+# three.js cylinders are along y; robotics cylinders along z: rotate +90 deg about x.
+_Y_TO_Z = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
+_OBSTACLE_COLOR, _OBSTACLE_OPACITY = 0xE0241B, 0.35
+
+
+def problem_markers(problem) -> dict:
+    """What export_html draws of a ShootingProblem built on a StateMultibody, as its keyword
+    arguments: "target" (pin.SE3 of the first frame placement / translation cost, terminal
+    costs first; None without one), "path_frame" (that cost's frame name, or None) and
+    "obstacles" (the Obstacles of the obstacle constraints, each once)."""
+    model = problem.state.model
+    knots = [problem.terminal_model] + list({id(m): m for m in problem.running_models}.values())
+    target = path_frame = None
+    for knot in knots:
+        for term in knot.costs.terms.values():
+            r = term.residual
+            if target is None and isinstance(r, (FramePlacementResidual, FrameTranslationResidual)):
+                rotation = r.rotation if isinstance(r, FramePlacementResidual) else np.eye(3)
+                target, path_frame = pin.SE3(rotation, r.translation), model.frames[r.frame_id].name
+    obstacles = {}
+    for knot in knots[1:] + knots[:1]:  # running first: the order of the tables
+        for c in knot.constraints:
+            if getattr(c, "obstacle", None) is not None:
+                obstacles.setdefault(id(c.obstacle), c.obstacle)
+    return {"target": target, "path_frame": path_frame, "obstacles": list(obstacles.values())}
+
+
+class _Mesh(mcg.Mesh):
+    """A MeshCat Mesh whose intrinsic 4x4 `matrix` (scale, axis fix) is lowered
+    column-major, as three.js reads it (meshcat's own Object lowers it row-major)."""
+
+    def __init__(self, geometry, material, matrix=None):
+        super().__init__(geometry, material)
+        self.matrix = np.eye(4) if matrix is None else np.asarray(matrix, float)
+
+    def lower(self):
+        data = super().lower()
+        data["object"]["matrix"] = self.matrix.flatten(order="F").tolist()
+        return data
+
+
+class _MeshFile(mcg.MeshGeometry):
+    """Mesh-file contents as a geometry only (the material comes from pinddp)."""
+
+    def lower(self, object_data):
+        return {"type": "_meshfile_geometry", "uuid": self.uuid,
+                "format": self.mesh_format, "data": self.contents}
+
+
+class _MeshFileObject(mcg.Object):
+    """A mesh file drawn with its own materials (DAE), textures inlined as data: URIs."""
+
+    def __init__(self, contents, mesh_format, matrix, resources):
+        mcg.SceneElement.__init__(self)
+        self.contents, self.mesh_format = contents, mesh_format
+        self.matrix, self.resources = np.asarray(matrix, float), resources
+
+    def lower(self):
+        return {"metadata": {"version": 4.5, "type": "Object"}, "geometries": [],
+                "materials": [],
+                "object": {"uuid": self.uuid, "type": "_meshfile_object",
+                           "format": self.mesh_format, "data": self.contents,
+                           "resources": self.resources,
+                           "matrix": self.matrix.flatten(order="F").tolist()}}
+
+
+def _hex(rgb) -> int:
+    r, g, b = (int(round(255 * min(max(float(c), 0.0), 1.0))) for c in rgb[:3])
+    return (r << 16) | (g << 8) | b
+
+
+def _phong(rgba, geom=None) -> mcg.MeshPhongMaterial:
+    material = mcg.MeshPhongMaterial(color=_hex(rgba), opacity=float(rgba[3]))
+    mat = getattr(geom, "meshMaterial", None)
+    if geom is not None and geom.overrideMaterial and isinstance(mat, pin.GeometryPhongMaterial):
+        material.properties.update(emissive=_hex(mat.meshEmissionColor),
+                                   specular=_hex(mat.meshSpecularColor),
+                                   shininess=float(mat.meshShininess) * 100.0)
+    return material
+
+
+def _translate(p) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = p
+    return T
+
+
+def _primitive_parts(shape, material, scale=np.ones(3)):
+    """[(sub-path or None, _Mesh)] for a coal primitive; a capsule is a cylinder + 2 spheres."""
+    S = np.diag(np.append(scale, 1.0))
+    if isinstance(shape, coal.Box):
+        return [(None, _Mesh(mcg.Box((2.0 * shape.halfSide).tolist()), material, S))]
+    if isinstance(shape, coal.Sphere):
+        return [(None, _Mesh(mcg.Sphere(float(shape.radius)), material, S))]
+    if isinstance(shape, coal.Ellipsoid):
+        return [(None, _Mesh(mcg.Sphere(1.0), material, S @ np.diag(np.append(shape.radii, 1))))]
+    if isinstance(shape, coal.Cone):
+        cone = mcg.Cylinder(2.0 * shape.halfLength, radiusTop=0.0, radiusBottom=float(shape.radius))
+        return [(None, _Mesh(cone, material, S @ _Y_TO_Z))]
+    if isinstance(shape, coal.Cylinder):
+        cylinder = mcg.Cylinder(2.0 * shape.halfLength, float(shape.radius))
+        return [(None, _Mesh(cylinder, material, S @ _Y_TO_Z))]
+    if isinstance(shape, coal.Capsule):
+        return _capsule_parts(float(shape.radius), 2.0 * float(shape.halfLength), material, S)
+    return []
+
+
+def _capsule_parts(radius, length, material, S=np.eye(4)):
+    return [("cylinder", _Mesh(mcg.Cylinder(length, radius), material, S @ _Y_TO_Z)),
+            ("cap_top", _Mesh(mcg.Sphere(radius), material, S @ _translate([0, 0, length / 2]))),
+            ("cap_bottom", _Mesh(mcg.Sphere(radius), material, S @ _translate([0, 0, -length / 2])))]
+
+
+def _dae_resources(path: pathlib.Path, text: str) -> dict:
+    """Texture images a DAE names, as data: URIs keyed by the name the DAE uses."""
+    block = re.search(r"<library_images>(.*?)</library_images>", text, re.S)
+    resources = {}
+    for name in re.findall(r"<init_from>\s*([^<]+?)\s*</init_from>", block.group(1) if block else ""):
+        file = pathlib.Path(re.sub(r"^file://", "", name))
+        file = file if file.is_absolute() else path.parent / file
+        if file.is_file():
+            mime = mimetypes.guess_type(file.name)[0] or "image/png"
+            resources[name] = f"data:{mime};base64," + base64.b64encode(file.read_bytes()).decode()
+        else:
+            log.warning("texture %s named in %s not found; drawn untextured", name, path)
+    return resources
+
+
+def _geometry_parts(geom):
+    """[(sub-path or None, meshcat Object)] drawing one pinocchio GeometryObject, or []."""
+    scale = np.asarray(geom.meshScale, float)
+    shape = geom.geometry
+    if coal is not None and isinstance(shape, coal.ShapeBase):
+        return _primitive_parts(shape, _phong(geom.meshColor, geom), scale)
+    mesh_path = pathlib.Path(geom.meshPath) if geom.meshPath else None
+    if mesh_path is None or not mesh_path.is_file():
+        log.warning("geometry %r: no primitive and no mesh file (%r); not drawn", geom.name, geom.meshPath)
+        return []
+    fmt = mesh_path.suffix.lower().lstrip(".")
+    S = np.diag(np.append(scale, 1.0))
+    if fmt == "stl":
+        contents = umsgpack.Ext(0x12, mesh_path.read_bytes())  # 0x12: Uint8Array
+    elif fmt in ("dae", "obj"):
+        contents = mesh_path.read_text(encoding="utf-8", errors="replace")
+    else:
+        log.warning("geometry %r: mesh format %r not supported (dae, stl, obj); not drawn", geom.name, fmt)
+        return []
+    if fmt == "dae" and not geom.overrideMaterial:  # the DAE's own materials
+        return [(None, _MeshFileObject(contents, fmt, S, _dae_resources(mesh_path, contents)))]
+    return [(None, _Mesh(_MeshFile(contents, fmt), _phong(geom.meshColor, geom), S))]
+
+
+def _set_objects(path: ScenePath, parts):
+    return [mcc.SetObject(obj, path=path if sub is None else path.append(sub)) for sub, obj in parts]
+
+
+def _se3_matrix(M: pin.SE3) -> np.ndarray:
+    return np.asarray(M.homogeneous, float)
+
+
+def robot_commands(model, visual_model, qs, fps):
+    """SetObject + initial SetTransform per geometry, and one animation clip per geometry;
+    and the (N * ngeom, 3) world positions of the geometries (to frame the camera).
+    qs: (N, nq); fps: animation frames per second (1 / dt)."""
+    data, gdata = model.createData(), pin.GeometryData(visual_model)
+    n = len(visual_model.geometryObjects)
+    pos = np.zeros((len(qs), n, 3))
+    quat = np.zeros((len(qs), n, 4))
+    for k, q in enumerate(qs):
+        pin.forwardKinematics(model, data, q)
+        pin.updateGeometryPlacements(model, data, visual_model, gdata)
+        for i in range(n):
+            M = gdata.oMg[i]
+            pos[k, i] = M.translation
+            quat[k, i] = pin.Quaternion(M.rotation).coeffs()  # x y z w, as three.js
+    commands, clips, names = [], {}, set()
+    frames = list(range(len(qs)))
+    for i, geom in enumerate(visual_model.geometryObjects):
+        parts = _geometry_parts(geom)
+        if not parts:
+            continue
+        name = geom.name.replace("/", "_")
+        name = name if name not in names else f"{name}_{i}"
+        names.add(name)
+        path = ROOT.append("robot").append(name)
+        commands += _set_objects(path, parts)
+        T0 = np.eye(4)
+        T0[:3, :3] = pin.Quaternion(quat[0, i]).toRotationMatrix()
+        T0[:3, 3] = pos[0, i]
+        commands.append(mcc.SetTransform(T0, path))
+        clips[path] = mca.AnimationClip(fps=fps, tracks={
+            "position": mca.AnimationTrack("position", "vector3", frames, pos[:, i].tolist()),
+            "quaternion": mca.AnimationTrack("quaternion", "quaternion", frames, quat[:, i].tolist()),
+        })
+    if clips and len(qs) > 1:  # one configuration: the SetTransforms say it all
+        commands.append(mcc.SetAnimation(mca.Animation(clips, default_framerate=fps), play=True))
+    return commands, pos.reshape(-1, 3)
+
+
+def obstacle_commands(obstacles):
+    """SetObject + SetTransform of each Obstacle (pinddp.multibody.collision), semi-transparent red."""
+    commands = []
+    for i, ob in enumerate(obstacles):
+        material = mcg.MeshPhongMaterial(color=_OBSTACLE_COLOR, opacity=_OBSTACLE_OPACITY)
+        if ob.shape == "sphere":
+            parts = [(None, _Mesh(mcg.Sphere(ob.radius), material))]
+        elif ob.shape == "box":
+            parts = [(None, _Mesh(mcg.Box(ob.size.tolist()), material))]
+        else:
+            parts = _capsule_parts(ob.radius, ob.length, material)
+        path = ROOT.append("obstacles").append(f"{i}_{ob.shape}")
+        T = _translate(ob.center)
+        T[:3, :3] = ob.rotation
+        commands += _set_objects(path, parts) + [mcc.SetTransform(T, path)]
+    return commands
+
+
+def marker_commands(target, path_points, size):
+    """The target (pin.SE3 or None: a sphere and a triad of `size` [m]) and the path line
+    through path_points ((N, 3) or None)."""
+    commands = []
+    if target is not None:
+        path = ROOT.append("target")
+        green = mcg.MeshPhongMaterial(color=0x1DB954)
+        commands += [mcc.SetObject(_Mesh(mcg.Sphere(0.12 * size), green), path=path.append("sphere")),
+                     mcc.SetObject(mcg.triad(0.6 * size), path=path.append("triad")),
+                     mcc.SetTransform(_se3_matrix(target), path)]
+    if path_points is not None:
+        line = mcg.Line(mcg.PointsGeometry(np.asarray(path_points, np.float32).T),
+                        mcg.LineBasicMaterial(color=0xFFB000, linewidth=2.0))
+        commands.append(mcc.SetObject(line, path=ROOT.append("path")))
+    return commands
+
+
+def camera(points):
+    """Orbit target and radius that frame `points` (world, z up)."""
+    pts = np.asarray([p for p in points if np.all(np.isfinite(p))] or [[0.0, 0.0, 0.5]])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    return {"target": ((lo + hi) / 2).tolist(),
+            "radius": float(max(0.5 * np.linalg.norm(hi - lo), 0.25) + 0.15),
+            "direction": [1.0, 0.55, 0.45]}
