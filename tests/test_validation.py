@@ -506,3 +506,69 @@ def test_gapped_warm_start_is_not_converged_until_closed(arm):
     full = FDDP(p, max_iter=100).solve(xs, us)
     check_result(p, full)
     assert full.converged and full.max_gap == 0.0
+
+
+# -- one rule per check, whatever the entry point ---------------------------------------------
+@pytest.mark.parametrize("params, fragment", [
+    ({"shape": "sphere", "center": [0, 0, 0], "radius": -1.0}, "radius must be > 0, got -1.0"),
+    ({"shape": "sphere", "center": [0, 0, 0]}, "a sphere obstacle needs key 'radius' (needs: center, radius)"),
+    ({"shape": "cone", "center": [0, 0, 0]}, "shape: unknown shape 'cone'; valid: sphere, box, capsule"),
+    ({"shape": "box", "center": [0, 0], "size": [1, 1, 1]}, "center must have 3 entries, got 2"),
+    ({"shape": "box", "center": [0, 0, 0], "size": [1, -1, 1]}, "size must have entries > 0"),
+    ({"shape": "capsule", "center": [0, 0, 0], "radius": 0.1, "length": 0.2, "rotation": np.diag([1, 1, -1])},
+     "rotation is not a rotation matrix"),
+])
+def test_one_obstacle_schema(tmp_path, params, fragment):
+    """The Obstacle API, the [[constraint]] table and the HTML export check an obstacle
+    with the same rules and messages (pinddp.validation.obstacle_fields)."""
+    from pinddp.multibody.collision import Obstacle
+    from pinddp.viz.html import export_html
+
+    with raises(pinddp.InputError, fragment):
+        Obstacle(**params)
+    table = dict(params, kind="obstacle")
+    if isinstance(table.get("rotation"), np.ndarray):
+        table["rotation"] = table["rotation"].tolist()
+    task = {"robot": {"model": "double_pendulum"}, "problem": {"T": 3, "dt": 0.01},
+            "cost": [{"kind": "control", "weight": 1.0}], "constraint": [table]}
+    with raises(pinddp.TaskError, "[[constraint]] #1 (obstacle)", fragment):
+        pinddp.load_task(task)
+    robot = pinddp.load_robot("double_pendulum")
+    with raises(pinddp.InputError, "obstacles[0]", fragment):
+        export_html(tmp_path / "x.html", robot.model, robot.visual_model, np.zeros((2, robot.model.nq)), 0.1,
+                    obstacles=[params])
+
+
+@pytest.mark.parametrize("value, fragment", [
+    ([1.0, 2.0], "v must have 3 entries, got 2"),
+    ("abc", "v must be an array of numbers (3 entries), got 'abc'"),
+    ([1.0, float("nan"), 0.0], "v has non-finite entries [1.0, nan, 0.0]; every entry must be finite"),
+])
+def test_one_vector_rule(value, fragment):
+    """as_vector is the check of every vector argument; a task table gives the same message."""
+    from pinddp.validation import as_vector, table_vector
+
+    with raises(pinddp.InputError, fragment):
+        as_vector(value, "v", 3)
+    if isinstance(value, list):
+        with raises(pinddp.TaskError, fragment):
+            table_vector(value, "v", 3)
+    np.testing.assert_array_equal(as_vector([1, -np.inf, 2], "v", 3, allow_inf=True), [1, -np.inf, 2])
+
+
+def test_one_naming_rule_for_costs_and_constraints():
+    """Unnamed tables of a kind are numbered kind, kind_2, ... past the names taken; a name
+    given twice is an error, for costs and constraints alike."""
+    from pinddp.validation import unique_name
+
+    assert unique_name(None, "obstacle", {"obstacle", "obstacle_2"}, "t", "constraint") == "obstacle_3"
+    assert unique_name("mine", "obstacle", {"obstacle"}, "t", "constraint") == "mine"
+    with raises(pinddp.TaskError, "t.name: the name 'obstacle' is used by another constraint"):
+        unique_name("obstacle", "obstacle", {"obstacle"}, "t", "constraint")
+    task = {"robot": {"model": "double_pendulum"}, "problem": {"T": 3, "dt": 0.01},
+            "cost": [{"kind": "control", "weight": 1.0}],
+            "constraint": [{"kind": "joint_velocity_limits", "name": "v"},
+                           {"kind": "joint_position_limits", "name": "v"}]}
+    with raises(pinddp.TaskError, "[[constraint]] #2 (joint_position_limits).name: the name 'v' is used by "
+                                  "another constraint"):
+        pinddp.load_task(task)
