@@ -155,6 +155,8 @@ def _robots(args) -> int:
 
 
 def _bench(argv) -> int:
+    # pinddp.bench (Crocoddyl oracles, timings) is optional and sits beside the CLI, not
+    # under it: loaded by name, only for this command
     if importlib.util.find_spec("pinddp.bench.arms") is None:
         raise _BadInput("'pinddp bench' needs the pinddp.bench.arms module, which this installation lacks")
     bench = importlib.import_module("pinddp.bench.arms")
