@@ -72,7 +72,8 @@ def check_fd(state, dyn, constraint, terminal=False, n=3, seed=0, eps=1e-6, rtol
     n = X.shape[0]
     U = None if terminal else rng.standard_normal((n, dyn.nu))
     cd = _derivatives(am, X, U)
-    np.testing.assert_allclose(cd.g, _values(am, X, U), atol=1e-12)  # calc and calc_diff agree
+    # calc and calc_diff agree
+    np.testing.assert_allclose(cd.g, _values(am, X, U), atol=1e-12 * max(1.0, np.abs(cd.g).max()))
     ndx = state.ndx
     if cd.Gx is not None:
         fd = np.zeros_like(cd.Gx)
@@ -291,7 +292,7 @@ def test_point_signed_distance_closed_form(shape):
     tiny = coal.Sphere(1e-9)
     for p, dp in zip(P, d):  # independent: coal with a point-sized sphere
         ref, _, _ = ob.distance_geometry(tiny, np.block([[np.eye(3), p[:, None]], [np.zeros((1, 3)), 1]]))
-        assert abs(ref - dp) < 1e-6
+        assert abs(ref - dp) < 1e-6  # distances of ~0.1-1 m; coal's solver tolerance, not round-off
     eps = 1e-6
     for k in range(3):
         e = np.zeros(3)

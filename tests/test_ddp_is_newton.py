@@ -30,21 +30,22 @@ def steps(ex):
 def test_gauss_newton_ddp_step_is_the_dense_newton_step(steps):
     gn = steps["gauss_newton"]
     assert gn["max_abs_dU"] > 0.1  # a real step, not a converged point
-    assert gn["ddp_vs_newton"] < 1e-8  # pinddp.bench.dense: states eliminated
-    assert gn["ddp_vs_kkt"] < 1e-8  # the KKT system with the states kept
+    # max |step difference|, relative to the step's largest entry
+    assert gn["ddp_vs_newton"] < 1e-8 * max(1.0, gn["max_abs_dU"])  # pinddp.bench.dense: states eliminated
+    assert gn["ddp_vs_kkt"] < 1e-8 * max(1.0, gn["max_abs_dU"])  # the KKT system with the states kept
 
 
 def test_fddp_step_is_the_dense_multiple_shooting_step(steps):
     gp = steps["gaps"]
     assert gp["max_gap"] > 0.01
-    assert gp["fddp_vs_newton"] < 1e-8
-    assert gp["fddp_vs_kkt"] < 1e-8
+    assert gp["fddp_vs_newton"] < 1e-8 * max(1.0, gp["max_abs_dU"])
+    assert gp["fddp_vs_kkt"] < 1e-8 * max(1.0, gp["max_abs_dU"])
 
 
 def test_riccati_with_costates_is_exact_newton(steps):
     e = steps["exact_newton"]
     assert e["hessian_min_eig"] > 0
-    assert e["riccati_with_costates_vs_dense"] < 1e-8
+    assert e["riccati_with_costates_vs_dense"] < 1e-8 * max(1.0, e["max_abs_dU"])
     # the exact Newton step is not the Gauss-Newton one here (the comparison has teeth)
     assert e["gauss_newton_vs_dense"] > 1e-3
 
@@ -101,7 +102,8 @@ def test_main_runs_headless(ex, tmp_path, capsys):
     assert ex.main(["--quiet", "--json", str(out)]) == 0
     assert capsys.readouterr().out == ""
     d = json.loads(out.read_text())
-    assert d["steps"]["gauss_newton"]["ddp_vs_newton"] < 1e-8
+    gn = d["steps"]["gauss_newton"]
+    assert gn["ddp_vs_newton"] < 1e-8 * max(1.0, gn["max_abs_dU"])
     it = d["iterations"]
     assert set(it) == {"ddp_gauss_newton", "ddp_second_order", "fddp"}
     costs = [v["cost"] for v in it.values()]

@@ -35,7 +35,7 @@ def test_same_task_twice_in_process(task):
     np.testing.assert_array_equal(a.xs, b.xs)
     np.testing.assert_array_equal(a.us, b.us)
     assert digest(a.xs, a.us) == digest(b.xs, b.us)
-    assert a.cost == b.cost  # bit-identical, not approximately
+    assert a.cost == b.cost  # bit-identical, not approximately: the same code path on the same machine
 
 
 def test_one_solver_reused_is_deterministic():

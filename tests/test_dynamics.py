@@ -40,7 +40,7 @@ def test_forward_dynamics_values_and_jacobians(name):
     for t in range(N):
         np.testing.assert_allclose(d.a[t], pin.aba(m, pd, X[t, :st.nq], X[t, st.nq:], U[t]), atol=1e-9)
     # calc (no derivatives) gives the same accelerations
-    np.testing.assert_allclose(_a(dyn, X, U), d.a, atol=1e-12)
+    np.testing.assert_allclose(_a(dyn, X, U), d.a, atol=1e-12 * max(1.0, np.abs(d.a).max()))
     assert_jacobian(d.da_dx, fd_jacobian(lambda x, u: _a(dyn, x, u), st, X, U=U), what=f"{name} da/dx")
     assert_jacobian(d.da_du, fd_jacobian(lambda x, u: _a(dyn, x, u), st, X, U=U, wrt="u"), what=f"{name} da/du")
 
@@ -55,7 +55,7 @@ def test_inverse_dynamics_values_and_jacobians(name):
     np.testing.assert_array_equal(d.a, U)
     for t in range(N):
         np.testing.assert_allclose(d.tau[t], pin.rnea(m, pd, X[t, :st.nq], X[t, st.nq:], U[t]), atol=1e-9)
-    np.testing.assert_allclose(_tau(dyn, X, U), d.tau, atol=1e-12)
+    np.testing.assert_allclose(_tau(dyn, X, U), d.tau, atol=1e-12 * max(1.0, np.abs(d.tau).max()))
     assert_jacobian(d.dtau_dx, fd_jacobian(lambda x, u: _tau(dyn, x, u), st, X, U=U), what=f"{name} dtau/dx")
     assert_jacobian(d.dtau_du, fd_jacobian(lambda x, u: _tau(dyn, x, u), st, X, U=U, wrt="u"),
                     what=f"{name} dtau/du")
@@ -89,7 +89,7 @@ def test_underactuated_actuation_selects_joints():
     dyn.evaluate(d, X, Uu, True)
     tau = np.zeros((N, st.nv))
     tau[:, [0, 2, 3]] = Uu
-    np.testing.assert_allclose(d.a, _a(ForwardDynamics(st), X, tau), atol=1e-12)
+    np.testing.assert_allclose(d.a, _a(ForwardDynamics(st), X, tau), atol=1e-12 * max(1.0, np.abs(d.a).max()))
     assert_jacobian(d.da_du, fd_jacobian(lambda x, u: _a(dyn, x, u), st, X, U=Uu, wrt="u"), what="S da/du")
     with pytest.raises(InputError, match="distinct"):
         Actuation(st, actuated=[0, 0])

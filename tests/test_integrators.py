@@ -28,8 +28,8 @@ def test_forward_dynamics_integrator(name, integrator):
     integ.calc_diff(d, st, dyn, X, U, DT)
     for t in range(N):
         np.testing.assert_allclose(st.diff(direct_next(st.model, X[t], U[t], DT, integrator), d.xnext[t]), 0,
-                                   atol=1e-9)
-    np.testing.assert_allclose(_next(integ, st, dyn, X, U), d.xnext, atol=1e-12)
+                                   atol=1e-9 * max(1.0, np.abs(d.xnext[t]).max()))
+    np.testing.assert_allclose(_next(integ, st, dyn, X, U), d.xnext, atol=1e-12 * max(1.0, np.abs(d.xnext).max()))
     f = lambda x, u: _next(integ, st, dyn, x, u)  # noqa: E731
     assert_jacobian(d.Fx, fd_jacobian(f, st, X, U=U, out_state=st), what=f"{name} {integrator} Fx")
     assert_jacobian(d.Fu, fd_jacobian(f, st, X, U=U, wrt="u", out_state=st), what=f"{name} {integrator} Fu")
@@ -47,7 +47,8 @@ def test_inverse_dynamics_integrator(name, integrator):
     integ.calc_diff(d, st, dyn, X, U, DT)
     for t in range(N):
         np.testing.assert_allclose(
-            st.diff(direct_next(st.model, X[t], U[t], DT, integrator, inverse=True), d.xnext[t]), 0, atol=1e-9)
+            st.diff(direct_next(st.model, X[t], U[t], DT, integrator, inverse=True), d.xnext[t]), 0,
+            atol=1e-9 * max(1.0, np.abs(d.xnext[t]).max()))
     f = lambda x, u: _next(integ, st, dyn, x, u)  # noqa: E731
     assert_jacobian(d.Fx, fd_jacobian(f, st, X, U=U, out_state=st), what=f"{name} {integrator} Fx")
     assert_jacobian(d.Fu, fd_jacobian(f, st, X, U=U, wrt="u", out_state=st), what=f"{name} {integrator} Fu")
@@ -63,4 +64,5 @@ def test_step_equals_calc_row(integrator):
     full = _next(integ, st, dyn, X, U)
     d = integ.create_data(st, dyn, N)
     for t in range(N):
-        np.testing.assert_allclose(integ.step(d, st, dyn, X, U, t, DT), full[t], atol=1e-14)
+        np.testing.assert_allclose(integ.step(d, st, dyn, X, U, t, DT), full[t],
+                                   atol=1e-14 * max(1.0, np.abs(full[t]).max()))

@@ -225,13 +225,13 @@ def test_fddp_converges(robot):
     assert res["iterations"] < 100
     assert res["xs"].shape == (T + 1, model.nq + model.nv)
     assert res["us"].shape == (T, model.nv)
-    assert res["max_gap"] < 1e-12
+    assert res["max_gap"] <= 1e-12 * max(1.0, np.abs(res["xs"]).max())
     c_ref, g_ref = direct_cost(model, x0, costs, res["xs"], res["us"], DT)
     assert abs(c_ref - res["cost"]) <= 1e-10 * c_ref
     # Recorded optima (crocoddyl 3.2.1, pin 4.0.0; see docs/crocoddyl_fddp_notes.md)
     expected = {"talos_arm": (6.0098487, 43), "kinova": (3.2352808, 15), "panda": (7.3888256, 48)}
     cost, iters = expected[robot.__name__]
-    assert abs(res["cost"] - cost) < 1e-6
+    assert abs(res["cost"] - cost) <= 1e-7 * cost  # the recorded costs have 8 significant digits
     assert abs(res["iterations"] - iters) <= 2
 
 

@@ -146,7 +146,7 @@ def test_calc_matches_direct_pinocchio(name, integrator, dynamics):
     # calc_diff reports the same values
     data2 = problem.create_data()
     assert abs(problem.calc_diff(data2, xs, us) - c_ref) <= 1e-10 * abs(c_ref)
-    np.testing.assert_allclose(data2.fs, data.fs, atol=1e-12)
+    np.testing.assert_allclose(data2.fs, data.fs, atol=1e-12 * max(1.0, np.abs(xs).max()))
 
 
 @pytest.mark.parametrize("name, integrator", [(n, i) for n in ROBOT_NAMES for i in ("euler", "rk4")])
@@ -189,7 +189,8 @@ def test_segments_and_list_of_models_equal_single_model():
         d = p.create_data()
         assert p.calc_diff(d, xs, us) == pytest.approx(c1, rel=1e-14)
         for a in ("fs", "Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "cost", "xnext"):
-            np.testing.assert_allclose(getattr(d, a), getattr(ref_data, a), atol=1e-12, err_msg=a)
+            ref = getattr(ref_data, a)
+            np.testing.assert_allclose(getattr(d, a), ref, atol=1e-12 * max(1.0, np.abs(ref).max()), err_msg=a)
 
 
 def test_rollout_step_and_quasi_static():
@@ -201,12 +202,12 @@ def test_rollout_step_and_quasi_static():
     g = pin.computeGeneralizedGravity(model, model.createData(), p.x0[: model.nq])
     np.testing.assert_allclose(us0, np.tile(g, (T, 1)), atol=1e-10)
     # quasi-static torques hold the robot still: the rollout stays at x0
-    np.testing.assert_allclose(p.state.diff(p.x0, p.rollout(us0)), 0, atol=1e-9)
+    np.testing.assert_allclose(p.state.diff(p.x0, p.rollout(us0)), 0, atol=1e-9 * max(1.0, np.abs(p.x0).max()))
     xs, us = _trajectory(p)
     roll = p.rollout(us)
     d = p.create_data()
     p.calc(d, roll, us)
-    np.testing.assert_allclose(d.fs, 0, atol=1e-12)  # a rollout has no gaps
+    np.testing.assert_allclose(d.fs, 0, atol=1e-12 * max(1.0, np.abs(roll).max()))  # a rollout has no gaps
     assert p.costs_after_steps(d, roll, us) == pytest.approx(p.calc(p.create_data(), roll, us), rel=1e-14)
     pi = _pinddp_problem("kinova", "euler", "inverse", spec)
     np.testing.assert_array_equal(pi.initial_guess()[1], 0)
@@ -252,6 +253,7 @@ def test_calc_diff_without_gaps_leaves_them():
     c_full = problem.calc_diff(full, xs, us)
     part.fs[:] = 7.0
     c_part = problem.calc_diff(part, xs, us, gaps=False)
+    # the same code path with only the gaps skipped: bit-identical on any machine
     assert c_part == c_full and np.all(part.fs == 7.0) and np.abs(full.fs).max() > 1e-4
     for name in ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu"):
         assert np.array_equal(getattr(part, name), getattr(full, name)), name

@@ -69,7 +69,7 @@ def test_residual_values_and_jacobians(name, terminal):
             np.testing.assert_allclose(rd.r[t], _direct(kind, res, st.model, X[t], None if U is None else U[t]),
                                        atol=1e-9, err_msg=f"{name} {kind}")
         _, rd_calc = _residual(am, X, U)
-        np.testing.assert_allclose(rd_calc.r, rd.r, atol=1e-12)
+        np.testing.assert_allclose(rd_calc.r, rd.r, atol=1e-12 * max(1.0, np.abs(rd.r).max()))
         Rx = np.zeros((N, res.nr, st.ndx))
         if rd.Rq is not None:
             Rx[:, :, : st.nv] = rd.Rq
@@ -84,7 +84,7 @@ def test_residual_values_and_jacobians(name, terminal):
             Ru = np.zeros((N, res.nr, st.nv)) if rd.Ru is None else rd.Ru
             Ru_fd = fd_jacobian(r_of, st, X, U=U, wrt="u")
             if rd.Ru is None:
-                np.testing.assert_allclose(Ru_fd, 0, atol=1e-9)
+                np.testing.assert_allclose(Ru_fd, 0, atol=1e-9)  # r does not read u: its differences are exactly 0
             else:
                 assert_jacobian(Ru, Ru_fd, what=f"{name} {kind} Ru")
 

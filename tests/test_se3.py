@@ -59,11 +59,12 @@ def _jlog_oracle(xi, hat, vee):
 
 def _check_against_exp(H, r, J, r3, J3):
     for h, xi, Jl, w, Jl3 in zip(H, r, J, r3, J3):
-        assert np.allclose(scipy.linalg.expm(_hat6(xi)), h, rtol=0, atol=1e-13)
-        np.testing.assert_allclose(w, xi[3:], rtol=0, atol=1e-15)
-        np.testing.assert_allclose(Jl, _jlog_oracle(xi, _hat6, _vee6), rtol=0, atol=1e-13)
-        np.testing.assert_allclose(Jl3, _jlog_oracle(w, _skew, lambda S: np.r_[S[2, 1], S[0, 2], S[1, 0]]),
-                                   rtol=0, atol=1e-13)
+        # round-off relative to each array's largest entry
+        assert np.allclose(scipy.linalg.expm(_hat6(xi)), h, rtol=0, atol=1e-13 * max(1.0, np.abs(h).max()))
+        np.testing.assert_allclose(w, xi[3:], rtol=0, atol=1e-15 * max(1.0, np.abs(w).max()))
+        ref6, ref3 = _jlog_oracle(xi, _hat6, _vee6), _jlog_oracle(w, _skew, lambda S: np.r_[S[2, 1], S[0, 2], S[1, 0]])
+        np.testing.assert_allclose(Jl, ref6, rtol=0, atol=1e-13 * max(1.0, np.abs(ref6).max()))
+        np.testing.assert_allclose(Jl3, ref3, rtol=0, atol=1e-13 * max(1.0, np.abs(ref3).max()))
 
 
 def test_matches_pinocchio_on_random_and_edge_angles():
@@ -72,14 +73,14 @@ def test_matches_pinocchio_on_random_and_edge_angles():
     H = _poses(angles, rng)
     r, J = se3.log6_and_jacobian(H)
     w, J3 = se3.log3_and_jacobian(H[:, :3, :3])
-    np.testing.assert_allclose(r, [pin.log6(h).vector for h in H], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(J, [pin.Jlog6(pin.SE3(h)) for h in H], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(w, [pin.log3(h[:3, :3]) for h in H], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(J3, [pin.Jlog3(h[:3, :3]) for h in H], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(se3.log6(H), r, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(se3.log3(H[:, :3, :3]), w, rtol=0, atol=0)
-    np.testing.assert_allclose(se3.Jlog6(H), J, rtol=0, atol=0)
-    np.testing.assert_allclose(se3.Jlog3(H[:, :3, :3]), J3, rtol=0, atol=0)
+    for ours, ref in ((r, [pin.log6(h).vector for h in H]), (J, [pin.Jlog6(pin.SE3(h)) for h in H]),
+                      (w, [pin.log3(h[:3, :3]) for h in H]), (J3, [pin.Jlog3(h[:3, :3]) for h in H])):
+        np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-12 * max(1.0, np.abs(ref).max()))
+    np.testing.assert_allclose(se3.log6(H), r, rtol=0, atol=1e-15 * max(1.0, np.abs(r).max()))  # another formula for v
+    # the same code path as log3_and_jacobian / log6_and_jacobian, same input: bit-identical
+    np.testing.assert_array_equal(se3.log3(H[:, :3, :3]), w)
+    np.testing.assert_array_equal(se3.Jlog6(H), J)
+    np.testing.assert_array_equal(se3.Jlog3(H[:, :3, :3]), J3)
 
 
 @pytest.mark.parametrize("angles", [PIN_ANGLES, HARD_ANGLES], ids=["pinocchio-regimes", "hard-bands"])
@@ -110,7 +111,7 @@ def test_shapes_and_out_buffers():
     r_out, J_out = np.full((3, 6), np.nan), np.full((3, 6, 6), np.nan)
     r, J = se3.log6_and_jacobian(H, out_r=r_out, out_J=J_out)
     assert r is r_out and J is J_out
-    r2, J2 = se3.log6_and_jacobian(H)
+    r2, J2 = se3.log6_and_jacobian(H)  # the same computation without out buffers: bit-identical
     np.testing.assert_array_equal(r, r2)
     np.testing.assert_array_equal(J, J2)
     w_out, J3_out = np.empty((3, 3)), np.empty((3, 3, 3))
@@ -130,4 +131,4 @@ def test_small_stacks_agree_with_the_stacked_path():
     R = H[:, :3, :3]
     for small, big in ((se3.log6(H[:n - 1]), se3.log6(H)), (se3.Jlog6(H[:n - 1]), se3.Jlog6(H)),
                        (se3.log3(R[:n - 1]), se3.log3(R)), (se3.Jlog3(R[:n - 1]), se3.Jlog3(R))):
-        np.testing.assert_allclose(small, big[:n - 1], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(small, big[:n - 1], rtol=0, atol=1e-12 * max(1.0, np.abs(big).max()))

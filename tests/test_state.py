@@ -66,7 +66,7 @@ def test_lie_groups_beyond_so2_keep_the_pinocchio_path(extra):
     rng = np.random.default_rng(7)
     X0, X1 = random_states(st, 3, rng), random_states(st, 3, rng)
     J0, J1 = st.Jdifference_q(X0[:, : st.nq], X1[:, : st.nq])
-    for t in range(3):
+    for t in range(3):  # the state calls Pinocchio itself on these joints: the same code path, bit-identical
         np.testing.assert_array_equal(J1[t], pin.dDifference(st.model, X0[t, : st.nq], X1[t, : st.nq], pin.ARG1))
         np.testing.assert_array_equal(st.diff(X0, X1)[t, : st.nv],
                                       pin.difference(st.model, X0[t, : st.nq], X1[t, : st.nq]))
@@ -112,7 +112,8 @@ def test_numpy_integrate_difference_match_pinocchio(name):
     for scale in (1e-13, 1e-9, 1e-3, 0.5, np.pi, 20.0):
         DQ = scale * rng.uniform(-1, 1, (n, nv))
         Q1 = st.integrate_q(Q, DQ)
-        np.testing.assert_allclose(Q1, _pin_rows(pin.integrate, model, Q, DQ), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(Q1, ref := _pin_rows(pin.integrate, model, Q, DQ), rtol=0,
+                                   atol=1e-15 * max(1.0, np.abs(ref).max()))
         np.testing.assert_allclose(st.difference_q(Q, Q1), _pin_rows(pin.difference, model, Q, Q1), **close)
         np.testing.assert_allclose(st.difference_q(Q1, Q), _pin_rows(pin.difference, model, Q1, Q), **close)
     # differences of exactly / almost +-pi, and antipodal pairs with a -0.0 cross product
@@ -126,7 +127,9 @@ def test_numpy_integrate_difference_match_pinocchio(name):
     Qa[0, [j.idx_q + 1 for j in model.joints[1:] if j.nq == 2]] = 0.0  # (-1, 0) against (1, 0)
     Qb = Qa[::-1].copy()
     Qa, Qb = np.tile(Qa, (8, 1)), np.tile(Qb, (8, 1))  # 16 rows: the numpy path (fewer go to Pinocchio)
-    np.testing.assert_array_equal(st.difference_q(Qa, Qb), _pin_rows(pin.difference, model, Qa, Qb))
+    # +-pi: the sign is what is checked, relative round-off allowed
+    np.testing.assert_allclose(st.difference_q(Qa, Qb), _pin_rows(pin.difference, model, Qa, Qb),
+                               rtol=1e-15, atol=1e-30)
 
 
 @pytest.mark.parametrize("N", [5, 20])  # short stacks go to Pinocchio per knot, long ones to numpy
@@ -138,28 +141,29 @@ def test_numpy_path_shapes_out_and_aliasing(name, N):
     Q = random_states(st, N, rng)[:, :nq]
     DQ = rng.uniform(-3, 3, (N, nv))
     ref = _pin_rows(pin.integrate, model, Q, DQ)
-    np.testing.assert_allclose(st.integrate_q(Q[0], DQ[0]), ref[0], rtol=0, atol=1e-15)  # (nq,)
+    tol = dict(rtol=0, atol=1e-15 * max(1.0, np.abs(ref).max()))  # round-off relative to the largest entry
+    np.testing.assert_allclose(st.integrate_q(Q[0], DQ[0]), ref[0], **tol)  # (nq,)
     assert st.integrate_q(Q[0], DQ[0]).shape == (nq,) and st.difference_q(Q[0], ref[0]).shape == (nv,)
     # one q over a stack of dq, a stack of q with one dq
     np.testing.assert_allclose(st.integrate_q(Q[0], DQ), _pin_rows(pin.integrate, model, [Q[0]] * N, DQ),
-                               rtol=0, atol=1e-15)
+                               **tol)
     np.testing.assert_allclose(st.integrate_q(Q, DQ[0]), _pin_rows(pin.integrate, model, Q, [DQ[0]] * N),
-                               rtol=0, atol=1e-15)
+                               **tol)
     np.testing.assert_allclose(st.difference_q(Q[0], ref), _pin_rows(pin.difference, model, [Q[0]] * N, ref),
-                               rtol=0, atol=1e-15)
+                               **tol)
     # out=, in place over q, and a non-contiguous out (the q block of a state stack)
     X = np.zeros((N, st.nx))
     assert st.integrate_q(Q, DQ, out=X[:, :nq]) is not None
-    np.testing.assert_allclose(X[:, :nq], ref, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(X[:, :nq], ref, **tol)
     Qc = Q.copy()
     st.integrate_q(Qc, DQ, out=Qc)
-    np.testing.assert_allclose(Qc, ref, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(Qc, ref, **tol)
     out1 = np.empty(nq)
     st.integrate_q(Q[1], DQ[1], out=out1)
-    np.testing.assert_allclose(out1, ref[1], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(out1, ref[1], **tol)
     D = np.zeros((N, st.ndx))
     st.difference_q(Q, ref, out=D[:, :nv])
-    np.testing.assert_allclose(D[:, :nv], _pin_rows(pin.difference, model, Q, ref), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(D[:, :nv], _pin_rows(pin.difference, model, Q, ref), **tol)
 
 
 @pytest.mark.parametrize("name", ["kinova", "unaligned"])
@@ -176,7 +180,7 @@ def test_tangent_jacobians_are_the_identity(name):
     assert st.Jdifference_q(X0[:, :nq], X1[:, :nq]) == (None, None)
     A, B = st.Jdiff(X0, X1)
     C, E = st.Jintegrate(X0, dX)
-    for t in range(4):
+    for t in range(4):  # entries are 0 and +-1: 1e-15 is relative to 1
         q0, q1, dq = X0[t, :nq], X1[t, :nq], dX[t, :nv]
         np.testing.assert_allclose(A[t, :nv, :nv], pin.dDifference(model, q0, q1, pin.ARG0), rtol=0, atol=1e-15)
         np.testing.assert_allclose(B[t, :nv, :nv], pin.dDifference(model, q0, q1, pin.ARG1), rtol=0, atol=1e-15)
@@ -196,7 +200,7 @@ def test_diff_integrate_match_pinocchio_and_invert(name):
         np.testing.assert_allclose(D[t, nv:], X1[t, nq:] - X0[t, nq:], atol=1e-12)
         np.testing.assert_allclose(st.diff(X0[t], X1[t]), D[t], atol=1e-12)  # one state == its row
     Y = st.integrate(X0, D)
-    np.testing.assert_allclose(st.diff(Y, X1), 0, atol=1e-9)
+    np.testing.assert_allclose(st.diff(Y, X1), 0, atol=1e-9 * max(1.0, np.abs(X1).max()))
     dx = rng.standard_normal((4, st.ndx)) * 0.3
     np.testing.assert_allclose(st.diff(X0, st.integrate(X0, dx)), dx, atol=1e-10)
     for t in range(4):

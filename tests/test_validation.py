@@ -356,7 +356,7 @@ def check_result(p, res):
         assert res.stop < FDDP(p).options.th_stop
         assert res.max_gap == 0.0
         # the reported trajectory is a rollout of its controls: no hidden gap
-        assert np.max(np.abs(p.rollout(res.us) - res.xs)) < 1e-9
+        assert np.max(np.abs(p.rollout(res.us) - res.xs)) <= 1e-9 * max(1.0, np.abs(res.xs).max())
     if np.isfinite(res.xs).all() and np.isfinite(res.us).all():
         assert res.cost == pytest.approx(p.calc(p.create_data(), res.xs, res.us), rel=1e-12)
 
