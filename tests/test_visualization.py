@@ -287,7 +287,9 @@ def shots(pages, tmp_path_factory):
     results = {}
     try:
         for name, proc in procs.items():
-            results[name + "_dom"], _ = proc.communicate(timeout=50)
+            # a hang guard, not a speed check: three software-rendered browsers at once need
+            # well over 50 s on a loaded 2-core machine
+            results[name + "_dom"], _ = proc.communicate(timeout=600)
             results[name] = d / f"{name}.png"
             assert results[name].exists(), f"chromium wrote no screenshot for {name}"
     finally:
