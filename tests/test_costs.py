@@ -95,7 +95,7 @@ def test_quadratic_terms_have_exact_hessians():
     Hu = fd_jacobian(grad, st, X, U=U, wrt="u")
     assert_jacobian(d.Lxx, Hx[:, : st.ndx], what="Lxx")
     assert_jacobian(d.Luu, Hu[:, st.ndx:], what="Luu")
-    np.testing.assert_allclose(d.Lxu, Hu[:, : st.ndx], atol=1e-8)
+    np.testing.assert_allclose(d.Lxu, Hu[:, : st.ndx], atol=1e-8)  # separate x and u costs: both exactly 0
 
 
 def test_switching_reweighting_and_errors():
