@@ -22,6 +22,7 @@ import tomllib
 import numpy as np
 
 from . import __version__
+from .batch.cli import add_batch_arguments, run_batch_command
 from .errors import PinddpError
 from .tasks.catalogue import bundled_tasks
 from .tasks.loader import load_task, solve_task
@@ -46,7 +47,7 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="pinddp", description="Trajectory optimization for rigid-body robots: "
                 "DDP/FDDP + Augmented Lagrangian on Pinocchio's analytic derivatives.")
     p.add_argument("--version", action="version", version=f"pinddp {__version__}")
-    sub = p.add_subparsers(dest="command", metavar="{solve,robots,bench}", parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", metavar="{solve,robots,batch,bench}", parser_class=_Parser)
     s = sub.add_parser("solve", help="solve a task file or a bundled robot's task",
                        description="Solve TASK (a task file, or a bundled robot name: see 'pinddp robots').")
     s.add_argument("task", metavar="TASK", help="task file path or bundled robot name")
@@ -59,6 +60,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no per-iteration lines")
     sub.add_parser("robots", help="list the bundled robots/tasks, one per line",
                    description="List the bundled robots (task names usable as 'pinddp solve NAME').")
+    b = sub.add_parser("batch", help="solve a sweep of tasks on local processes or a Dask cluster",
+                       description="Run the solves of SPEC.toml (docs/batch.md) into DIR.")
+    add_batch_arguments(b)
     sub.add_parser("bench", help="benchmarks against Crocoddyl (pinddp.bench)", add_help=False)
     return p
 
@@ -175,8 +179,10 @@ def main(argv=None) -> int:
             return _solve(args)
         if args.command == "robots":
             return _robots(args)
+        if args.command == "batch":
+            return run_batch_command(args)
         _parser().print_help()
-        return _fail("no command given; valid commands: solve, robots, bench")
+        return _fail("no command given; valid commands: solve, robots, batch, bench")
     except (_BadInput, PinddpError, tomllib.TOMLDecodeError) as exc:
         return _fail(str(exc))
     except BrokenPipeError:  # e.g. `pinddp robots | head -1`: stop quietly

@@ -202,7 +202,7 @@ BAD_ARGS = [
     (["solve", "panda", "--json", "no/such/dir/out.json"], "does not exist"),
     (["solve"], "TASK"),
     (["frobnicate"], "invalid choice"),
-    ([], "no command given; valid commands: solve, robots, bench"),
+    ([], "no command given; valid commands: solve, robots, batch, bench"),
     (["solve", "."], "'.' is a directory, not a task file"),
 ]
 
