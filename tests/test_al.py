@@ -1,17 +1,26 @@
 """The Augmented Lagrangian loop: constrained solutions checked outside the solver
 (violations recomputed from the returned trajectory with Pinocchio / coal), against
 mim_solvers' SolverCSQP on the same problem (bench extra), KKT reports, infeasible cases."""
+import importlib.util
+import json
+import pathlib
 import threading
 import time
+import tomllib
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from pinddp import (FDDP, ActionModel, ControlResidual, CostSum, ForwardDynamics, FrameTranslationResidual,
-                    ShootingProblem, StateMultibody, StateResidual, load_robot)
+                    InverseDynamics, ShootingProblem, StateMultibody, StateResidual, load_robot)
+from pinddp.bench import oracle
 from pinddp.core.constraints import ResidualEquality
-from pinddp.multibody.limits import JointPositionLimits
+from pinddp.errors import InputError, SolverError
+from pinddp.multibody.collision import Obstacle
+from pinddp.multibody.limits import JointPositionLimits, JointVelocityLimits, TorqueLimits
+from pinddp.multibody.obstacles import FrameSpheresObstacle
+from pinddp.tasks.loader import load_task, solve_task
 from pinddp.solvers import SOLVERS, STATUSES, SolverOptions, SolverResult
 from pinddp.solvers.al import AugmentedLagrangian
 from pinddp.solvers.penalty import PenaltyState
@@ -28,8 +37,6 @@ def panda():
 def reach_problem(robot, target, running=(), terminal=(), T=100, dt=0.01, dynamics="forward"):
     """Reaching as in docs/design.md section 2: frame translation (1 / 1000 terminal), state 0.1, control 0.1
     (0.01 on the accelerations of inverse dynamics)."""
-    from pinddp import InverseDynamics
-
     state = StateMultibody(robot.model)
     dyn = ForwardDynamics(state) if dynamics == "forward" else InverseDynamics(state)
     x0 = np.concatenate([robot.q0, np.zeros(robot.model.nv)])
@@ -116,8 +123,6 @@ def test_joint_limits_vs_csqp(panda, joint_limit_solution):
     pytest.importorskip("crocoddyl")
     pytest.importorskip("mim_solvers")
     import mim_solvers
-
-    from pinddp.bench import oracle
 
     _, problem, _ = joint_limit_solution
     model = panda.model
@@ -211,7 +216,7 @@ def test_inconsistent_limits_are_infeasible(panda):
 
 
 # -- obstacles --------------------------------------------------------------------------------
-DATA = __import__("pathlib").Path(__file__).resolve().parent / "data"
+DATA = pathlib.Path(__file__).resolve().parent / "data"
 
 
 def signed_distances(robot, xs, obstacle):
@@ -246,10 +251,6 @@ def tcp_error(robot, x, target):
 
 
 def test_sphere_obstacle_is_avoided_and_target_reached():
-    import tomllib
-
-    from pinddp.tasks.loader import load_task, solve_task
-
     doc = tomllib.loads((DATA / "constrained_obstacle.toml").read_text())
     obstacle = doc["constraint"][0]
     free_doc = {k: v for k, v in doc.items() if k != "constraint"}
@@ -273,10 +274,7 @@ def test_sphere_obstacle_is_avoided_and_target_reached():
 
 
 def test_example_constrained_html(tmp_path):
-    import importlib.util
-    import json
-
-    path = __import__("pathlib").Path(__file__).resolve().parents[1] / "examples" / "constrained_html.py"
+    path = pathlib.Path(__file__).resolve().parents[1] / "examples" / "constrained_html.py"
     spec = importlib.util.spec_from_file_location("constrained_html", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
@@ -306,8 +304,6 @@ def _rnea(model, xs, us):
 def test_torque_limits(panda, dynamics):
     """Limits at 70 % of the unconstrained peak torques (above gravity): the constrained
     torques (u, or RNEA recomputed from the trajectory for inverse dynamics) stay inside."""
-    from pinddp.multibody.limits import TorqueLimits
-
     m = panda.model
     free = FDDP(_generic_problem(panda, dynamics), max_iter=200).solve()
     tau_free = free.us if dynamics == "forward" else _rnea(m, free.xs, free.us)
@@ -324,8 +320,6 @@ def test_torque_limits(panda, dynamics):
 
 
 def test_velocity_limits(panda):
-    from pinddp.multibody.limits import JointVelocityLimits
-
     free = FDDP(_generic_problem(panda, "forward"), max_iter=200).solve()
     vl = 0.6 * np.abs(free.xs[:, 7:]).max(0)
     make = lambda s, d: JointVelocityLimits(s, d.nu, -vl, vl)
@@ -338,9 +332,6 @@ def test_velocity_limits(panda):
 def test_target_inside_obstacle_is_infeasible():
     """A terminal equality that puts the hand at an obstacle's centre cannot hold with the
     hand's collision spheres kept outside: the solve ends non-converged, finite, in budget."""
-    from pinddp.multibody.collision import Obstacle
-    from pinddp.multibody.obstacles import FrameSpheresObstacle
-
     robot = load_robot("panda_collision", locked_joints=LOCK)
     robot.q0 = np.array([0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398])
     centre = np.array([0.45, 0.1, 0.45])
@@ -363,11 +354,6 @@ def test_target_inside_obstacle_is_infeasible():
 
 # -- the penalty installed in a solver's data -------------------------------------------------
 def _penalised_problem():
-    from pinddp import InverseDynamics
-    from pinddp.multibody.collision import Obstacle
-    from pinddp.multibody.limits import TorqueLimits
-    from pinddp.multibody.obstacles import FrameSpheresObstacle
-
     robot = load_robot("panda", locked_joints=LOCK)
     state = StateMultibody(robot.model)
     dyn = InverseDynamics(state)
@@ -448,8 +434,6 @@ def test_penalty_gradient_matches_finite_differences():
 # -- task files, options ------------------------------------------------------------------------
 def test_task_file_terminal_equality_and_torque_limits():
     """tests/data/constrained_terminal.toml through the task API (what `pinddp solve` runs)."""
-    from pinddp.tasks.loader import load_task, solve_task
-
     task = load_task(DATA / "constrained_terminal.toml")
     res = solve_task(task)
     assert res.converged and res.solver == "al-fddp", res.message
@@ -523,8 +507,6 @@ def test_the_al_is_a_registered_solver(panda):
 
 
 def test_options_are_checked(panda):
-    from pinddp.errors import InputError, SolverError
-
     problem = reach_problem(panda, TARGET, [limits], [limits], T=5)
     with pytest.raises(SolverError, match="unknown inner solver 'sqp'"):
         AugmentedLagrangian(problem, inner="sqp")
@@ -546,10 +528,6 @@ def test_options_are_checked(panda):
 def test_box_and_capsule_obstacles(obstacle):
     """The same task with a box (capsules against it go through coal in the loop) or a
     horizontal capsule: clearance recomputed with Pinocchio's collision pairs."""
-    import tomllib
-
-    from pinddp.tasks.loader import load_task, solve_task
-
     doc = tomllib.loads((DATA / "constrained_obstacle.toml").read_text())
     doc["constraint"] = [obstacle]
     res = solve_task(doc)
