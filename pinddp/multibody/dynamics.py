@@ -47,6 +47,21 @@ class Actuation:
             self.S = np.zeros((nv, self.nu))
             self.S[idx, np.arange(self.nu)] = 1.0
 
+    @classmethod
+    def floating_base(cls, state: StateMultibody) -> "Actuation":
+        """tau = [0_6; u], nu = nv - 6 (Crocoddyl's ActuationModelFloatingBase): every joint
+        but the root free flyer is driven. InputError when joint 1 is not a free flyer."""
+        model = state.model
+        root = model.joints[1] if model.njoints > 1 else None
+        if root is None or root.shortname() != "JointModelFreeFlyer":
+            kind = "none" if root is None else root.shortname()
+            raise InputError(f"a floating-base actuation needs a free-flyer root joint (JointModelFreeFlyer); "
+                             f"this model's joint 1 ({model.names[1] if root is not None else '-'}) is {kind}: "
+                             "load the robot with its floating base, or use Actuation(state) / actuated=...")
+        if model.nv <= 6:
+            raise InputError(f"a floating-base actuation needs actuated joints besides the root; nv = {model.nv}")
+        return cls(state, actuated=range(6, model.nv))
+
     def tau(self, u: np.ndarray) -> np.ndarray:
         return u if self.full else self.S @ u
 
