@@ -7,6 +7,7 @@ well under two minutes on two cores.
 from __future__ import annotations
 
 import concurrent.futures
+import io
 import json
 import math
 import os
@@ -20,13 +21,17 @@ import time
 import tomllib
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from pinddp.batch import load_spec, run_batch, toml_dumps
 from pinddp.batch.io import append_row, atomic_write_text, read_index, repair_index, strict_json_row
 from pinddp.batch.run import LocalProcesses
 from pinddp.cli import main
+from pinddp.batch.progress import Progress
+from pinddp.batch.run import BatchSummary
 from pinddp.errors import TaskError
+from pinddp.tasks import load_task
 from pinddp.tasks.catalogue import bundled_tasks
 
 ROOT = pathlib.Path(__file__).absolute().parents[1]
@@ -158,9 +163,6 @@ def test_random_targets_are_seeded_and_concrete(tmp_path):
     rotation = np.array(a.jobs[0].task["cost"][0]["rotation"])
     np.testing.assert_allclose(rotation.T @ rotation, np.eye(3), atol=1e-12)
     # the target is the frame's placement at q_target (a check independent of targets.py)
-    import pinocchio as pin
-    from pinddp.tasks import load_task
-
     robot = load_task(a.jobs[0].task).robot
     data = robot.model.createData()
     pin.framesForwardKinematics(robot.model, data, np.array(a.jobs[0].params["q_target"]))
@@ -198,6 +200,18 @@ def test_atomic_write_leaves_the_old_file_or_the_new_one(tmp_path):
     with pytest.raises(RuntimeError):
         atomic_write_text(path, Boom("new"))
     assert path.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == ["f.txt"]
+
+
+def test_plain_progress_lines_without_tqdm():
+    stream = io.StringIO()
+    progress = Progress(4, stream=stream, plain=True)
+    summary = BatchSummary("out", 4, solved=1, converged=1)
+    progress({"id": "00002", "status": "converged"}, summary)
+    summary.solved, summary.failed = 2, 1
+    progress({"id": "00003", "status": "error", "error": "boom"}, summary)
+    lines = stream.getvalue().splitlines()
+    assert lines[0].startswith("[1/4] 00002 converged | converged 1, not 0, failed 0 | ETA ")
+    assert lines[1].startswith("[2/4] 00003 error | converged 1, not 0, failed 1 | ETA ")
 
 
 # -- local processes --------------------------------------------------------------------------

@@ -1,6 +1,7 @@
-"""Progress of a batch on stderr: a tqdm bar (the `progress` / `distributed` extras) with
-the counts converged / not converged / failed and tqdm's ETA, or, without tqdm, one
-plain line per solve with the same counts and an ETA from the mean rate so far."""
+"""Progress of a batch on stderr: on a terminal, a tqdm bar (the `progress` /
+`distributed` extras) with the counts converged / not converged / failed and tqdm's ETA;
+without tqdm, or when stderr is not a terminal (a log), one plain line per solve with the
+same counts and an ETA from the mean rate so far."""
 from __future__ import annotations
 
 import sys
@@ -36,6 +37,8 @@ class Progress:
         self.total, self.before = total, done_before
         self.t0 = time.perf_counter()
         self.bar = None
+        if plain is None:  # a log file gets lines, a terminal the bar
+            plain = not getattr(self.stream, "isatty", lambda: False)()
         if tqdm is not None and not plain:
             self.bar = tqdm(total=total, initial=done_before, file=self.stream, unit="solve",
                             dynamic_ncols=True, smoothing=0.1)
