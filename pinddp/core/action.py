@@ -18,6 +18,7 @@ import numpy as np
 from .costs import CostSum
 from ..errors import InputError, names_list
 from .integrators import INTEGRATORS
+from .residuals import diagonals
 from ..validation import as_float
 
 __all__ = ["ActionModel", "ActionData"]
@@ -41,6 +42,8 @@ class ActionData:
         else:
             self.integ = model.integrator.create_data(model.state, model.dynamics, N)
             self.xnext, self.Fx, self.Fu = self.integ.xnext, self.integ.Fx, self.integ.Fu
+        # what residuals read besides kinematics (contact forces): the knot's dynamics data
+        self.kin.dynamics = self.dyn
         c = self.costs
         self.cost, self.Lx, self.Lu, self.Lxx, self.Lxu, self.Luu = c.cost, c.Lx, c.Lu, c.Lxx, c.Lxu, c.Luu
         self.constraints = [cm.create_data(N) for cm in model.constraints]
@@ -56,7 +59,8 @@ class ActionData:
 
 class ActionModel:
     """dynamics: ForwardDynamics | InverseDynamics; costs: CostSum; dt: [s];
-    integrator: "euler" | "rk4"; terminal: no dynamics, cost not scaled by dt."""
+    integrator: "euler" | "rk4" | "impulse" (a velocity jump: no dt, cost not scaled, dummy
+    controls); terminal: no dynamics, cost not scaled by dt."""
 
     def __init__(self, dynamics, costs: CostSum, dt: float = 0.0, integrator: str = "euler",
                  constraints=(), terminal: bool = False):
@@ -77,14 +81,16 @@ class ActionModel:
                                      "ControlResidual")
         self.costs = costs
         self.terminal = bool(terminal)
-        if terminal:
-            dt = as_float(dt, "dt", low=0.0)
-        else:
-            dt = as_float(dt, "dt", low=0.0, low_open=True)
-        self.dt = dt
         if not isinstance(integrator, str) or integrator not in INTEGRATORS:
             raise InputError(f"unknown integrator {integrator!r}; valid: {names_list(INTEGRATORS)}")
         self.integrator = INTEGRATORS[integrator]()
+        timed = self.integrator.timed and not terminal
+        # an impulse knot (untimed) takes no dt: its cost is not scaled
+        self.dt = as_float(dt, "dt", low=0.0, low_open=timed)
+        self.cost_scale = self.dt if timed else 1.0
+        # dummy controls (an impulse knot keeps the problem's nu): identity curvature, so the
+        # backward pass gives k = 0, K = 0 there (docs/design.md section 1)
+        self.dummy_controls = not terminal and not self.integrator.timed
         self.constraints = list(constraints)
 
     def request(self):
@@ -141,7 +147,7 @@ class ActionModel:
 
     def calc_costs(self, data: ActionData, X, U=None) -> np.ndarray:
         """Costs of N knots whose dynamics/frames were computed by `step` or `_knots`."""
-        self.costs.calc(data.costs, data.kin, X, U, 1.0 if self.terminal else self.dt)
+        self.costs.calc(data.costs, data.kin, X, U, self.cost_scale)
         if data.penalty is not None:
             data.penalty.calc(data, X, U)
         return data.cost
@@ -151,6 +157,8 @@ class ActionModel:
         the dynamics derivatives and frames at (X, U) are in data already (a forward pass
         with derivatives, pinddp.solvers.rollout, left them)."""
         self._knots(data, X, U, True, dynamics_ready)
-        self.costs.calc_diff(data.costs, data.kin, X, U, 1.0 if self.terminal else self.dt)
+        self.costs.calc_diff(data.costs, data.kin, X, U, self.cost_scale)
+        if self.dummy_controls:
+            diagonals(data.Luu)[:] += 1.0
         if data.penalty is not None:
             data.penalty.calc_diff(data, X, U)

@@ -13,7 +13,7 @@ import functools
 
 import numpy as np
 
-__all__ = ["Euler", "RK4", "IntegratorData", "INTEGRATORS"]
+__all__ = ["Euler", "RK4", "Impulse", "IntegratorData", "INTEGRATORS"]
 
 
 class IntegratorData:
@@ -47,6 +47,7 @@ class Euler:
 
     name = "euler"
     n_stages = 1
+    timed = True  # a step of dt: the knot's cost is scaled by dt
 
     def create_data(self, state, dynamics, N: int) -> IntegratorData:
         return IntegratorData(state, dynamics, N, 1)
@@ -143,6 +144,7 @@ class RK4:
 
     name = "rk4"
     n_stages = 4
+    timed = True
 
     def create_data(self, state, dynamics, N: int) -> IntegratorData:
         data = IntegratorData(state, dynamics, N, 4)
@@ -217,4 +219,49 @@ class RK4:
         self._run(data, state, dynamics, X, U, dt, on_knot, True)
 
 
-INTEGRATORS = {"euler": Euler, "rk4": RK4}
+class Impulse:
+    """A velocity jump at an instant (an impact): x+ = (q, v + dv(x)), no time step, the
+    controls ignored. The dynamics fill `a` with the jump dv = v+ - v (N, nv) and da_dx with
+    its derivatives (pinddp.multibody.impulses); Fx = [[I, 0], [d dv/dq, I + d dv/dv]],
+    Fu = 0. The knot keeps the problem's nu: its controls are dummies (docs/design.md
+    section 1: the action model gives them an identity curvature, so k = 0 and K = 0)."""
+
+    name = "impulse"
+    n_stages = 1
+    timed = False  # the knot's cost is not scaled by dt
+
+    def create_data(self, state, dynamics, N: int) -> IntegratorData:
+        data = IntegratorData(state, dynamics, N, 1)
+        data.Fx[:, :state.nv, :state.nv] = np.eye(state.nv)  # q+ = q: constant rows
+        return data
+
+    def _next(self, data, state, X, rows):
+        nq = state.nq
+        data.xnext[rows, :nq] = X[rows, :nq]
+        np.add(X[rows, nq:], data.dyn.a[rows], out=data.xnext[rows, nq:])
+
+    def calc(self, data: IntegratorData, state, dynamics, X, U, dt: float, on_knot=None):
+        dynamics.evaluate(data.dyn, X, U, False, on_knot)
+        self._next(data, state, X, slice(None))
+
+    def step(self, data: IntegratorData, state, dynamics, X, U, t: int, dt: float, on_knot=None):
+        """Next state of knot t alone (the forward pass): data.xnext[t]."""
+        dynamics.evaluate(data.dyn, X, U, False, on_knot, rows=range(t, t + 1))
+        self._next(data, state, X, slice(t, t + 1))
+        return data.xnext[t]
+
+    def lean_rollout(self, data, kin, state, dynamics, W, U, dt):
+        """None: the generic `stepper` steps impulse knots."""
+        return None
+
+    def calc_diff(self, data: IntegratorData, state, dynamics, X, U, dt: float, on_knot=None,
+                  evaluated: bool = False):
+        if not evaluated:
+            dynamics.evaluate(data.dyn, X, U, True, on_knot)
+            self._next(data, state, X, slice(None))
+        nv = state.nv
+        data.Fx[:, nv:, :] = data.dyn.da_dx
+        data.Fx[:, nv:, nv:] += np.eye(nv)
+
+
+INTEGRATORS = {"euler": Euler, "rk4": RK4, "impulse": Impulse}

@@ -153,8 +153,18 @@ class ShootingProblem:
         return self.running_models[0].dynamics.quasi_static(self.x0 if x is None else x)
 
     def initial_guess(self):
-        """docs/design.md section 1: xs = [x0] * (T+1), us = [g(q0)] * T."""
-        return np.tile(self.x0, (self.T + 1, 1)), np.tile(self.quasi_static(), (self.T, 1))
+        """docs/design.md section 1: xs = [x0] * (T+1), us[t] = the quasi-static controls at x0
+        of knot t's dynamics (the gravity torques; zeros at an impulse knot)."""
+        xs = np.tile(self.x0, (self.T + 1, 1))
+        if len(self.segments) == 1:
+            return xs, np.tile(self.quasi_static(), (self.T, 1))
+        us = np.empty((self.T, self.nu))
+        known = {}  # one quasi-static solve per dynamics model
+        for m, a, b in self.segments:
+            if id(m.dynamics) not in known:
+                known[id(m.dynamics)] = m.dynamics.quasi_static(self.x0)
+            us[a:b] = known[id(m.dynamics)]
+        return xs, us
 
     # -- evaluation --------------------------------------------------------------------
     def _gaps(self, data: ProblemData, xs) -> None:

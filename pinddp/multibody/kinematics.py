@@ -47,6 +47,9 @@ class KinematicsData:
         self.placement_frames = tuple(self._placement)
         self.placements_only = not self._velocity and self.g is None
         self.pin = model.createData()  # for knots without dynamics (`evaluate`)
+        # the knot's dynamics data (set by the action data; None at a terminal knot): the
+        # contact forces f, df_dx, df_du that force residuals read (pinddp.multibody.contacts)
+        self.dynamics = None
 
     def evaluate(self, X, derivatives: bool) -> None:
         """Fill the stacks for X (N, nx) with a kinematics pass of their own (the terminal
