@@ -245,28 +245,25 @@ class StateMultibody:
         """(d(q (+) dq)/dq, d(q (+) dq)/d dq), each (N, nv, nv); None when the identity."""
         if self.tangent_identity:
             return None, None
-        q2, dq2 = np.atleast_2d(q), np.atleast_2d(dq)
-        n = q2.shape[0]
-        J0 = np.empty((n, self.nv, self.nv))
-        J1 = np.empty((n, self.nv, self.nv))
-        for t in range(n):
-            J0[t] = pin.dIntegrate(self.model, q2[t], dq2[t], pin.ARG0)
-            J1[t] = pin.dIntegrate(self.model, q2[t], dq2[t], pin.ARG1)
-        return J0, J1
+        return self._jacobian_pairs(pin.dIntegrate, q, dq)
 
     def Jdifference_q(self, q0, q1):
         """(d(q1 (-) q0)/dq0, d(q1 (-) q0)/dq1), each (N, nv, nv); None when -I / I."""
         if self.tangent_identity:
             return None, None
-        a, b = np.atleast_2d(q0), np.atleast_2d(q1)
+        return self._jacobian_pairs(pin.dDifference, q0, q1)
+
+    def _jacobian_pairs(self, jacobian, a, b):
+        """jacobian(model, a[t], b[t], ARG0 / ARG1) for every knot of the broadcast stacks."""
+        a, b = np.atleast_2d(a), np.atleast_2d(b)
         n = max(a.shape[0], b.shape[0])
-        a = np.broadcast_to(a, (n, self.nq))
-        b = np.broadcast_to(b, (n, self.nq))
+        a = np.broadcast_to(a, (n, a.shape[1]))
+        b = np.broadcast_to(b, (n, b.shape[1]))
         J0 = np.empty((n, self.nv, self.nv))
         J1 = np.empty((n, self.nv, self.nv))
         for t in range(n):
-            J0[t] = pin.dDifference(self.model, a[t], b[t], pin.ARG0)
-            J1[t] = pin.dDifference(self.model, a[t], b[t], pin.ARG1)
+            J0[t] = jacobian(self.model, a[t], b[t], pin.ARG0)
+            J1[t] = jacobian(self.model, a[t], b[t], pin.ARG1)
         return J0, J1
 
     # -- state-level operations ------------------------------------------------------
