@@ -1,0 +1,205 @@
+"""Residuals of legged-robot problems: centre of mass, contact forces, friction and wrench
+cones (Crocoddyl's ResidualModelCoMPosition, ResidualModelContactForce,
+ResidualModelContactFrictionCone, ResidualModelContactWrenchCone), over a stack of knots.
+
+Force residuals read the forces of their knot's dynamics (`kin.dynamics`: the data of a
+`ContactDynamics` or `ImpulseDynamics`, pinddp.multibody.contacts / impulses): f (N, nc)
+in world axes, df_dx (N, nc, ndx), df_du (N, nc, nu). They are built for one dynamics
+model and one of its contacts (by name) and depend on the control (df_du; zero at an
+impulse knot), so a terminal knot cannot carry them: Crocoddyl's cones contribute 0 there.
+
+A cone residual is r = A f with bounds `lower` <= r <= `upper` (the inequality holds inside
+the cone); give them to a QuadraticBarrier activation (the gaits' soft cone) or to a
+bounded constraint (a hard cone).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..core.residuals import Residual
+from ..errors import InputError
+from ..validation import as_float, as_int, as_rotation, as_vector
+from .contacts import ContactDynamics
+
+__all__ = ["CoMPositionResidual", "ContactForceResidual", "FrictionConeResidual", "WrenchConeResidual",
+           "friction_cone", "wrench_cone"]
+
+
+class CoMPositionResidual(Residual):
+    """r = c(q) - c_ref (3, world) the whole-body centre of mass; Rq = its Jacobian (3, nv).
+    Evaluated from q with a Pinocchio data of its own (pin.centerOfMass, jacobianCenterOfMass)."""
+
+    kind = "com_position"
+    uses_q = True
+
+    def __init__(self, state, nu: int, reference=(0, 0, 0)):
+        super().__init__(state, nu, 3)
+        self.reference = reference
+
+    @property
+    def reference(self) -> np.ndarray:
+        return self._reference
+
+    @reference.setter
+    def reference(self, value) -> None:
+        self._reference = as_vector(value, "centre-of-mass reference", 3)
+
+    def create_data(self, N):
+        data = super().create_data(N)
+        data.pin = self.state.model.createData()
+        return data
+
+    def calc(self, data, kin, X, U):
+        model, pd, nq = self.state.model, data.pin, self.state.nq
+        for t in range(X.shape[0]):
+            data.r[t] = pin.centerOfMass(model, pd, X[t, :nq])
+        data.r -= self.reference
+
+    def calc_diff(self, data, kin, X, U):
+        model, pd, nq = self.state.model, data.pin, self.state.nq
+        for t in range(X.shape[0]):
+            data.Rq[t] = pin.jacobianCenterOfMass(model, pd, X[t, :nq])
+            data.r[t] = pd.com[0]
+        data.r -= self.reference
+
+
+class ContactForceResidual(Residual):
+    """r = A f_c - b for the force f_c of contact `contact` (by name) of `dynamics`
+    (a ContactDynamics or ImpulseDynamics); the base r = f_c - f_ref (A = I). Rows: nr."""
+
+    kind = "contact_force"
+    uses_q = uses_v = uses_u = True
+
+    def __init__(self, state, nu: int, dynamics, contact: str, reference=None, rows=None):
+        if not isinstance(dynamics, ContactDynamics):
+            raise InputError(f"a force residual needs a ContactDynamics or ImpulseDynamics, got {type(dynamics).__name__}")
+        if dynamics.state is not state or dynamics.nu != nu:
+            raise InputError("the force residual's dynamics were built for another state or control dimension")
+        self.dynamics = dynamics
+        self.contact = contact
+        self.cols = dynamics.contact_slice(contact)
+        nc = self.cols.stop - self.cols.start
+        self.A = np.eye(nc) if rows is None else np.asarray(rows, dtype=float)
+        super().__init__(state, nu, self.A.shape[0])
+        self.reference = np.zeros(nc) if reference is None else reference
+
+    @property
+    def reference(self) -> np.ndarray:
+        """The reference force f_ref (nc,) [N; N m]."""
+        return self._reference
+
+    @reference.setter
+    def reference(self, value) -> None:
+        nc = self.cols.stop - self.cols.start
+        self._reference = as_vector(value, f"contact {self.contact!r}: force reference", nc)
+        self._offset = self.A @ self._reference
+
+    def _dynamics(self, kin):
+        dyn = getattr(kin, "dynamics", None)
+        if dyn is None or getattr(dyn, "f", None) is None or dyn.f.shape[1] != self.dynamics.nc:
+            raise InputError(f"{self.kind} residual of contact {self.contact!r}: its knot has no such contact "
+                             "forces (use it at a knot of the dynamics it was built for, not at the terminal knot)")
+        return dyn
+
+    def calc(self, data, kin, X, U):
+        f = self._dynamics(kin).f[:, self.cols]
+        np.matmul(f, self.A.T, out=data.r)
+        data.r -= self._offset
+
+    def calc_diff(self, data, kin, X, U):
+        dyn = self._dynamics(kin)
+        self.calc(data, kin, X, U)
+        nv = self.nv
+        dfx = dyn.df_dx[:, self.cols]
+        np.matmul(self.A, dfx[:, :, :nv], out=data.Rq)
+        np.matmul(self.A, dfx[:, :, nv:], out=data.Rv)
+        np.matmul(self.A, dyn.df_du[:, self.cols], out=data.Ru)
+
+
+def friction_cone(mu: float = 0.7, nf: int = 4, rotation=None, inner: bool = False,
+                  min_force: float = 0.0, max_force: float = np.inf):
+    """Crocoddyl's linearized friction cone (FrictionCone(R, mu, nf, inner_appr, min, max)):
+    A (nf + 1, 3) and bounds lower, upper (nf + 1,) with lower <= A f <= upper inside the
+    cone; R's third column is the surface normal (world axes); inner: the facets inside
+    the circular cone (mu cos(pi / nf))."""
+    mu = as_float(mu, "friction coefficient mu", low=0.0, low_open=True)
+    nf = as_int(nf, "number of friction-cone facets nf", low=2)
+    if nf % 2:
+        raise InputError(f"the number of friction-cone facets nf must be even, got {nf}")
+    R = np.eye(3) if rotation is None else as_rotation(rotation, "cone rotation")
+    lo = as_float(min_force, "min_force", low=0.0)
+    hi = as_float(max_force, "max_force", low=lo, finite=False)
+    theta = 2.0 * np.pi / nf
+    mu_ = mu * np.cos(theta / 2.0) if inner else mu
+    A = np.zeros((nf + 1, 3))
+    for i in range(nf // 2):
+        t = np.array([np.cos(theta * i), np.sin(theta * i), 0.0])
+        n = np.array([0.0, 0.0, -mu_])
+        A[2 * i] = (n + t) @ R.T
+        A[2 * i + 1] = (n - t) @ R.T
+    A[nf] = R.T[2]
+    lower, upper = np.full(nf + 1, -np.inf), np.zeros(nf + 1)
+    lower[nf], upper[nf] = lo, hi
+    return A, lower, upper
+
+
+def wrench_cone(mu: float = 0.7, box=(0.1, 0.05), nf: int = 4, rotation=None, inner: bool = True,
+                min_force: float = 0.0, max_force: float = np.inf):
+    """Crocoddyl's wrench cone of a rectangular sole (WrenchCone(R, mu, box, nf, inner_appr,
+    min, max)): A (nf + 13, 6) on the wrench (force; torque) and bounds: friction facets,
+    normal force, centre of pressure inside the box (length, width) [m], yaw torque."""
+    Af, lower_f, upper_f = friction_cone(mu, nf, rotation, inner, min_force, max_force)
+    b = as_vector(box, "sole box (length, width)", 2)
+    if (b <= 0).any():
+        raise InputError(f"the sole box (length, width) must be > 0, got {b.tolist()}")
+    R = np.eye(3) if rotation is None else as_rotation(rotation, "cone rotation")
+    Rt = R.T
+    mu_ = mu * np.cos(np.pi / nf) if inner else mu
+    L, W = b[0] / 2.0, b[1] / 2.0
+    A = np.zeros((nf + 13, 6))
+    A[:nf + 1, :3] = Af
+    A[nf + 1] = np.r_[-W * Rt[2], Rt[0]]
+    A[nf + 2] = np.r_[-W * Rt[2], -Rt[0]]
+    A[nf + 3] = np.r_[-L * Rt[2], Rt[1]]
+    A[nf + 4] = np.r_[-L * Rt[2], -Rt[1]]
+    mu_lw = -mu_ * (L + W)
+    for k, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
+        left = np.array([sx * W, sy * L, mu_lw]) @ Rt
+        right = np.array([-sx * mu_, -sy * mu_, -1.0]) @ Rt
+        A[nf + 5 + k] = np.r_[left, right]
+        A[nf + 9 + k] = np.r_[left, -right]
+    lower, upper = np.full(nf + 13, -np.inf), np.zeros(nf + 13)
+    lower[:nf + 1], upper[:nf + 1] = lower_f, upper_f
+    return A, lower, upper
+
+
+class FrictionConeResidual(ContactForceResidual):
+    """r = A f_c (nf + 1) on the force of contact `contact`, A from `friction_cone` (its
+    arguments as keywords); `lower`, `upper`: the cone's bounds (r inside them: in the cone)."""
+
+    kind = "friction_cone"
+
+    def __init__(self, state, nu: int, dynamics, contact: str, **cone):
+        A, self.lower, self.upper = friction_cone(**cone)
+        cols = dynamics.contact_slice(contact) if isinstance(dynamics, ContactDynamics) else None
+        if cols is not None and cols.stop - cols.start == 6:
+            A = np.hstack([A, np.zeros((A.shape[0], 3))])  # the force part of a 6D contact
+        super().__init__(state, nu, dynamics, contact, rows=A)
+        self.cone = dict(cone)
+
+
+class WrenchConeResidual(ContactForceResidual):
+    """r = A w_c (nf + 13) on the wrench (force; torque) of the 6D contact `contact`, A from
+    `wrench_cone` (its arguments as keywords); `lower`, `upper`: the cone's bounds."""
+
+    kind = "wrench_cone"
+
+    def __init__(self, state, nu: int, dynamics, contact: str, **cone):
+        A, self.lower, self.upper = wrench_cone(**cone)
+        if isinstance(dynamics, ContactDynamics):
+            cols = dynamics.contact_slice(contact)
+            if cols.stop - cols.start != 6:
+                raise InputError(f"a wrench cone needs a 6D contact; {contact!r} is a point (3D) contact")
+        super().__init__(state, nu, dynamics, contact, rows=A)
+        self.cone = dict(cone)

@@ -1,0 +1,195 @@
+"""Residuals of legged problems (pinddp.multibody.contact_residuals): centre of mass,
+contact force, friction cone (anymal, 3D feet), wrench cone (talos_legs, 6D soles);
+Jacobians against finite differences on the manifold, values and Jacobians against
+Crocoddyl's residuals inside its contact DAM, the cone matrices against Crocoddyl's."""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin  # before crocoddyl
+import pytest
+import example_robot_data as erd
+
+from pinddp.core.action import ActionModel
+from pinddp.core.activations import QuadraticBarrier
+from pinddp.core.costs import CostSum
+from pinddp.errors import InputError
+from pinddp.multibody.contact_residuals import (CoMPositionResidual, ContactForceResidual, FrictionConeResidual,
+                                                WrenchConeResidual, friction_cone, wrench_cone)
+from pinddp.multibody.contacts import Contact3D, Contact6D, ContactDynamics
+from pinddp.multibody.dynamics import Actuation
+from pinddp.multibody.state import StateMultibody
+
+ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
+TALOS_FEET = ("left_sole_link", "right_sole_link")
+
+
+@pytest.fixture(scope="module")
+def anymal():
+    model = erd.load("anymal").model
+    state = StateMultibody(model)
+    dyn = ContactDynamics(state, Actuation.floating_base(state), [Contact3D(state, f, (0, 50)) for f in ANYMAL_FEET])
+    return state, model.referenceConfigurations["standing"].copy(), dyn
+
+
+@pytest.fixture(scope="module")
+def talos():
+    model = erd.load("talos_legs").model
+    state = StateMultibody(model)
+    dyn = ContactDynamics(state, Actuation.floating_base(state), [Contact6D(state, f, (0, 30)) for f in TALOS_FEET])
+    return state, model.referenceConfigurations["half_sitting"].copy(), dyn
+
+
+def residuals(state, dyn, kind):
+    nu = dyn.nu
+    if kind == "3d":
+        return {"com": CoMPositionResidual(state, nu, (0.1, -0.05, 0.4)),
+                "force": ContactForceResidual(state, nu, dyn, "LH_FOOT_contact", (1.0, -2.0, 70.0)),
+                "cone": FrictionConeResidual(state, nu, dyn, "RF_FOOT_contact", mu=0.7)}
+    return {"com": CoMPositionResidual(state, nu, (0.0, 0.1, 0.8)),
+            "force": ContactForceResidual(state, nu, dyn, "right_sole_link_contact", np.arange(6.0)),
+            "cone": WrenchConeResidual(state, nu, dyn, "left_sole_link_contact", mu=0.7, box=(0.1, 0.05)),
+            "fcone": FrictionConeResidual(state, nu, dyn, "right_sole_link_contact", mu=0.5, inner=True)}
+
+
+def knot_model(state, dyn, res):
+    costs = CostSum(state, dyn.nu)
+    for name, r in res.items():
+        costs.add(name, r, 1.0)
+    return ActionModel(dyn, costs, 1e-2)
+
+
+def random_knot(state, q_ref, nu, seed=0):
+    rng = np.random.default_rng(seed)
+    q = pin.integrate(state.model, q_ref, 0.1 * rng.standard_normal(state.nv))
+    return np.r_[q, 0.5 * rng.standard_normal(state.nv)], 5.0 * rng.standard_normal(nu)
+
+
+@pytest.mark.parametrize("robot, kind", [("anymal", "3d"), ("talos", "6d")])
+def test_residual_jacobians_match_finite_differences(request, robot, kind):
+    state, q_ref, dyn = request.getfixturevalue(robot)
+    res = residuals(state, dyn, kind)
+    model = knot_model(state, dyn, res)
+    x, u = random_knot(state, q_ref, dyn.nu)
+    data, probe = model.create_data(1), model.create_data(1)
+    model.calc_diff(data, x[None], u[None])
+
+    def r_of(x, u):
+        model.calc(probe, x[None], u[None])
+        return {n: probe.costs.residuals[n].r[0].copy() for n in res}
+
+    eps = 1e-6
+    fd = {n: [] for n in res}
+    for i in range(state.ndx + dyn.nu):
+        dx, du = np.zeros(state.ndx), np.zeros(dyn.nu)
+        if i < state.ndx:
+            dx[i] = eps
+        else:
+            du[i - state.ndx] = eps
+        rp, rm = r_of(state.integrate(x, dx), u + du), r_of(state.integrate(x, -dx), u - du)
+        for n in res:
+            fd[n].append((rp[n] - rm[n]) / (2 * eps))
+    nv = state.nv
+    for n, r in res.items():
+        J = np.array(fd[n]).T
+        d = data.costs.residuals[n]
+        mine = np.hstack([d.Rq[0], np.zeros((r.nr, nv)) if d.Rv is None else d.Rv[0],
+                          np.zeros((r.nr, dyn.nu)) if d.Ru is None else d.Ru[0]])
+        assert np.abs(mine - J).max() <= 1e-5 * max(1.0, np.abs(J).max()), n
+        np.testing.assert_allclose(d.r[0], r_of(x, u)[n], rtol=0, atol=1e-12 * max(1.0, np.abs(d.r).max()))
+
+
+def crocoddyl_residuals(crocoddyl, cs, state, kind, nu):
+    fid = state.model.getFrameId
+    if kind == "3d":
+        return {"com": crocoddyl.ResidualModelCoMPosition(cs, np.array([0.1, -0.05, 0.4]), nu),
+                "force": crocoddyl.ResidualModelContactForce(cs, fid("LH_FOOT"), pin.Force(np.array([1.0, -2.0, 70.0]),
+                                                             np.zeros(3)), 3, nu, True),
+                "cone": crocoddyl.ResidualModelContactFrictionCone(cs, fid("RF_FOOT"),
+                                                                    crocoddyl.FrictionCone(np.eye(3), 0.7, 4, False), nu, True)}
+    return {"com": crocoddyl.ResidualModelCoMPosition(cs, np.array([0.0, 0.1, 0.8]), nu),
+            "force": crocoddyl.ResidualModelContactForce(cs, fid("right_sole_link"), pin.Force(np.arange(6.0)), 6, nu, True),
+            "cone": crocoddyl.ResidualModelContactWrenchCone(
+                cs, fid("left_sole_link"), crocoddyl.WrenchCone(np.eye(3), 0.7, np.array([0.1, 0.05])), nu, True),
+            "fcone": crocoddyl.ResidualModelContactFrictionCone(
+                cs, fid("right_sole_link"), crocoddyl.FrictionCone(np.eye(3), 0.5, 4, True), nu, True)}
+
+
+@pytest.mark.parametrize("robot, kind", [("anymal", "3d"), ("talos", "6d")])
+def test_residuals_match_crocoddyl(request, robot, kind):
+    crocoddyl = pytest.importorskip("crocoddyl")
+    state, q_ref, dyn = request.getfixturevalue(robot)
+    res = residuals(state, dyn, kind)
+    model = knot_model(state, dyn, res)
+    cs = crocoddyl.StateMultibody(state.model)
+    act = crocoddyl.ActuationModelFloatingBase(cs)
+    contacts = crocoddyl.ContactModelMultiple(cs, act.nu)
+    for c in dyn.contacts:
+        C = crocoddyl.ContactModel3D(cs, c.frame_id, np.zeros(3), pin.LOCAL_WORLD_ALIGNED, act.nu, np.array([0.0, 50.0])) \
+            if c.nc == 3 else crocoddyl.ContactModel6D(cs, c.frame_id, pin.SE3.Identity(), pin.LOCAL_WORLD_ALIGNED,
+                                                        act.nu, np.array([0.0, 30.0]))
+        contacts.addContact(c.name, C)
+    costs = crocoddyl.CostModelSum(cs, act.nu)
+    for name, r in crocoddyl_residuals(crocoddyl, cs, state, kind, act.nu).items():
+        costs.addCost(name, crocoddyl.CostModelResidual(cs, r), 1.0)
+    dam = crocoddyl.DifferentialActionModelContactFwdDynamics(cs, act, contacts, costs, 0.0, True)
+    dd = dam.createData()
+    nv = state.nv
+    for seed in range(2):
+        x, u = random_knot(state, q_ref, dyn.nu, seed)
+        data = model.create_data(1)
+        model.calc_diff(data, x[None], u[None])
+        dam.calc(dd, x, u)
+        dam.calcDiff(dd, x, u)
+        for n in res:
+            ref = dd.costs.costs[n].residual
+            d = data.costs.residuals[n]
+            Rx = np.hstack([d.Rq[0], np.zeros((res[n].nr, nv)) if d.Rv is None else d.Rv[0]])
+            for what, mine, theirs in (("r", d.r[0], ref.r), ("Rx", Rx, ref.Rx),
+                                       ("Ru", 0 * ref.Ru if d.Ru is None else d.Ru[0], ref.Ru)):
+                assert np.abs(mine - theirs).max() <= 1e-9 * max(1.0, np.abs(theirs).max()), (n, what, seed)
+
+
+def test_cones_match_crocoddyl():
+    crocoddyl = pytest.importorskip("crocoddyl")
+    R = pin.rpy.rpyToMatrix(0.1, -0.2, 0.3)
+    for args in ((0.7, 4, None, False, 0.0, np.inf), (0.5, 6, R, True, 1.0, 100.0)):
+        A, lower, upper = friction_cone(*args)
+        c = crocoddyl.FrictionCone(np.eye(3) if args[2] is None else R, args[0], args[1], args[3], args[4], args[5])
+        np.testing.assert_allclose(A, c.A, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(lower, c.lb)
+        np.testing.assert_array_equal(upper, c.ub)
+    for args in ((0.7, (0.1, 0.05), 4, None, True, 0.0, np.inf), (0.5, (0.2, 0.07), 6, R, False, 2.0, 300.0)):
+        A, lower, upper = wrench_cone(*args)
+        c = crocoddyl.WrenchCone(np.eye(3) if args[3] is None else R, args[0], np.array(args[1]), args[2], args[4],
+                                 args[5], args[6])
+        np.testing.assert_allclose(A, c.A, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(lower, c.lb)
+        np.testing.assert_array_equal(upper, c.ub)
+
+
+def test_cone_barrier_is_zero_inside(anymal):
+    state, q_ref, dyn = anymal
+    cone = FrictionConeResidual(state, dyn.nu, dyn, "LF_FOOT_contact")
+    costs = CostSum(state, dyn.nu)
+    costs.add("cone", cone, 10.0, activation=QuadraticBarrier(cone.lower, cone.upper))
+    model = ActionModel(dyn, costs, 1e-2)
+    x = np.r_[q_ref, np.zeros(state.nv)]
+    data = model.create_data(1)
+    model.calc(data, x[None], dyn.quasi_static(x)[None])  # standing: every foot inside its cone
+    assert data.cost[0] == 0.0
+
+
+def test_bad_cone_and_contact_arguments(anymal, talos):
+    state, _, dyn = anymal
+    with pytest.raises(InputError, match="even"):
+        friction_cone(nf=5)
+    with pytest.raises(InputError, match="mu"):
+        friction_cone(mu=0.0)
+    with pytest.raises(InputError, match="LF_FOOT_contact"):
+        FrictionConeResidual(state, dyn.nu, dyn, "LF_FOOT")
+    with pytest.raises(InputError, match="6D contact"):
+        WrenchConeResidual(state, dyn.nu, dyn, "LF_FOOT_contact")
+    costs = CostSum(state, dyn.nu)
+    costs.add("force", ContactForceResidual(state, dyn.nu, dyn, "LF_FOOT_contact"))
+    with pytest.raises(InputError, match="terminal"):
+        ActionModel(dyn, costs, terminal=True).create_data(1)
