@@ -223,7 +223,9 @@ def _coal_distance(robot, q, ob):
     m, gm = robot.model, robot.collision_model
     d, gd = m.createData(), gm.createData()
     pin.updateGeometryPlacements(m, d, gm, gd, q)
-    g, tf = ob.coal_object()
+    shape = {"sphere": lambda: coal.Sphere(ob.radius), "capsule": lambda: coal.Capsule(ob.radius, ob.length),
+             "box": lambda: coal.Box(*ob.size)}
+    g, tf = shape[ob.shape](), coal.Transform3s(ob.rotation, ob.center)
     out = []
     for k, go in enumerate(gm.geometryObjects):
         M = gd.oMg[k]

@@ -17,6 +17,7 @@ length along its local z axis, `rotation` = 3x3 world orientation.
 """
 from __future__ import annotations
 
+import coal  # a dependency of the pin wheels
 import numpy as np
 
 from ..errors import InputError
@@ -38,7 +39,8 @@ class Obstacle:
                                   "length": length, "rotation": rotation})
         self.shape, self.center, self.rotation = fields["shape"], fields["center"], fields["rotation"]
         self.radius, self.size, self.length = fields["radius"], fields["size"], fields["length"]
-        self._coal = None
+        self.coal_geometry = _coal_shape(self.shape, self.radius, self.size, self.length)
+        self.coal_placement = coal.Transform3s(self.rotation, self.center)
 
     @classmethod
     def from_dict(cls, values: dict, where: str = "", *, error: type = InputError,
@@ -79,33 +81,27 @@ class Obstacle:
         return None
 
     # -- coal ----------------------------------------------------------------------------
-    def coal_object(self):
-        """(coal geometry, coal.Transform3s) of the obstacle (built once)."""
-        if self._coal is None:
-            import coal  # optional dependency (ships with the pin wheels): only the coal paths need it
-
-            if self.shape == "sphere":
-                g = coal.Sphere(self.radius)
-            elif self.shape == "capsule":
-                g = coal.Capsule(self.radius, self.length)
-            else:
-                g = coal.Box(*self.size)
-            self._coal = (g, coal.Transform3s(self.rotation, self.center))
-        return self._coal
-
     def distance_geometry(self, geometry, M, request=None, result=None):
         """Signed distance between a coal geometry at placement M (4x4 or pin.SE3) and the
         obstacle: (d, witness point on the geometry (3,), unit normal from it to the
-        obstacle (3,))."""
-        import coal  # optional dependency, as in coal_object
-
-        g, tf = self.coal_object()
+        obstacle (3,)). request / result: coal's scratch objects (one per caller's data:
+        they are written by every call)."""
         H = np.asarray(M.homogeneous if hasattr(M, "homogeneous") else M)
         req = request or coal.DistanceRequest()
         res = result or coal.DistanceResult()
         res.clear()
-        d = coal.distance(geometry, coal.Transform3s(H[:3, :3], H[:3, 3]), g, tf, req, res)
+        d = coal.distance(geometry, coal.Transform3s(H[:3, :3], H[:3, 3]), self.coal_geometry,
+                          self.coal_placement, req, res)
         return float(d), np.array(res.getNearestPoint1()), np.array(res.normal)
+
+
+def _coal_shape(shape, radius, size, length):
+    """The coal geometry of an obstacle (built once: the obstacle is immutable)."""
+    if shape == "sphere":
+        return coal.Sphere(radius)
+    if shape == "capsule":
+        return coal.Capsule(radius, length)
+    return coal.Box(*size)
 
 
 def closest_segments(p1, q1, p2, q2):

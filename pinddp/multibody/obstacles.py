@@ -10,6 +10,7 @@
 """
 from __future__ import annotations
 
+import coal  # a dependency of the pin wheels
 import numpy as np
 import pinocchio as pin
 
@@ -57,8 +58,6 @@ class ObstacleAvoidance(Constraint):
         if not objs:
             raise InputError("the robot has no collision geometry to keep away from the obstacle")
         super().__init__(state, nu, len(objs), name)
-        import coal  # optional dependency (ships with the pin wheels): geometry distances only
-
         self.obstacle, self.margin = _check_obstacle(obstacle), as_float(margin, "margin")
         self.geoms = objs
         self.geometry_names = [g.name for g in objs]
@@ -77,7 +76,13 @@ class ObstacleAvoidance(Constraint):
                 self.prims.append(("capsule", float(geo.radius), float(geo.halfLength)))
             else:
                 self.prims.append(("coal", 0.0, 0.0))
-        self._req, self._res = coal.DistanceRequest(), coal.DistanceResult()
+        # closed-form rows (spheres, capsules) evaluated as one batch; the others call coal
+        closed = [i for i, p in enumerate(self.prims) if p[0] != "coal"]
+        self.closed_rows = np.array(closed, dtype=int)
+        self.coal_rows = [i for i, p in enumerate(self.prims) if p[0] == "coal"]
+        self.closed_offsets = np.array([self.offsets[i] for i in closed]).reshape(-1, 4, 4)
+        self.closed_radii = np.array([self.prims[i][1] for i in closed])
+        self.closed_half_lengths = np.array([self.prims[i][2] for i in closed])
 
     def request(self):
         req = KinematicsRequest()
@@ -88,33 +93,25 @@ class ObstacleAvoidance(Constraint):
         d = super().create_data(N)
         d.P = np.zeros((N, self.nc, 3))  # witness points on the robot (bodies' points)
         d.n = np.zeros((N, self.nc, 3))  # unit directions increasing the distance
+        d.coal_request, d.coal_result = coal.DistanceRequest(), coal.DistanceResult()  # coal's scratch
         return d
-
-    def _setup_batches(self):
-        cf = [i for i, p in enumerate(self.prims) if p[0] != "coal"]
-        self._cf = np.array(cf, dtype=int)
-        self._coal_rows = [i for i, p in enumerate(self.prims) if p[0] == "coal"]
-        self._cf_off = np.array([self.offsets[i] for i in cf]).reshape(-1, 4, 4)
-        self._cf_r = np.array([self.prims[i][1] for i in cf])
-        self._cf_hl = np.array([self.prims[i][2] for i in cf])
 
     def _distances(self, data, kin):
         ob = self.obstacle
-        if not hasattr(self, "_cf"):
-            self._setup_batches()
         N = data.g.shape[0]
-        if self._cf.size:  # closed forms, every geometry and knot at once
-            k = self._cf.size
-            H = np.matmul(np.stack([kin.H[self.frames[i]] for i in self._cf]), self._cf_off[:, None])
+        rows = self.closed_rows
+        if rows.size:  # closed forms, every geometry and knot at once
+            k = rows.size
+            H = np.matmul(np.stack([kin.H[self.frames[i]] for i in rows]), self.closed_offsets[:, None])
             c = H[..., :3, 3].reshape(-1, 3)
-            r = np.repeat(self._cf_r, N)
+            r = np.repeat(self.closed_radii, N)
             seg = ob.segment()
             if seg is None:  # robot spheres against a box: point distances
                 dist, n = ob.signed_distance_points(c)
                 g, P = dist - r, c
             else:
                 a, b, R = seg
-                z = (H[..., :3, 2] * self._cf_hl[:, None, None]).reshape(-1, 3)
+                z = (H[..., :3, 2] * self.closed_half_lengths[:, None, None]).reshape(-1, 3)
                 P, c2 = closest_segments(c - z, c + z, a, b)
                 diff = P - c2
                 dist = np.linalg.norm(diff, axis=1)
@@ -126,14 +123,14 @@ class ObstacleAvoidance(Constraint):
                     alt[np.linalg.norm(alt, axis=1) < 1e-12] = (0.0, 0.0, 1.0)
                     n[~ok] = alt / np.linalg.norm(alt, axis=1)[:, None]
                 g = dist - r - R
-            data.g[:, self._cf] = g.reshape(k, N).T - self.margin
-            data.P[:, self._cf] = P.reshape(k, N, 3).transpose(1, 0, 2)
-            data.n[:, self._cf] = n.reshape(k, N, 3).transpose(1, 0, 2)
-        for i in self._coal_rows:
+            data.g[:, rows] = g.reshape(k, N).T - self.margin
+            data.P[:, rows] = P.reshape(k, N, 3).transpose(1, 0, 2)
+            data.n[:, rows] = n.reshape(k, N, 3).transpose(1, 0, 2)
+        for i in self.coal_rows:
             g = self.geoms[i]
             H = np.matmul(kin.H[self.frames[i]], self.offsets[i])
             for t in range(N):
-                d, p, n = ob.distance_geometry(g.geometry, H[t], self._req, self._res)
+                d, p, n = ob.distance_geometry(g.geometry, H[t], data.coal_request, data.coal_result)
                 data.g[t, i] = d - self.margin
                 data.P[t, i] = p
                 data.n[t, i] = -n  # coal's normal points from the robot to the obstacle
