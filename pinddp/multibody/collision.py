@@ -23,9 +23,12 @@ import numpy as np
 from ..errors import InputError
 from ..validation import OBSTACLE_SHAPES, obstacle_fields
 
-__all__ = ["Obstacle", "SHAPES", "closest_segments"]
+__all__ = ["Obstacle", "SHAPES", "closest_segments", "TOUCHING"]
 
 SHAPES = tuple(OBSTACLE_SHAPES)
+# [m] a distance below it has no direction of its own (touching or coincident points):
+# the distance gradient is then chosen (away from the obstacle centre, or +z)
+TOUCHING = 1e-12
 
 
 class Obstacle:
@@ -133,7 +136,7 @@ def closest_segments(p1, q1, p2, q2):
 def _sd_ball(local, r):
     dist = np.linalg.norm(local, axis=1)
     n = np.zeros_like(local)
-    ok = dist > 1e-12
+    ok = dist > TOUCHING
     n[ok] = local[ok] / dist[ok, None]
     n[~ok, 2] = 1.0  # at the centre any direction is a gradient: pick +z
     return dist - r, n

@@ -14,7 +14,7 @@ import coal  # a dependency of the pin wheels
 import numpy as np
 import pinocchio as pin
 
-from .collision import Obstacle, closest_segments
+from .collision import TOUCHING, Obstacle, closest_segments
 from ..core.constraints import Constraint
 from ..errors import InputError, closest, names_list
 from ..validation import as_float, as_int, as_vector
@@ -116,11 +116,11 @@ class ObstacleAvoidance(Constraint):
                 diff = P - c2
                 dist = np.linalg.norm(diff, axis=1)
                 n = np.empty_like(diff)
-                ok = dist > 1e-12
+                ok = dist > TOUCHING
                 n[ok] = diff[ok] / dist[ok, None]
                 if not ok.all():  # the core segments touch: push away from the obstacle centre (or up)
                     alt = c[~ok] - ob.center
-                    alt[np.linalg.norm(alt, axis=1) < 1e-12] = (0.0, 0.0, 1.0)
+                    alt[np.linalg.norm(alt, axis=1) < TOUCHING] = (0.0, 0.0, 1.0)
                     n[~ok] = alt / np.linalg.norm(alt, axis=1)[:, None]
                 g = dist - r - R
             data.g[:, rows] = g.reshape(k, N).T - self.margin
