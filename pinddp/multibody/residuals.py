@@ -220,6 +220,7 @@ class ControlResidual(Residual):
         self.reference = reference
 
     def create_data(self, N):
+        """Ru = I: the Jacobian in u is constant, written once."""
         data = ResidualData(self, N)
         data.Ru[:] = np.eye(self.nu)
         return data
@@ -250,10 +251,7 @@ class ControlGravityResidual(Residual):
         req.gravity = True
         return req
 
-    def create_data(self, N):
-        data = ResidualData(self, N)
-        data.Ru[:] = np.eye(self.nu)
-        return data
+    create_data = ControlResidual.create_data  # Ru = I, as for u - u_ref
 
     def calc(self, data, kin, X, U):
         np.subtract(U, kin.g, out=data.r)
