@@ -9,10 +9,17 @@ import pinocchio as pin  # before crocoddyl
 import pytest
 import example_robot_data as erd
 
+from pinddp.core.action import ActionModel
+from pinddp.core.activations import QuadraticBarrier, WeightedQuadratic
+from pinddp.core.costs import CostSum
+from pinddp.core.problem import ShootingProblem
 from pinddp.errors import FrameNotFound, InputError
+from pinddp.multibody.contact_residuals import CoMPositionResidual, FrictionConeResidual
 from pinddp.multibody.contacts import Contact3D, Contact6D, ContactDynamics
 from pinddp.multibody.dynamics import Actuation, ForwardDynamics
+from pinddp.multibody.residuals import ControlResidual, StateResidual
 from pinddp.multibody.state import StateMultibody
+from pinddp.solvers.fddp import FDDP
 
 ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
 TALOS_FEET = ("left_sole_link", "right_sole_link")
@@ -194,3 +201,79 @@ def test_quasi_static_matches_crocoddyl(anymal):
     x = np.r_[q_ref, np.zeros(state.nv)]
     ref = dam.quasiStatic(dam.createData(), x)
     np.testing.assert_allclose(dyn.quasi_static(x), ref, rtol=0, atol=1e-9 * np.abs(ref).max())
+
+
+# -- a short contact problem: anymal on four feet moves its centre of mass 4 cm forward ---
+COM_SHIFT = np.array([0.04, 0.0, 0.0])
+T_SHORT, DT = 10, 1e-2
+
+
+def state_weights(nv):
+    return np.r_[[0.0] * 3, [500.0] * 3, [0.01] * (nv - 6), [10.0] * 6, [1.0] * (nv - 6)] ** 2
+
+
+def standing_problem(state, q_ref):
+    x0 = np.r_[q_ref, np.zeros(state.nv)]
+    dyn = contact_model(state, ANYMAL_FEET, "3d", (0.0, 50.0))
+    com0 = pin.centerOfMass(state.model, state.model.createData(), q_ref)
+
+    def knot(terminal):
+        costs = CostSum(state, dyn.nu)
+        costs.add("com", CoMPositionResidual(state, dyn.nu, com0 + COM_SHIFT), 1e6)
+        if not terminal:
+            for c in dyn.contacts:
+                cone = FrictionConeResidual(state, dyn.nu, dyn, c.name, mu=0.7)
+                costs.add(c.name + "_cone", cone, 1e1, activation=QuadraticBarrier(cone.lower, cone.upper))
+            costs.add("control", ControlResidual(state, dyn.nu), 1e-1)
+        costs.add("state", StateResidual(state, dyn.nu, x0), 1e1, activation=WeightedQuadratic(state_weights(state.nv)))
+        return ActionModel(dyn, costs, DT, terminal=terminal)
+
+    return ShootingProblem(x0, knot(False), knot(True), T_SHORT), com0
+
+
+def crocoddyl_standing_problem(crocoddyl, state, q_ref, com0):
+    cs = crocoddyl.StateMultibody(state.model)
+    act = crocoddyl.ActuationModelFloatingBase(cs)
+    x0 = np.r_[q_ref, np.zeros(state.nv)]
+
+    def knot(terminal):
+        contacts = crocoddyl.ContactModelMultiple(cs, act.nu)
+        costs = crocoddyl.CostModelSum(cs, act.nu)
+        costs.addCost("com", crocoddyl.CostModelResidual(
+            cs, crocoddyl.ResidualModelCoMPosition(cs, com0 + COM_SHIFT, act.nu)), 1e6)
+        for f in ANYMAL_FEET:
+            fid = state.model.getFrameId(f)
+            contacts.addContact(f + "_contact", crocoddyl.ContactModel3D(
+                cs, fid, np.zeros(3), pin.LOCAL_WORLD_ALIGNED, act.nu, np.array([0.0, 50.0])))
+            if not terminal:
+                cone = crocoddyl.FrictionCone(np.eye(3), 0.7, 4, False)
+                costs.addCost(f + "_cone", crocoddyl.CostModelResidual(
+                    cs, crocoddyl.ActivationModelQuadraticBarrier(crocoddyl.ActivationBounds(cone.lb, cone.ub)),
+                    crocoddyl.ResidualModelContactFrictionCone(cs, fid, cone, act.nu, True)), 1e1)
+        if not terminal:
+            costs.addCost("control", crocoddyl.CostModelResidual(cs, crocoddyl.ResidualModelControl(cs, act.nu)), 1e-1)
+        costs.addCost("state", crocoddyl.CostModelResidual(
+            cs, crocoddyl.ActivationModelWeightedQuad(state_weights(state.nv)),
+            crocoddyl.ResidualModelState(cs, x0, act.nu)), 1e1)
+        dam = crocoddyl.DifferentialActionModelContactFwdDynamics(cs, act, contacts, costs, 0.0, True)
+        return crocoddyl.IntegratedActionModelEuler(dam, 0.0 if terminal else DT)
+
+    return crocoddyl.ShootingProblem(x0, [knot(False)] * T_SHORT, knot(True))
+
+
+def test_short_contact_problem_fddp(anymal):
+    state, q_ref = anymal
+    problem, com0 = standing_problem(state, q_ref)
+    xs, us = problem.initial_guess()
+    result = FDDP(problem).solve(xs, us, max_iter=100)
+    assert result.converged
+    com = pin.centerOfMass(state.model, state.model.createData(), result.xs[-1][:state.nq])
+    assert np.linalg.norm(com - com0 - COM_SHIFT) < 0.5 * np.linalg.norm(COM_SHIFT)  # moved towards the goal
+    crocoddyl = pytest.importorskip("crocoddyl")
+    cproblem = crocoddyl_standing_problem(crocoddyl, state, q_ref, com0)
+    solver = crocoddyl.SolverFDDP(cproblem)
+    np.testing.assert_allclose(cproblem.quasiStatic(list(xs[:-1])), us, rtol=0, atol=1e-9 * np.abs(us).max())
+    assert solver.solve(list(xs), list(us), 100, False)
+    assert abs(result.cost - solver.cost) <= 1e-6 * abs(solver.cost)
+    assert result.iterations == solver.iter + 1  # Crocoddyl's iter: the index of the converged iteration
+    assert np.abs(result.xs - np.array(solver.xs)).max() <= 1e-6 * max(1.0, np.abs(result.xs).max())
