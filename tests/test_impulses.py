@@ -10,6 +10,7 @@ import pytest
 import example_robot_data as erd
 
 from pinddp.core.action import ActionModel
+from pinddp.core.activations import WeightedQuadratic
 from pinddp.core.costs import CostSum
 from pinddp.core.problem import ShootingProblem
 from pinddp.multibody.contacts import Contact3D, ContactDynamics
@@ -145,3 +146,73 @@ def test_problem_with_an_impulse_knot(anymal):
         for f in ANYMAL_FEET[2:]:
             vf = pin.getFrameVelocity(model, d, model.getFrameId(f), pin.LOCAL_WORLD_ALIGNED).linear
             assert np.abs(vf).max() <= 1e-9 * max(1.0, np.abs(v).max()), (name, f)
+
+
+def test_touchdown_problem_matches_crocoddyl(anymal):
+    """The touchdown problem above against Crocoddyl, whose impulse knot has nu = 0."""
+    crocoddyl = pytest.importorskip("crocoddyl")
+    state, q_ref = anymal
+    act = Actuation.floating_base(state)
+    x0 = np.r_[q_ref, np.zeros(state.nv)]
+    x0[state.nq + 2] = -0.05
+    w = np.r_[[0.0] * 3, [500.0] * 3, [0.01] * (state.nv - 6), [10.0] * state.nv] ** 2
+    cs = crocoddyl.StateMultibody(state.model)
+    cact = crocoddyl.ActuationModelFloatingBase(cs)
+
+    def knot(feet, terminal=False):
+        dyn = ContactDynamics(state, act, [Contact3D(state, f, (0.0, 50.0)) for f in feet])
+        costs = CostSum(state, act.nu)
+        costs.add("state", StateResidual(state, act.nu, x0), 10.0, activation=WeightedQuadratic(w))
+        contacts = crocoddyl.ContactModelMultiple(cs, cact.nu)
+        for f in feet:
+            contacts.addContact(f + "_contact", crocoddyl.ContactModel3D(
+                cs, state.model.getFrameId(f), np.zeros(3), pin.LOCAL_WORLD_ALIGNED, cact.nu, np.array([0.0, 50.0])))
+        ccosts = crocoddyl.CostModelSum(cs, cact.nu)
+        ccosts.addCost("state", crocoddyl.CostModelResidual(cs, crocoddyl.ActivationModelWeightedQuad(w),
+                                                            crocoddyl.ResidualModelState(cs, x0, cact.nu)), 10.0)
+        if not terminal:
+            costs.add("control", ControlResidual(state, act.nu), 1e-1)
+            ccosts.addCost("control", crocoddyl.CostModelResidual(cs, crocoddyl.ResidualModelControl(cs, cact.nu)), 1e-1)
+        dam = crocoddyl.DifferentialActionModelContactFwdDynamics(cs, cact, contacts, ccosts, 0.0, True)
+        return (ActionModel(dyn, costs, 1e-2, terminal=terminal),
+                crocoddyl.IntegratedActionModelEuler(dam, 0.0 if terminal else 1e-2))
+
+    def touchdown(feet):
+        model = impulse_model(state, feet)
+        impulses = crocoddyl.ImpulseModelMultiple(cs)
+        for f in feet:
+            impulses.addImpulse(f + "_impulse", crocoddyl.ImpulseModel3D(cs, state.model.getFrameId(f),
+                                                                         pin.LOCAL_WORLD_ALIGNED))
+        ccosts = crocoddyl.CostModelSum(cs, 0)
+        ccosts.addCost("state", crocoddyl.CostModelResidual(cs, crocoddyl.ResidualModelState(cs, cs.zero(), 0)), 1.0)
+        return model, crocoddyl.ActionModelImpulseFwdDynamics(cs, impulses, ccosts, 0.0, 0.0, True)
+
+    two, four, hit = knot(ANYMAL_FEET[:2]), knot(ANYMAL_FEET), touchdown(ANYMAL_FEET[2:])
+    end = knot(ANYMAL_FEET, terminal=True)
+    knots = [two] * 4 + [hit] + [four] * 5
+    problem = ShootingProblem(x0, [k[0] for k in knots], end[0])
+    cproblem = crocoddyl.ShootingProblem(x0, [k[1] for k in knots], end[1])
+    xs, us = problem.initial_guess()
+    result = SOLVERS["fddp"](problem).solve(xs, us, max_iter=100)
+    solver = crocoddyl.SolverFDDP(cproblem)
+    cus = [np.zeros(0) if t == 4 else u for t, u in enumerate(us)]
+    assert solver.solve(list(xs), cus, 100, False) and result.converged
+    assert abs(result.cost - solver.cost) <= 1e-6 * abs(solver.cost)
+    assert result.iterations == solver.iter + 1  # Crocoddyl's iter: the index of the converged iteration
+    assert np.abs(result.xs - np.array(solver.xs)).max() <= 1e-6 * max(1.0, np.abs(result.xs).max())
+
+
+@pytest.mark.parametrize("robot, feet, six_d", CASES)
+def test_impulse_jacobians_do_not_depend_on_earlier_calls(request, robot, feet, six_d):
+    """Pinocchio 4.0.0 leaves buffers of the impulse derivatives stale (ImpulseDynamics clears them)."""
+    state, q_ref = request.getfixturevalue(robot)
+    model = impulse_model(state, feet, six_d)
+    x, y = random_state(state, q_ref, 1)[None], random_state(state, q_ref, 2)[None]
+    u = np.zeros((1, model.nu))
+    fresh, used = model.create_data(1), model.create_data(1)
+    model.calc_diff(fresh, x, u)
+    model.calc_diff(used, y, u)
+    model.calc(used, y, u)
+    model.calc_diff(used, x, u)
+    np.testing.assert_array_equal(used.Fx, fresh.Fx)
+    np.testing.assert_array_equal(used.dyn.df_dx, fresh.dyn.df_dx)

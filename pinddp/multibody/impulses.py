@@ -68,6 +68,11 @@ class ImpulseDynamics(ContactDynamics):
             np.subtract(imp(model, pdata, q, v, cms, cds, r, prox), v, out=data.a[t])
             data.f[t] = pdata.impulse_c
             if derivatives:
+                # Pinocchio 4.0.0 writes only the columns of the contact joints' ancestors
+                # into these buffers and reads all of them: clear them, else a previous
+                # knot's values leak into the Jacobians
+                pdata.dvc_dq[:] = 0.0
+                pdata.dac_da[:] = 0.0
                 der(model, pdata, cms, cds, r, prox)
                 data.da_dx[t, :, :nv] = pdata.ddq_dq
                 data.da_dx[t, :, nv:] = pdata.ddq_dv
