@@ -10,14 +10,17 @@ import pytest
 import example_robot_data as erd
 
 from pinddp.core.action import ActionModel
-from pinddp.core.activations import QuadraticBarrier
+from pinddp.core.activations import QuadraticBarrier, WeightedQuadratic
 from pinddp.core.costs import CostSum
+from pinddp.core.problem import ShootingProblem
 from pinddp.errors import InputError
 from pinddp.multibody.contact_residuals import (CoMPositionResidual, ContactForceResidual, FrictionConeResidual,
-                                                WrenchConeResidual, friction_cone, wrench_cone)
+                                                ResidualBounds, WrenchConeResidual, friction_cone, wrench_cone)
 from pinddp.multibody.contacts import Contact3D, Contact6D, ContactDynamics
 from pinddp.multibody.dynamics import Actuation
+from pinddp.multibody.residuals import ControlResidual, StateResidual
 from pinddp.multibody.state import StateMultibody
+from pinddp.solvers import SOLVERS
 
 ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
 TALOS_FEET = ("left_sole_link", "right_sole_link")
@@ -193,3 +196,38 @@ def test_bad_cone_and_contact_arguments(anymal, talos):
     costs.add("force", ContactForceResidual(state, dyn.nu, dyn, "LF_FOOT_contact"))
     with pytest.raises(InputError, match="terminal"):
         ActionModel(dyn, costs, terminal=True).create_data(1)
+
+
+def test_hard_friction_cones_through_the_al(anymal):
+    """A standing anymal pushing its centre of mass forward with little friction (mu = 0.05):
+    unconstrained, the feet leave their cones; with ResidualBounds on the cones the AL holds them."""
+    state, q_ref, dyn = anymal
+    x0 = np.r_[q_ref, np.zeros(state.nv)]
+    com0 = pin.centerOfMass(state.model, state.model.createData(), q_ref)
+    w = np.r_[[0.0] * 3, [500.0] * 3, [0.01] * (state.nv - 6), [10.0] * 6, [1.0] * (state.nv - 6)] ** 2
+    cones = [FrictionConeResidual(state, dyn.nu, dyn, c.name, mu=0.05) for c in dyn.contacts]
+
+    def knot(terminal, hard):
+        costs = CostSum(state, dyn.nu)
+        costs.add("com", CoMPositionResidual(state, dyn.nu, com0 + (0.04, 0.0, 0.0)), 1e6)
+        costs.add("state", StateResidual(state, dyn.nu, x0), 1e1, activation=WeightedQuadratic(w))
+        if not terminal:
+            costs.add("control", ControlResidual(state, dyn.nu), 1e-1)
+        constraints = [ResidualBounds(c, name=c.contact) for c in cones] if hard and not terminal else []
+        return ActionModel(dyn, costs, 1e-2, constraints=constraints, terminal=terminal)
+
+    def worst(xs, us):  # the largest cone violation along a trajectory
+        model = knot(False, True)
+        data = model.create_data(10)
+        model.calc(data, xs[:-1], us)
+        out = 0.0
+        for c, cd in zip(model.constraints, data.constraints):
+            c.calc(cd, data, xs[:-1], us)
+            out = max(out, float(np.maximum(-cd.g, 0.0).max()))
+        return out
+
+    soft = SOLVERS["fddp"](ShootingProblem(x0, knot(False, False), knot(True, False), 10)).solve(max_iter=100)
+    assert soft.converged and worst(soft.xs, soft.us) > 1.0  # [N]
+    hard = SOLVERS["al"](ShootingProblem(x0, knot(False, True), knot(True, True), 10)).solve()
+    assert hard.converged and hard.max_violation <= 1e-6
+    assert worst(hard.xs, hard.us) <= 1e-6 and hard.cost > soft.cost

@@ -17,13 +17,14 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ..core.constraints import Constraint
 from ..core.residuals import Residual
 from ..errors import InputError
 from ..validation import as_float, as_int, as_rotation, as_vector
 from .contacts import ContactDynamics
 
 __all__ = ["CoMPositionResidual", "ContactForceResidual", "FrictionConeResidual", "WrenchConeResidual",
-           "friction_cone", "wrench_cone"]
+           "friction_cone", "wrench_cone", "ResidualBounds"]
 
 
 class CoMPositionResidual(Residual):
@@ -203,3 +204,61 @@ class WrenchConeResidual(ContactForceResidual):
                 raise InputError(f"a wrench cone needs a 6D contact; {contact!r} is a point (3D) contact")
         super().__init__(state, nu, dynamics, contact, rows=A)
         self.cone = dict(cone)
+
+
+class ResidualBounds(Constraint):
+    """The hard version of a bounded residual: lower <= r(x, u) <= upper as inequalities
+    g >= 0 (one row per finite bound: r - lower, then upper - r), for the Augmented
+    Lagrangian. Default bounds: the residual's own `lower`, `upper` (a cone: the hard
+    friction or wrench cone)."""
+
+    kind = "residual_bounds"
+
+    def __init__(self, residual, lower=None, upper=None, name=None):
+        lower = getattr(residual, "lower", None) if lower is None else lower
+        upper = getattr(residual, "upper", None) if upper is None else upper
+        if lower is None or upper is None:
+            raise InputError(f"ResidualBounds of a {residual.kind} residual: give lower and upper ({residual.nr},)")
+        lo = as_vector(lower, "lower bounds", residual.nr, allow_inf=True)
+        hi = as_vector(upper, "upper bounds", residual.nr, allow_inf=True)
+        if (lo > hi).any():
+            raise InputError(f"lower bounds must be <= upper bounds, got {lo.tolist()} and {hi.tolist()}")
+        self.low_rows, self.high_rows = np.flatnonzero(np.isfinite(lo)), np.flatnonzero(np.isfinite(hi))
+        self.lower, self.upper = lo, hi
+        super().__init__(residual.state, residual.nu, self.low_rows.size + self.high_rows.size,
+                         name or f"{residual.kind}_bounds")
+        self.residual = residual
+        self.uses_x = residual.uses_q or residual.uses_v
+        self.uses_u = residual.uses_u
+
+    def request(self):
+        return self.residual.request()
+
+    def create_data(self, N):
+        d = super().create_data(N)
+        d.res = self.residual.create_data(N)
+        return d
+
+    def _values(self, data, r):
+        k = self.low_rows.size
+        data.g[:, :k] = r[:, self.low_rows] - self.lower[self.low_rows]
+        data.g[:, k:] = self.upper[self.high_rows] - r[:, self.high_rows]
+
+    def calc(self, data, ad, X, U=None):
+        self.residual.calc(data.res, ad.kin, X, U)
+        self._values(data, data.res.r)
+
+    def calc_diff(self, data, ad, X, U=None):
+        rd = data.res
+        self.residual.calc_diff(rd, ad.kin, X, U)
+        self._values(data, rd.r)
+        k, nv = self.low_rows.size, self.state.nv
+        x_blocks = ((rd.Rq, slice(0, nv)), (rd.Rv, slice(nv, 2 * nv)))
+        for G, blocks in ((data.Gx, x_blocks), (data.Gu, ((rd.Ru, slice(None)),))):
+            if G is None:
+                continue
+            G[:] = 0.0
+            for B, cols in blocks:
+                if B is not None:
+                    G[:, :k, cols] = B[:, self.low_rows]
+                    G[:, k:, cols] = -B[:, self.high_rows]
