@@ -58,14 +58,16 @@ class ActionData:
 
 
 class ActionModel:
-    """dynamics: ForwardDynamics | InverseDynamics; costs: CostSum; dt: [s];
+    """dynamics: ForwardDynamics | InverseDynamics | ContactDynamics | ImpulseDynamics (the
+    last with integrator "impulse"); costs: CostSum; dt: [s];
     integrator: "euler" | "rk4" | "impulse" (a velocity jump: no dt, cost not scaled, dummy
     controls); terminal: no dynamics, cost not scaled by dt."""
 
     def __init__(self, dynamics, costs: CostSum, dt: float = 0.0, integrator: str = "euler",
                  constraints=(), terminal: bool = False):
         if not hasattr(dynamics, "evaluate") or not hasattr(dynamics, "state"):
-            raise InputError(f"dynamics must be a ForwardDynamics or InverseDynamics, got {type(dynamics).__name__}")
+            raise InputError("dynamics must be a ForwardDynamics, InverseDynamics, ContactDynamics or "
+                             f"ImpulseDynamics, got {type(dynamics).__name__}")
         if not isinstance(costs, CostSum):
             raise InputError(f"costs must be a CostSum, got {type(costs).__name__}")
         self.dynamics = dynamics
