@@ -3,12 +3,21 @@
 A `Robot` bundles the Pinocchio model with its collision and visual geometry and the
 named reference configurations of its SRDF, so every later stage (task files, costs,
 obstacles, HTML export) reads the same objects.
+
+Loads are cached (parsing a URDF and its meshes takes 0.3-6 s; batch solves and
+`pinddp robots --long` load the same robots again and again): `load_robot` returns the
+same `Robot` for the same (name or URDF file and its modification time, package dirs,
+locked joints, lock configuration). A Robot is therefore shared, like every model
+(docs/design.md section 7): nothing in pinddp writes to its pin.Model or geometry models,
+and its arrays are read-only.
 """
 from __future__ import annotations
 
 import dataclasses
 import logging
 import pathlib
+import threading
+import types
 from typing import Sequence
 
 import numpy as np
@@ -18,18 +27,22 @@ from example_robot_data.robots_loader import ROBOTS
 from ..errors import FrameNotFound, InputError, JointNotFound, RobotNotFound, closest, names_list
 from ..validation import as_vector
 
-__all__ = ["Robot", "load_robot", "example_robot_names"]
+__all__ = ["Robot", "load_robot", "example_robot_names", "clear_robot_cache"]
 
 log = logging.getLogger(__name__)
 
+_CACHE: dict = {}
+_CACHE_LOCK = threading.Lock()  # one load per key, also under threads
 
-@dataclasses.dataclass
+
+@dataclasses.dataclass(frozen=True)
 class Robot:
-    """A loaded robot.
+    """A loaded robot, shared by every caller that loads it (never modify it: copy the
+    model, e.g. `robot.model.copy()`, to change one).
 
     model: pinocchio.Model (after locking joints); collision_model / visual_model:
-    pinocchio.GeometryModel (may be empty); q0: (nq,) default configuration;
-    reference_configurations: SRDF name -> (nq,) configuration.
+    pinocchio.GeometryModel (may be empty); q0: (nq,) default configuration (read-only);
+    reference_configurations: SRDF name -> (nq,) configuration (a read-only mapping).
     """
 
     name: str
@@ -139,11 +152,45 @@ def load_robot(
     locked_joints: Sequence[str] = (),
     lock_configuration=None,
 ) -> Robot:
-    """Load a robot by example-robot-data `name` or from a `urdf` path.
+    """Load a robot by example-robot-data `name` or from a `urdf` path; the same Robot
+    for the same arguments (cached; see the module docstring, and clear_robot_cache).
 
     locked_joints: joint names removed with `pin.buildReducedModel`, frozen at
     `lock_configuration` (default: the robot's q0).
     """
+    key = _cache_key(name, urdf, package_dirs, locked_joints, lock_configuration)
+    with _CACHE_LOCK:
+        robot = _CACHE.get(key) if key is not None else None
+        if robot is None:
+            robot = _load(name, urdf, package_dirs, locked_joints, lock_configuration)
+            if key is not None:
+                _CACHE[key] = robot
+    return robot
+
+
+def clear_robot_cache() -> None:
+    """Forget every cached robot (the next load_robot parses its files again)."""
+    with _CACHE_LOCK:
+        _CACHE.clear()
+
+
+def _cache_key(name, urdf, package_dirs, locked_joints, lock_configuration):
+    """The load's identity, or None for arguments that are not hashable as given (those
+    loads are not cached; _load reports what is wrong with them)."""
+    try:
+        source = name
+        if urdf is not None:  # an edited URDF is parsed again
+            p = pathlib.Path(urdf).expanduser().resolve()
+            source = (str(p), p.stat().st_mtime_ns if p.is_file() else None)
+        lock = None if lock_configuration is None else tuple(np.asarray(lock_configuration, dtype=float).ravel())
+        key = (source, tuple(str(d) for d in package_dirs or ()), tuple(locked_joints or ()), lock)
+        hash(key)
+    except (TypeError, ValueError, OSError):
+        return None
+    return key
+
+
+def _load(name, urdf, package_dirs, locked_joints, lock_configuration) -> Robot:
     if (name is None) == (urdf is None):
         raise InputError("give exactly one of a robot name (model = ...) or a URDF path (urdf = ...)")
     if name is not None:
@@ -174,7 +221,14 @@ def load_robot(
         refs = {k: np.asarray(v)[keep] for k, v in refs.items()}
         q0 = q0[keep]
         model, (collision, visual) = reduced, reduced_geoms
-    return Robot(label, model, collision, visual, np.array(q0, float), refs, locked, source)
+    q0 = _read_only(np.array(q0, float))
+    refs = types.MappingProxyType({k: _read_only(np.array(v, float)) for k, v in refs.items()})
+    return Robot(label, model, collision, visual, q0, refs, locked, source)
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 def _kept_q_indices(model: pin.Model, locked_ids) -> np.ndarray:
