@@ -18,7 +18,8 @@ from pinddp.multibody.contact_residuals import (CoMPositionResidual, ContactForc
                                                 ResidualBounds, WrenchConeResidual, friction_cone, wrench_cone)
 from pinddp.multibody.contacts import Contact3D, Contact6D, ContactDynamics
 from pinddp.multibody.dynamics import Actuation
-from pinddp.multibody.residuals import ControlResidual, StateResidual
+from pinddp.multibody.residuals import (ControlResidual, FramePlacementResidual, FrameTranslationResidual,
+                                       FrameVelocityResidual, StateResidual)
 from pinddp.multibody.state import StateMultibody
 from pinddp.solvers import SOLVERS
 
@@ -47,11 +48,15 @@ def residuals(state, dyn, kind):
     if kind == "3d":
         return {"com": CoMPositionResidual(state, nu, (0.1, -0.05, 0.4)),
                 "force": ContactForceResidual(state, nu, dyn, "LH_FOOT_contact", (1.0, -2.0, 70.0)),
-                "cone": FrictionConeResidual(state, nu, dyn, "RF_FOOT_contact", mu=0.7)}
+                "cone": FrictionConeResidual(state, nu, dyn, "RF_FOOT_contact", mu=0.7),
+                # frame residuals read the kinematics the contact solve leaves in Pinocchio's data
+                "foot": FrameTranslationResidual(state, nu, state.model.getFrameId("LF_FOOT"), (0.3, 0.2, 0.05)),
+                "foot_velocity": FrameVelocityResidual(state, nu, state.model.getFrameId("RH_FOOT"))}
     return {"com": CoMPositionResidual(state, nu, (0.0, 0.1, 0.8)),
             "force": ContactForceResidual(state, nu, dyn, "right_sole_link_contact", np.arange(6.0)),
             "cone": WrenchConeResidual(state, nu, dyn, "left_sole_link_contact", mu=0.7, box=(0.1, 0.05)),
-            "fcone": FrictionConeResidual(state, nu, dyn, "right_sole_link_contact", mu=0.5, inner=True)}
+            "fcone": FrictionConeResidual(state, nu, dyn, "right_sole_link_contact", mu=0.5, inner=True),
+            "foot": FramePlacementResidual(state, nu, state.model.getFrameId("left_sole_link"), (0.1, 0.1, 0.05))}
 
 
 def knot_model(state, dyn, res):
@@ -108,13 +113,17 @@ def crocoddyl_residuals(crocoddyl, cs, state, kind, nu):
                 "force": crocoddyl.ResidualModelContactForce(cs, fid("LH_FOOT"), pin.Force(np.array([1.0, -2.0, 70.0]),
                                                              np.zeros(3)), 3, nu, True),
                 "cone": crocoddyl.ResidualModelContactFrictionCone(cs, fid("RF_FOOT"),
-                                                                    crocoddyl.FrictionCone(np.eye(3), 0.7, 4, False), nu, True)}
+                                                                    crocoddyl.FrictionCone(np.eye(3), 0.7, 4, False), nu, True),
+                "foot": crocoddyl.ResidualModelFrameTranslation(cs, fid("LF_FOOT"), np.array([0.3, 0.2, 0.05]), nu),
+                "foot_velocity": crocoddyl.ResidualModelFrameVelocity(cs, fid("RH_FOOT"), pin.Motion.Zero(), pin.LOCAL, nu)}
     return {"com": crocoddyl.ResidualModelCoMPosition(cs, np.array([0.0, 0.1, 0.8]), nu),
             "force": crocoddyl.ResidualModelContactForce(cs, fid("right_sole_link"), pin.Force(np.arange(6.0)), 6, nu, True),
             "cone": crocoddyl.ResidualModelContactWrenchCone(
                 cs, fid("left_sole_link"), crocoddyl.WrenchCone(np.eye(3), 0.7, np.array([0.1, 0.05])), nu, True),
             "fcone": crocoddyl.ResidualModelContactFrictionCone(
-                cs, fid("right_sole_link"), crocoddyl.FrictionCone(np.eye(3), 0.5, 4, True), nu, True)}
+                cs, fid("right_sole_link"), crocoddyl.FrictionCone(np.eye(3), 0.5, 4, True), nu, True),
+            "foot": crocoddyl.ResidualModelFramePlacement(cs, fid("left_sole_link"),
+                                                          pin.SE3(np.eye(3), np.array([0.1, 0.1, 0.05])), nu)}
 
 
 @pytest.mark.parametrize("robot, kind", [("anymal", "3d"), ("talos", "6d")])

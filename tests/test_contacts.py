@@ -136,8 +136,8 @@ def test_quasi_static_holds_a_standing_anymal(anymal):
     np.testing.assert_allclose(fz.sum(), mass * 9.81, rtol=1e-9)
 
 
-def test_no_contact_is_forward_dynamics_with_armature():
-    model = erd.load("anymal").model
+def test_no_contact_is_forward_dynamics_with_armature(anymal):
+    model = pin.Model(anymal[0].model)  # a copy, with armature
     model.armature[6:] = 0.1
     state = StateMultibody(model)
     act = Actuation.floating_base(state)

@@ -16,12 +16,13 @@ from pinddp.core.problem import ShootingProblem
 from pinddp.multibody.contacts import Contact3D, ContactDynamics
 from pinddp.multibody.dynamics import Actuation
 from pinddp.multibody.impulses import Impulse3D, Impulse6D, ImpulseDynamics
-from pinddp.multibody.residuals import ControlResidual, StateResidual
+from pinddp.multibody.residuals import ControlResidual, FrameTranslationResidual, StateResidual
 from pinddp.multibody.state import StateMultibody
 from pinddp.solvers import SOLVERS
 
 ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
 TALOS_FEET = ("left_sole_link", "right_sole_link")
+FOOT_TARGET = (-0.3, 0.2, 0.01)
 
 
 @pytest.fixture(scope="module")
@@ -41,6 +42,8 @@ def impulse_model(state, feet, six_d=False):
     dyn = ImpulseDynamics(state, [I(state, f) for f in feet])
     costs = CostSum(state, dyn.nu)
     costs.add("state", StateResidual(state, dyn.nu), 1.0)
+    # a frame cost reads the kinematics the impulse solve leaves in Pinocchio's data
+    costs.add("foot", FrameTranslationResidual(state, dyn.nu, state.model.getFrameId(feet[0]), FOOT_TARGET), 1e3)
     return ActionModel(dyn, costs, integrator="impulse")
 
 
@@ -93,6 +96,8 @@ def test_impulse_matches_crocoddyl(request, robot, feet, six_d):
         impulses.addImpulse(f + "_impulse", I(cs, state.model.getFrameId(f), pin.LOCAL_WORLD_ALIGNED))
     costs = crocoddyl.CostModelSum(cs, 0)
     costs.addCost("state", crocoddyl.CostModelResidual(cs, crocoddyl.ResidualModelState(cs, cs.zero(), 0)), 1.0)
+    costs.addCost("foot", crocoddyl.CostModelResidual(cs, crocoddyl.ResidualModelFrameTranslation(
+        cs, state.model.getFrameId(feet[0]), np.array(FOOT_TARGET), 0)), 1e3)
     am = crocoddyl.ActionModelImpulseFwdDynamics(cs, impulses, costs, 0.0, 0.0, True)
     am.JMinvJt_damping = 0.0
     ad = am.createData()
@@ -185,6 +190,8 @@ def test_touchdown_problem_matches_crocoddyl(anymal):
                                                                          pin.LOCAL_WORLD_ALIGNED))
         ccosts = crocoddyl.CostModelSum(cs, 0)
         ccosts.addCost("state", crocoddyl.CostModelResidual(cs, crocoddyl.ResidualModelState(cs, cs.zero(), 0)), 1.0)
+        ccosts.addCost("foot", crocoddyl.CostModelResidual(cs, crocoddyl.ResidualModelFrameTranslation(
+            cs, state.model.getFrameId(feet[0]), np.array(FOOT_TARGET), 0)), 1e3)
         return model, crocoddyl.ActionModelImpulseFwdDynamics(cs, impulses, ccosts, 0.0, 0.0, True)
 
     two, four, hit = knot(ANYMAL_FEET[:2]), knot(ANYMAL_FEET), touchdown(ANYMAL_FEET[2:])
