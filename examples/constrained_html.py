@@ -27,6 +27,7 @@ import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
 from pinddp.errors import PinddpError  # noqa: E402
+from pinddp.solvers.al import ALOptions  # noqa: E402
 from pinddp.tasks.loader import load_task, solve_task  # noqa: E402
 
 OBSTACLE = {"kind": "obstacle", "shape": "sphere", "center": [0.15, 0.02, 1.0], "radius": 0.06, "margin": 0.0}
@@ -50,7 +51,8 @@ TASK = {
 
 
 def _parser():
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    # the whole summary paragraph, not its first line
+    p = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     p.add_argument("--html", metavar="PATH", help="write the trajectory to this HTML file")
     p.add_argument("--json", metavar="PATH", help="write the result summary to this JSON file")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -77,6 +79,16 @@ def min_signed_distance(robot, xs, obstacle) -> float:
     return float(worst)
 
 
+def approach_text(dist: float, tol: float) -> str:
+    """The closest approach [m] in words: a negative distance is a penetration, tolerated
+    when no deeper than the AL's tol_violation [m]."""
+    if dist >= 0:
+        return f"closest approach to the obstacle {dist * 1e3:.4f} mm"
+    verdict = "within" if -dist <= tol else "BEYOND"
+    return (f"closest approach to the obstacle {dist * 1e3:.4f} mm: a penetration of {-dist * 1e6:.3g} um, "
+            f"{verdict} the tolerated violation tol_violation = {tol * 1e6:.3g} um")
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
@@ -88,15 +100,17 @@ def main(argv=None) -> int:
         return 2
     robot = task.robot
     dist = min_signed_distance(robot, res.xs, OBSTACLE)
+    # the AL accepts violations up to tol_violation [m here]: a slightly negative distance
+    tol = float(task.al_options.get("tol_violation", ALOptions().tol_violation))
     summary = {
         "converged": res.converged, "status": res.status, "iterations": res.iterations,
         "al_rounds": res.raw.al_rounds, "cost": res.cost, "max_violation": res.max_violation,
-        "min_signed_distance_m": dist, "max_gap": res.max_gap, "solve_time_s": res.solve_time_s,
+        "min_signed_distance_m": dist, "tol_violation": tol, "max_gap": res.max_gap, "solve_time_s": res.solve_time_s,
     }
     if not args.quiet:
         print(f"{res.status}: {res.iterations} inner iterations in {res.raw.al_rounds} AL rounds, "
               f"cost {res.cost:.6f}, max violation {res.max_violation:.2e}, "
-              f"closest approach to the obstacle {dist * 1e3:.4f} mm, {res.solve_time_s:.2f} s")
+              f"{approach_text(dist, tol)}, {res.solve_time_s:.2f} s")
     if args.json:
         doc = dict(summary, task=res.to_json(), xs=res.xs.tolist(), us=res.us.tolist(),
                    multipliers={k: v.tolist() for k, v in (res.multipliers or {}).items()})

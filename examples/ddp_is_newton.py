@@ -268,7 +268,8 @@ def report_text(steps: dict, iters: dict) -> str:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    # the whole summary paragraph, not its first line
+    p = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     p.add_argument("--T", type=int, default=10, help="horizon (default 10; the dense systems grow like T^2)")
     p.add_argument("--point-iters", type=int, default=2,
                    help="linearize at the iterate after this many Gauss-Newton DDP iterations (default 2)")

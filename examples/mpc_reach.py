@@ -257,7 +257,8 @@ def report_text(m: dict) -> str:
 
 def _parser() -> argparse.ArgumentParser:
     d = Settings()
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    # the whole summary paragraph, not its first line
+    p = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     p.add_argument("--steps", type=int, default=d.steps, help=f"control steps (default {d.steps})")
     p.add_argument("--horizon", type=int, default=d.horizon, help=f"OCP knots T (default {d.horizon})")
     # the OCP has no constraints, and the Crocoddyl twin has these two

@@ -1,8 +1,8 @@
 """One-step lookahead vs critically damped Cartesian PD: end-effector reaching on the Panda.
 
     python examples/one_step_lookahead.py [--starts 8] [--seed 0] [--duration 3]
-                                          [--no-variants] [--html OUT.html] [--json OUT.json]
-                                          [--quiet]
+                                          [--no-variants] [--html OUT.html] [--pd-html OUT.html]
+                                          [--json OUT.json] [--quiet]
 
 Both laws drive the same operational-space computed-torque loop (pinddp.bench.reaching.
 simulate_reaching: DLS Jacobian inverse, nullspace posture term, rnea, torque clipping,
@@ -47,14 +47,17 @@ MEASURES = [
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    # the whole summary paragraph, not its first line
+    p = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     p.add_argument("--starts", type=int, default=8, help="number of random starts (default 8)")
     p.add_argument("--seed", type=int, default=0, help="seed of the starts (default 0)")
     p.add_argument("--duration", type=float, default=3.0, help="simulated time [s] (default 3)")
     p.add_argument("--dt", type=float, default=1e-3, help="control and simulation step [s]")
     p.add_argument("--no-variants", action="store_true",
                    help="skip the |x| and |x| + gamma |xd| lookahead runs")
-    p.add_argument("--html", metavar="PATH", help="write the trajectories to this HTML file")
+    p.add_argument("--html", metavar="PATH", help="write the lookahead's first start as a MeshCat page "
+                   "(its report compares both controllers)")
+    p.add_argument("--pd-html", metavar="PATH", help="also write the PD's first start as a MeshCat page")
     p.add_argument("--json", metavar="PATH", help="write settings and measures to this JSON file")
     p.add_argument("--quiet", action="store_true", help="do not print the table")
     return p
@@ -70,15 +73,18 @@ def _fmt(value, scale) -> str:
 
 
 def table(rows) -> str:
-    """rows: [(label, runs)] -> text table of mean / worst over the starts."""
-    head = f"{'controller':<28}" + "".join(f"{t:>22}" for _, t, _ in MEASURES)
-    lines = [head, f"{'':<28}" + "".join(f"{'mean / worst':>22}" for _ in MEASURES)]
-    for label, runs in rows:
-        cells = []
-        for field, _, scale in MEASURES:
-            mean, worst = _stats(runs, field)
-            cells.append(f"{_fmt(mean, scale)} / {_fmt(worst, scale)}".rjust(22))
-        lines.append(f"{label:<28}" + "".join(cells))
+    """rows: [(label, runs)] -> text table of mean / worst over the starts; each column as
+    wide as its widest entry (numbers like 1.234e+05 or -0.0001234 keep the columns aligned)."""
+    cells = [[f"{_fmt(mean, scale).strip()} / {_fmt(worst, scale).strip()}"
+              for mean, worst, scale in ((*_stats(runs, field), scale) for field, _, scale in MEASURES)]
+             for _, runs in rows]
+    label_w = max([len("controller")] + [len(label) for label, _ in rows]) + 2
+    widths = [max([len(title), len("mean / worst")] + [len(r[i]) for r in cells]) + 2
+              for i, (_, title, _) in enumerate(MEASURES)]
+    lines = [f"{'controller':<{label_w}}" + "".join(f"{t:>{w}}" for (_, t, _), w in zip(MEASURES, widths)),
+             f"{'':<{label_w}}" + "".join(f"{'mean / worst':>{w}}" for w in widths)]
+    for (label, _), row in zip(rows, cells):
+        lines.append(f"{label:<{label_w}}" + "".join(f"{c:>{w}}" for c, w in zip(row, widths)))
     return "\n".join(lines)
 
 
@@ -162,25 +168,27 @@ def write_svg_html(path: pathlib.Path, comparison: reaching.Comparison, text: st
     path.write_text(page, encoding="utf-8")
 
 
-def write_html(path: pathlib.Path, setup: reaching.ReachingSetup, comparison: reaching.Comparison,
-               text: str) -> list[pathlib.Path]:
-    """MeshCat pages via pinddp.viz.html.export_html when it exists (lookahead to
-    PATH, PD to PATH with a `_pd` suffix, first start), else one inline-SVG page."""
+def write_html(path: pathlib.Path | None, pd_path: pathlib.Path | None, setup: reaching.ReachingSetup,
+               comparison: reaching.Comparison, text: str) -> list[pathlib.Path]:
+    """MeshCat pages via pinddp.viz.html.export_html when it exists (the lookahead's first
+    start to `path`, the PD's to `pd_path`: only the pages asked for; each report lists both
+    controllers' measures), else one inline-SVG page at `path` (or `pd_path`)."""
     try:
         from pinddp.viz.html import export_html
     except ImportError:
         export_html = None
+    pages = [(out, key, runs) for out, key, runs in ((path, "lookahead", comparison.lookahead),
+                                                     (pd_path, "pd", comparison.pd)) if out is not None]
     if export_html is not None:
-        pd_path = path.with_name(path.stem + "_pd" + path.suffix)
         stride = 20  # 1 kHz simulation -> 50 frames/s animation
         try:
-            for out, key, runs in ((path, "lookahead", comparison.lookahead),
-                                   (pd_path, "pd", comparison.pd)):
+            for out, key, runs in pages:
                 run = runs[0]
                 law = comparison.lookahead_law if key == "lookahead" else comparison.pd_law
                 summary = {"controller": repr(law), "start": "1 of %d" % len(runs)}
-                summary.update({title: _fmt(getattr(run.metrics, f), scale).strip()
-                                for f, title, scale in MEASURES})
+                for name, other in (("lookahead", comparison.lookahead), ("PD", comparison.pd)):
+                    summary.update({f"{name} {title}": _fmt(getattr(other[0].metrics, f), scale).strip()
+                                    for f, title, scale in MEASURES})
                 report = {"summary": summary, "q": run.qs[::stride],
                           "q_lower": setup.model.lowerPositionLimit,
                           "q_upper": setup.model.upperPositionLimit,
@@ -189,11 +197,12 @@ def write_html(path: pathlib.Path, setup: reaching.ReachingSetup, comparison: re
                             float(run.ts[1] - run.ts[0]) * stride, target=run.p_goal,
                             path_frame=setup.frame, report=report,
                             title=f"{key}: {law!r}")
-            return [path, pd_path]
+            return [out for out, _, _ in pages]
         except Exception as exc:  # a visualization problem must not lose the results
             log.warning("export_html failed (%s); writing the inline-SVG page instead", exc)
-    write_svg_html(path, comparison, text)
-    return [path]
+    svg_path = pages[0][0]
+    write_svg_html(svg_path, comparison, text)
+    return [svg_path]
 
 
 def main(argv=None) -> int:
@@ -252,8 +261,9 @@ def main(argv=None) -> int:
             "winners": win,
         }
         pathlib.Path(args.json).write_text(json.dumps(doc, indent=2), encoding="utf-8")
-    if args.html:
-        written = write_html(pathlib.Path(args.html), setup, comparison, text)
+    if args.html or args.pd_html:
+        written = write_html(args.html and pathlib.Path(args.html), args.pd_html and pathlib.Path(args.pd_html),
+                             setup, comparison, text)
         log.info("wrote %s", ", ".join(map(str, written)))
     return 0
 

@@ -119,7 +119,8 @@ def parser(description: str) -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = parser(__doc__.splitlines()[0]).parse_args(argv)
+    # the whole summary paragraph, not its first line
+    args = parser(" ".join(__doc__.split("\n\n")[0].split())).parse_args(argv)
     return run(args, "forward")
 
 

@@ -28,7 +28,8 @@ def _reach_forward():
 
 def main(argv=None) -> int:
     forward = _reach_forward()
-    args = forward.parser(__doc__.splitlines()[0]).parse_args(argv)
+    # the whole summary paragraph, not its first line
+    args = forward.parser(" ".join(__doc__.split("\n\n")[0].split())).parse_args(argv)
     return forward.run(args, "inverse")
 
 

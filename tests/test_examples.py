@@ -103,3 +103,53 @@ def test_inverse_dynamics_torques_are_rnea_of_the_solution():
     for t in (0, 7, 19):
         a = pin.aba(model, data, res.xs[t, :nq], res.xs[t, nq:], tau[t])
         np.testing.assert_allclose(a, res.us[t], atol=1e-8)
+
+
+@pytest.mark.parametrize("path", SCRIPTS, ids=[p.name for p in SCRIPTS])
+def test_help_gives_the_whole_summary_paragraph(path):
+    """--help describes the script with its docstring's first paragraph, not a cut-off first line."""
+    module = load(path)
+    summary = " ".join(module.__doc__.split("\n\n")[0].split())
+    assert summary in " ".join(options(module).split())
+
+
+def test_one_step_lookahead_writes_only_the_requested_html(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    module = load(EXAMPLES / "one_step_lookahead.py")
+    out = tmp_path / "out"
+    out.mkdir()
+    argv = QUICK["one_step_lookahead.py"] + ["--quiet"]
+    assert module.main(argv + ["--html", str(out / "a.html")]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["a.html"]
+    assert (out / "a.html").read_text().lower().startswith("<!doctype html")
+
+
+def test_one_step_lookahead_table_stays_aligned_on_wide_numbers():
+    import types
+
+    module = load(EXAMPLES / "one_step_lookahead.py")
+    fields = [f for f, _, _ in module.MEASURES]
+
+    def runs(*values):  # per run, every measure takes the given value
+        return [types.SimpleNamespace(metrics=types.SimpleNamespace(**dict.fromkeys(fields, v))) for v in values]
+
+    rows = [("a controller with a rather long label (x)", runs(1.234e5, 2.5e7)),
+            ("short", runs(-1.234e-4, float("inf"))), ("PD", runs(0.0, 1.0))]
+    lines = module.table(rows).splitlines()
+    assert len({len(line) for line in lines}) == 1, lines
+    # every column's entries end where its title ends (right-aligned), a blank before the next
+    ends = [lines[0].index(title) + len(title) for _, title, _ in module.MEASURES]
+    for line in lines[1:]:
+        for end in ends:
+            assert line[end - 1] != " " and line[end:end + 1] in ("", " "), (line, end)
+    assert f"{(1.234e5 + 2.5e7) / 2:.4g} / 2.5e+07" in lines[2]  # peak acceleration (unscaled) in full
+    assert "/ inf" in lines[3]
+
+
+def test_constrained_html_calls_a_negative_distance_a_tolerated_penetration():
+    module = load(EXAMPLES / "constrained_html.py")
+    inside = module.approach_text(-1.01e-7, 1e-6)
+    assert "penetration of 0.101 um" in inside and "within the tolerated violation tol_violation = 1 um" in inside
+    assert "BEYOND the tolerated violation" in module.approach_text(-5e-6, 1e-6)
+    clear = module.approach_text(2e-3, 1e-6)
+    assert clear == "closest approach to the obstacle 2.0000 mm" and "penetration" not in clear
