@@ -26,7 +26,7 @@ from .batch.cli import add_batch_arguments, run_batch_command
 from .errors import PinddpError
 from .tasks.catalogue import bundled_tasks
 from .tasks.loader import load_task, solve_task
-from .viz.html import export_task_html
+from .viz.html import GEOMETRIES, export_task_html
 
 __all__ = ["main", "EXIT_OK", "EXIT_NOT_CONVERGED", "EXIT_BAD_INPUT"]
 
@@ -57,6 +57,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--json", metavar="FILE|-", help="write the result summary as JSON ('-': stdout)")
     s.add_argument("--save", metavar="FILE.npz", help="write xs (T+1, nx), us (T, nu) [, multipliers]")
     s.add_argument("--html", metavar="FILE.html", help="write a self-contained MeshCat animation")
+    s.add_argument("--geometry", choices=GEOMETRIES, default="visual", help="what --html draws the robot "
+                   "with: its visual meshes, its collision geometry or decimated visual meshes (smaller pages)")
     s.add_argument("--quiet", action="store_true", help="no per-iteration lines")
     sub.add_parser("robots", help="list the bundled robots/tasks, one per line",
                    description="List the bundled robots (task names usable as 'pinddp solve NAME').")
@@ -144,7 +146,7 @@ def _solve(args) -> int:
     if args.save:
         _save_npz(args.save, result)
     if args.html:
-        export_task_html(args.html, task, result)
+        export_task_html(args.html, task, result, geometry=args.geometry)
     if not args.quiet:
         print(f"{task.name}: {result.status} after {result.iterations} iterations, cost {result.cost:.8e}, "
               f"max gap {result.max_gap:.2e}, max violation {result.max_violation:.2e}, "

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import base64
+import html
+import json
 import pathlib
 import re
 import shutil
@@ -16,7 +18,11 @@ import umsgpack
 from PIL import Image  # test dependency (Pillow, also a meshcat dependency)
 
 from pinddp.errors import FrameNotFound, InputError
-from pinddp.viz.html import export_html
+from pinddp.tasks.loader import load_task, solve_task
+from pinddp.viz.html import export_html, export_task_html
+from pinddp.viz.meshes import cluster_mesh
+from pinddp.viz.report import report_html, text_width
+from pinddp.viz.scene import GRID_COLOR, grid_corners
 
 CHROMIUM = "/usr/bin/chromium"
 N, DT = 50, 0.04
@@ -71,6 +77,17 @@ def pages(panda, qs, tmp_path_factory):
     return {"full": export_html(d / "full.html", m, vm, qs, DT, **extras),
             "bare": export_html(d / "bare.html", m, pin.GeometryModel(), qs, DT, **extras),
             "plain": export_html(d / "plain.html", m, pin.GeometryModel(), qs, DT)}
+
+
+@pytest.fixture(scope="module")
+def light_pages(panda, qs, tmp_path_factory):
+    """The full page's scene drawn with the collision geometry and with decimated meshes."""
+    d = tmp_path_factory.mktemp("light")
+    m = panda.model
+    return {g: export_html(d / f"{g}.html", m, panda.visual_model, qs, DT, geometry=g,
+                           collision_model=panda.collision_model, target=[0.5, 0.2, 0.5], obstacles=OBSTACLES,
+                           path_frame="panda_hand_tcp", report=make_report(m, qs))
+            for g in ("collision", "decimated")}
 
 
 @pytest.fixture(scope="module")
@@ -168,6 +185,7 @@ def test_primitive_visual_geometries(tmp_path):
     gm.addGeometryObject(mesh)
     page = export_html(tmp_path / "prims.html", model, gm, np.linspace([0.0], [1.0], 5), 0.1)
     objects = {c["path"]: c["object"] for c in scene_commands(page) if c["type"] == "set_object"}
+    assert objects.pop("/pinddp/ground")["object"]["type"] == "LineSegments"
     tri_obj = objects.pop("/pinddp/robot/tri")
     g = tri_obj["geometries"][0]
     assert g["type"] == "_meshfile_geometry" and g["format"] == "stl" and bytes(g["data"].data) == stl.read_bytes()
@@ -214,6 +232,8 @@ def test_partial_report_and_single_state(tmp_path, panda):
     ({"obstacles": [{"shape": "box", "center": [0, 0, 0], "size": [1, -1, 1]}]}, r"obstacles\[0\].size must have entries > 0"),
     ({"report": {"q": np.zeros((5, 9)), "q_lower": np.zeros(3)}}, r"report\['q_lower'\] must have shape"),
     ({"report": [1, 2]}, "report must be a dict"),
+    ({"geometry": "coarse"}, "geometry 'coarse' is not one of visual, collision, decimated"),
+    ({"geometry": "collision"}, "geometry 'collision' needs collision_model"),
     ({"report": {"history": [{"cost": 1.0}, 3]}}, "list of dicts"),
 ])
 def test_bad_input(tmp_path, panda, kwargs, match):
@@ -234,6 +254,146 @@ def test_bad_path_frame_lists_frames(tmp_path, panda):
     with pytest.raises(FrameNotFound, match=r"panda_hand_tcpp.*did you mean 'panda_hand_tcp'.*valid frames: "):
         export_html(tmp_path / "x.html", panda.model, panda.visual_model, panda.q0, 0.1,
                     path_frame="panda_hand_tcpp")
+
+
+def page_config(page: pathlib.Path) -> dict:
+    return json.loads(re.search(r"var PINDDP_CONFIG = (\{.*?\});\n", page.read_text(encoding="utf-8")).group(1))
+
+
+def camera_position(cam, width, height, fov=75.0):
+    """Where the page's loader puts the camera in a (width x height) px view (MeshCat's fov)."""
+    vfov = np.radians(fov)
+    half = min(vfov, 2 * np.arctan(np.tan(vfov / 2) * width / height)) / 2
+    dist = max(cam["radius"] / np.sin(half), cam["min_distance"])
+    d = np.asarray(cam["direction"])
+    return np.asarray(cam["target"]) + dist * d / np.linalg.norm(d), d / np.linalg.norm(d)
+
+
+def test_ground_under_the_robot_in_front_of_the_camera(panda, qs, pages, light_pages):
+    """The floor grid: at the base's height, under every frame along the motion, around their
+    footprint, and wholly in front of the camera (no line passes behind it) for wide, square
+    and narrow windows; the same view whatever geometry is drawn."""
+    config = page_config(pages["full"])
+    grid, cam = config["ground"], config["camera"]
+    assert grid["z"] == 0.0  # the panda stands on the floor
+    data, lo, hi = panda.model.createData(), np.full(3, np.inf), np.full(3, -np.inf)
+    for q in qs:
+        pin.framesForwardKinematics(panda.model, data, q)
+        p = np.array([M.translation for M in data.oMf])
+        lo, hi = np.minimum(lo, p.min(axis=0)), np.maximum(hi, p.max(axis=0))
+    assert lo[2] >= grid["z"] - 1e-9
+    assert grid["x"][0] < lo[0] and hi[0] < grid["x"][1] and grid["y"][0] < lo[1] and hi[1] < grid["y"][1]
+    for width, height in ((550, 800), (950, 600), (400, 800), (1500, 300)):
+        eye, toward = camera_position(cam, width, height)
+        assert eye[2] > grid["z"] + 0.1  # looking down at the floor
+        depth = (eye - grid_corners(grid)) @ toward  # along the viewing axis
+        assert depth.min() > 0.05, (width, height, depth)
+    for page in (pages["bare"], light_pages["collision"], light_pages["decimated"]):
+        assert page_config(page)["camera"] == cam and page_config(page)["ground"] == grid
+
+
+def svg_texts(svg: str):
+    """(width, height, [(left, top, right, bottom, text)]) of one report plot, text boxes
+    estimated at 0.6 em a character (sans-serif digits and lower case are narrower)."""
+    w, h = (float(v) for v in re.search(r'<svg[^>]* width="([\d.]+)" height="([\d.]+)"', svg).groups())
+    boxes = []
+    for attrs, text in re.findall(r"<text([^>]*)>(.*?)</text>", svg):
+        a = dict(re.findall(r'([\w-]+)="([^"]*)"', attrs))
+        size, x, y = float(a.get("font-size", 10)), float(a["x"]), float(a["y"])
+        width = 0.6 * size * len(html.unescape(text))
+        left = {"start": x, "middle": x - width / 2, "end": x - width}[a.get("text-anchor", "start")]
+        boxes.append((left, y - 0.8 * size, left + width, y + 0.2 * size, text))
+    return w, h, boxes
+
+
+def test_report_text_inside_and_apart(panda, qs):
+    """No label of any plot leaves its SVG or overlaps another: AL rounds starting at the last
+    iterations (their labels go left of the line, a row lower), skipped-sample notes."""
+    report = make_report(panda.model, qs)
+    for i, e in enumerate(report["history"]):
+        e["al_round"] = 0 if i < 6 else i - 5  # rounds 1, 2, 3 at iterations 6, 7, 8 (the last)
+    panel = report_html(report, panda.model, DT, "t")
+    svgs = re.findall(r"<svg.*?</svg>", panel, re.S)
+    assert sum('class="pinddp-al-round"' in svg for svg in svgs) == 4
+    assert sum('class="pinddp-skipped"' in svg for svg in svgs) >= 3  # inf cost, None stop, zero gaps, NaN torque
+    for svg in svgs:
+        w, h, boxes = svg_texts(svg)
+        for left, top, right, bottom, text in boxes:
+            assert 0 <= left and right <= w and 0 <= top and bottom <= h, (text, left, right, w)
+        for i, a in enumerate(boxes):
+            for b in boxes[i + 1:]:
+                apart = a[2] <= b[0] + 0.5 or b[2] <= a[0] + 0.5 or a[3] <= b[1] + 0.5 or b[3] <= a[1] + 0.5
+                assert apart, (a, b)
+
+
+@pytest.fixture(scope="module")
+def panda_solve():
+    task = load_task("panda")
+    return task, solve_task(task)
+
+
+def test_feasible_solve_report(panda_solve, panda, tmp_path):
+    """A feasible solve (gaps 0 at every iteration): no empty gap chart, a sentence instead;
+    the status listed once; result.xs (T+1, nx), read-only, taken as it is."""
+    task, result = panda_solve
+    assert all(e["max_gap"] == 0 for e in result.history)
+    page = export_task_html(tmp_path / "p.html", task, result, geometry="collision")
+    panel = re.search(r'<aside id="pinddp-report">(.*?)</aside>', page.read_text(encoding="utf-8"), re.S).group(1)
+    assert "max gap (log)" not in panel and "max gap: 0 at every iteration (feasible throughout)" in panel
+    assert panel.count("<svg") == 2 + task.robot.model.nq + task.robot.model.nv  # cost, stop; q, tau
+    keys = re.findall(r"<th>(.*?)</th>", re.search(r'<table class="pinddp-summary">(.*?)</table>', panel).group(1))
+    assert len(keys) == len(set(keys)) and "status" in keys and "converged" not in keys
+    assert "<th>status</th><td>converged</td>" in panel
+    xs = np.array(result.xs)
+    xs.flags.writeable = False
+    m, vm = task.robot.model, task.robot.visual_model
+    a = export_html(tmp_path / "xs.html", m, vm, xs, task.dt)
+    b = export_html(tmp_path / "qs.html", m, vm, xs[:, : m.nq], task.dt)
+    tracks = [[c["animations"] for c in scene_commands(p) if c["type"] == "set_animation"] for p in (a, b)]
+    assert tracks[0] == tracks[1]
+
+
+def test_cluster_mesh():
+    """Vertex clustering of a 10 x 10 grid of squares (1 m): finer cells keep it; 0.26 m
+    cells leave 3 x 3 squares with corners at the cluster means (derived by hand)."""
+    n = 11
+    g = np.linspace(0.0, 1.0, n)
+    V = np.array([[x, y, 0.0] for y in g for x in g])
+    F = np.array([f for j in range(n - 1) for i in range(n - 1)
+                  for f in ([j * n + i, j * n + i + 1, (j + 1) * n + i + 1],
+                            [j * n + i, (j + 1) * n + i + 1, (j + 1) * n + i])])
+    v, f = cluster_mesh(V, F, 1e-3)
+    assert len(v) == len(V) and len(f) == len(F)
+    assert np.allclose(np.sort(v, axis=0), np.sort(V, axis=0))
+    v, f = cluster_mesh(V, F, 0.26)
+    # cells [0, .26), [.26, .52), [.52, .78), [.78, 1.04) hold x = 0-.2, .3-.5, .6-.7, .8-1:
+    # means .1, .4, .65, .9; the 3 x 3 squares between them, two triangles each
+    assert np.allclose(np.unique(v[:, 0].round(12)), [0.1, 0.4, 0.65, 0.9])
+    assert np.allclose(np.unique(v[:, 1].round(12)), [0.1, 0.4, 0.65, 0.9])
+    assert len(v) == 4 * 4 and len(f) == 2 * 3 * 3 and f.max() == len(v) - 1
+    assert np.all((f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2]))
+    normals = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    assert np.all(normals[:, 2] > 0)  # orientation kept (the input's faces point +z)
+    assert 0.5 * np.linalg.norm(normals, axis=1).sum() == pytest.approx(0.8**2, rel=1e-12)
+
+
+def test_lighter_geometry_pages(pages, light_pages, panda):
+    """Collision geometry and decimated meshes: pages far smaller than the visual meshes'
+    (panda: about 15 MB -> 1.3 MB and 1.7 MB), the same geometries on the same joints."""
+    visual = pages["full"].stat().st_size
+    for name, page in light_pages.items():
+        assert page.stat().st_size < visual / 5, (name, page.stat().st_size, visual)
+    objects = {c["path"]: c["object"] for c in scene_commands(light_pages["decimated"]) if c["type"] == "set_object"}
+    kept = total = 0
+    for geom in panda.visual_model.geometryObjects:
+        obj = objects[f"/pinddp/robot/{geom.name}"]
+        assert obj["geometries"][0]["type"] == "BufferGeometry" and obj["materials"][0]["flatShading"]
+        triangles = len(obj["geometries"][0]["data"]["index"]["array"].data) // 12  # uint32 triples
+        assert 0 < triangles <= geom.geometry.num_tris
+        kept, total = kept + triangles, total + geom.geometry.num_tris
+    assert kept < total / 3, (kept, total)
+    collision = {c["path"] for c in scene_commands(light_pages["collision"]) if c["type"] == "set_object"}
+    assert {f"/pinddp/robot/{g.name}" for g in panda.collision_model.geometryObjects} <= collision
 
 
 # ----------------------------------------------------------------------------- in Chromium
@@ -265,39 +425,38 @@ def drawn(png: pathlib.Path) -> int:
     return int((np.abs(rgb - np.median(rgb, axis=1, keepdims=True)).max(axis=2) > 40).sum())
 
 
+def grey_mask(rgb: np.ndarray) -> np.ndarray:
+    """Bright neutral pixels: the panda is white/grey, the background and the floor grid
+    blue, the obstacles red, the target green."""
+    return (rgb.min(axis=2) > 140) & (rgb.max(axis=2) - rgb.min(axis=2) < 30)
+
+
 def grey(png: pathlib.Path) -> int:
-    """Bright neutral pixels of the 3D view: the panda is white/grey, the background blue,
-    the obstacles red, the target green."""
-    rgb = pixels(png)[:, VIEW]
-    return int(((rgb.min(axis=2) > 140) & (rgb.max(axis=2) - rgb.min(axis=2) < 30)).sum())
+    return int(grey_mask(pixels(png)[:, VIEW]).sum())
 
 
 @pytest.fixture(scope="module")
-def shots(pages, tmp_path_factory):
-    """The browser runs, all at once (they are independent)."""
+def shots(pages, light_pages, tmp_path_factory):
+    """The browser runs, one after the other (software WebGL is CPU-bound: concurrent runs
+    only slow each other down on a loaded machine)."""
     if not pathlib.Path(CHROMIUM).exists():
         pytest.skip("no /usr/bin/chromium")
     d = tmp_path_factory.mktemp("shots")
     end = (N - 1) * DT
-    runs = {"t0": (pages["full"], "#t=0"), "end": (pages["full"], f"#t={end:g}"), "bare": (pages["bare"], "#t=0")}
-    procs, profiles = {}, []
-    for name, (page, fragment) in runs.items():
-        profiles.append(tempfile.mkdtemp(prefix="pinddp-chromium-"))
-        procs[name] = chromium(page.resolve().as_uri() + fragment, d / f"{name}.png", profiles[-1], dom=name == "t0")
+    runs = {"t0": (pages["full"], "#t=0"), "end": (pages["full"], f"#t={end:g}"), "bare": (pages["bare"], "#t=0"),
+            "decimated": (light_pages["decimated"], "#t=0"), "collision": (light_pages["collision"], "#t=0")}
     results = {}
-    try:
-        for name, proc in procs.items():
-            # a hang guard, not a speed check: three software-rendered browsers at once need
-            # well over 50 s on a loaded 2-core machine
+    for name, (page, fragment) in runs.items():
+        profile = tempfile.mkdtemp(prefix="pinddp-chromium-")
+        proc = chromium(page.resolve().as_uri() + fragment, d / f"{name}.png", profile, dom=name == "t0")
+        try:  # a hang guard, not a speed check: a loaded 2-core machine needs minutes
             results[name + "_dom"], _ = proc.communicate(timeout=600)
-            results[name] = d / f"{name}.png"
-            assert results[name].exists(), f"chromium wrote no screenshot for {name}"
-    finally:
-        for proc in procs.values():
+        finally:
             if proc.poll() is None:
                 proc.kill()
-        for p in profiles:
-            shutil.rmtree(p, ignore_errors=True)
+            shutil.rmtree(profile, ignore_errors=True)
+        results[name] = d / f"{name}.png"
+        assert results[name].exists(), f"chromium wrote no screenshot for {name}"
     return results
 
 
@@ -323,3 +482,30 @@ def test_animation_time_from_url_fragment(shots):
     assert moved > 3000, moved
     assert np.abs(a - b)[:, PANEL].max() == 0  # only the robot moved, the report did not change
     assert (a[:, PANEL].min(axis=2) < 128).sum() > 2000  # the report's plots and text are drawn
+
+
+@needs_chromium
+def test_ground_drawn_below_the_robot(shots):
+    """The floor grid's pixels (its colour, on the page without the robot: same camera) lie
+    lower in the image than the robot's (grey pixels only the robot adds): MeshCat's own
+    grid, whose near lines the software renderer dropped, drew a band above the robot."""
+    bare, full = pixels(shots["bare"])[:, VIEW], pixels(shots["t0"])[:, VIEW]
+    near_grid = np.abs(bare - [(GRID_COLOR >> s) & 0xFF for s in (16, 8, 0)]).max(axis=2) < 40
+    drawn_mask = np.abs(bare - np.median(bare, axis=1, keepdims=True)).max(axis=2) > 40
+    grid_rows = np.nonzero(near_grid & drawn_mask)[0]
+    robot_rows = np.nonzero(grey_mask(full) & ~grey_mask(bare))[0]
+    assert len(grid_rows) > 1000 and len(robot_rows) > 3000, (len(grid_rows), len(robot_rows))
+    assert np.median(grid_rows) > np.median(robot_rows) + 40, (np.median(grid_rows), np.median(robot_rows))
+    assert np.percentile(grid_rows, 5) > np.percentile(robot_rows, 5), (np.percentile(grid_rows, 5),
+                                                                      np.percentile(robot_rows, 5))
+
+
+@needs_chromium
+def test_lighter_geometry_draws_the_robot(shots):
+    """Collision geometry and decimated meshes: every command ran (checked in the DOM of the
+    full page only) and the robot is drawn about where its visual meshes are."""
+    robot = grey_mask(pixels(shots["t0"])[:, VIEW])
+    for name in ("decimated", "collision"):
+        light = grey_mask(pixels(shots[name])[:, VIEW])
+        assert light.sum() > 0.4 * robot.sum(), (name, light.sum(), robot.sum())
+        assert (light & robot).sum() > 0.5 * light.sum(), (name, (light & robot).sum(), light.sum())

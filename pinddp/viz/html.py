@@ -25,13 +25,18 @@ from ..errors import FrameNotFound, InputError, closest, names_list
 from ..multibody.collision import Obstacle
 from ..validation import as_float, as_vector
 from .report import report_html, task_report
-from .scene import camera, marker_commands, obstacle_commands, problem_markers, robot_commands
+from .scene import (camera, frame_points, ground, ground_commands, marker_commands, obstacle_commands,
+                    problem_markers, robot_commands)
 
-__all__ = ["export_html", "export_task_html"]
+__all__ = ["GEOMETRIES", "export_html", "export_task_html"]
 
 log = logging.getLogger(__name__)
 
 _URL_RE = re.compile(r"\b(https?|wss?)://")
+
+# What the robot is drawn with: its visual meshes as given, its collision geometry (often
+# primitives and coarse meshes: far smaller pages), or its visual meshes vertex-clustered.
+GEOMETRIES = ("visual", "collision", "decimated")
 
 
 # ----------------------------------------------------------------------------- page
@@ -82,7 +87,8 @@ _LOADER_JS = r"""
   var aspect = Math.max(pane.offsetWidth, 1) / Math.max(window.innerHeight, 1);
   var vfov = viewer.camera.fov * Math.PI / 180;
   var half = Math.min(vfov, 2 * Math.atan(Math.tan(vfov / 2) * aspect)) / 2;
-  var d = cam.direction, n = Math.hypot(d[0], d[1], d[2]), dist = cam.radius / Math.sin(half);
+  var d = cam.direction, n = Math.hypot(d[0], d[1], d[2]);
+  var dist = Math.max(cam.radius / Math.sin(half), cam.min_distance);
   var t = cam.target, p = [t[0] + dist * d[0] / n, t[1] + dist * d[1] / n, t[2] + dist * d[2] / n];
   viewer.camera.position.set(p[0], p[2], -p[1]);
   viewer.controls.target.set(t[0], t[2], -t[1]);
@@ -158,28 +164,48 @@ def _check_target(target):
 
 
 def _check_qs(model, qs) -> np.ndarray:
+    """(N, nq) float copy of qs: configurations (N, nq), or states (N, nx = nq + nv) such
+    as a result's xs (their first nq columns), or one of either."""
     try:
         qs = np.array(qs, dtype=float)
     except (TypeError, ValueError):
-        raise InputError("qs must be a numeric (N, nq) array") from None
-    if qs.ndim == 1 and qs.shape[0] == model.nq:
+        raise InputError("qs must be a numeric (N, nq) or (N, nq + nv) array") from None
+    widths = (model.nq, model.nq + model.nv)
+    if qs.ndim == 1 and qs.shape[0] in widths:
         qs = qs[None]
-    if qs.ndim != 2 or qs.shape[1] != model.nq or qs.shape[0] < 1:
-        raise InputError(f"qs must have shape (N, nq={model.nq}) with N >= 1, got {qs.shape}")
+    if qs.ndim != 2 or qs.shape[1] not in widths or qs.shape[0] < 1:
+        raise InputError(f"qs must have shape (N, nq={model.nq}) or, states, (N, nq + nv={sum(widths)}) "
+                         f"with N >= 1, got {qs.shape}")
+    qs = qs[:, : model.nq]
     if not np.all(np.isfinite(qs)):
         raise InputError(f"qs has non-finite entries (first at row {int(np.argwhere(~np.isfinite(qs))[0, 0])})")
     return qs
 
 
-def _check_models(model, visual_model, path_frame):
+def _check_geometry(geometry, visual_model, collision_model):
+    """The GeometryModel to draw for option `geometry` (see GEOMETRIES)."""
+    if geometry not in GEOMETRIES:
+        raise InputError(f"geometry {geometry!r} is not one of {', '.join(GEOMETRIES)}{closest(str(geometry), GEOMETRIES)}")
+    if geometry != "collision":
+        return visual_model
+    if collision_model is None:
+        raise InputError("geometry 'collision' needs collision_model (the robot's collision pinocchio.GeometryModel)")
+    return collision_model
+
+
+def _check_models(model, geometry_models, path_frame):
+    """geometry_models: {argument name: pinocchio.GeometryModel or None}."""
     if not isinstance(model, pin.Model):
         raise InputError(f"model must be a pinocchio.Model, got {type(model).__name__}")
-    if not isinstance(visual_model, pin.GeometryModel):
-        raise InputError(f"visual_model must be a pinocchio.GeometryModel, got {type(visual_model).__name__}")
-    foreign = [g.name for g in visual_model.geometryObjects if g.parentJoint >= model.njoints]
-    if foreign:
-        raise InputError(f"visual_model does not belong to model {model.name!r} ({model.njoints} joints): "
-                         f"geometries {names_list(foreign, 5)} hang on joints it does not have")
+    for name, gm in geometry_models.items():
+        if gm is None and name == "collision_model":
+            continue
+        if not isinstance(gm, pin.GeometryModel):
+            raise InputError(f"{name} must be a pinocchio.GeometryModel, got {type(gm).__name__}")
+        foreign = [g.name for g in gm.geometryObjects if g.parentJoint >= model.njoints]
+        if foreign:
+            raise InputError(f"{name} does not belong to model {model.name!r} ({model.njoints} joints): "
+                             f"geometries {names_list(foreign, 5)} hang on joints it does not have")
     if path_frame is not None and not model.existFrame(str(path_frame)):
         valid = [f.name for f in model.frames]
         raise FrameNotFound(f"path_frame {path_frame!r} is not a frame of model {model.name!r}"
@@ -199,11 +225,16 @@ def _frame_path(model, qs, path_frame):
 
 
 def export_html(path, model, visual_model, qs, dt, *, target=None, obstacles=(), path_frame=None,
-                report=None, title="pinddp") -> pathlib.Path:
+                report=None, title="pinddp", geometry="visual", collision_model=None) -> pathlib.Path:
     """Write the trajectory `qs` as one self-contained HTML page and return its path.
 
     model: pinocchio.Model; visual_model: its VISUAL pinocchio.GeometryModel.
-    qs: (N, nq) configurations, dt: [s] between them (the animation plays in real time).
+    qs: (N, nq) configurations, or (N, nq + nv) states such as a result's xs (their
+      configurations are drawn); dt: [s] between them (the animation plays in real time).
+    geometry: what the robot is drawn with (the page's size is mostly its meshes):
+      "visual" visual_model's meshes as they are; "collision" collision_model (required
+      then; primitives and coarse meshes, usually a far smaller page); "decimated"
+      visual_model's meshes vertex-clustered (pinddp.viz.meshes) in their URDF colour.
     target: 3-vector or pinocchio.SE3, drawn as a sphere and a triad.
     obstacles: pinddp.multibody.collision.Obstacle objects, or dicts of their parameters
       {"shape": "sphere"|"box"|"capsule", "center": (3,), "radius": r, "size": (3,) box
@@ -215,8 +246,11 @@ def export_html(path, model, visual_model, qs, dt, *, target=None, obstacles=(),
       max_violation, al_round), "q" (N, nq) with "q_lower"/"q_upper" (nq,), "tau" (N-1, nu)
       with "tau_limit" (nu,), "summary" (dict).
     Open the page with `#t=SECONDS` appended to show the robot paused at that time.
+    The floor grid lies at z = 0 (lower if the robot goes below) under the scene; the camera
+    frames the robot's frames and the markers, so every geometry option gives the same view.
     """
-    _check_models(model, visual_model, path_frame)
+    _check_models(model, {"visual_model": visual_model, "collision_model": collision_model}, path_frame)
+    drawn = _check_geometry(geometry, visual_model, collision_model)
     qs = _check_qs(model, qs)
     dt = as_float(dt, "dt (the time step [s])", low=0.0, low_open=True)
     target = _check_target(target)
@@ -224,14 +258,16 @@ def export_html(path, model, visual_model, qs, dt, *, target=None, obstacles=(),
     panel = None if report is None else report_html(report, model, dt, title)
 
     fps = 1.0 / dt  # key times are knot indices; three.js divides them by fps
-    commands, points = robot_commands(model, visual_model, qs, fps)
+    commands = robot_commands(model, drawn, qs, fps, decimated=geometry == "decimated")
     path_points = _frame_path(model, qs, path_frame)
     extra = [ob.center for ob in obstacles] + ([] if target is None else [target.translation])
-    view = camera(list(points) + extra + ([] if path_points is None else list(path_points)))
+    points = list(frame_points(model, qs)) + extra + ([] if path_points is None else list(path_points))
+    grid = ground(points)
+    view = camera(points, grid)
     size = min(max(view["radius"] * 0.25, 0.05), 0.2)
-    commands += obstacle_commands(obstacles) + marker_commands(target, path_points, size)
+    commands += ground_commands(grid) + obstacle_commands(obstacles) + marker_commands(target, path_points, size)
 
-    config = {"camera": view, "duration": (len(qs) - 1) * dt, "dt": dt}
+    config = {"camera": view, "ground": grid, "duration": (len(qs) - 1) * dt, "dt": dt}
     out = pathlib.Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(_page(str(title), commands, config, panel), encoding="utf-8")
@@ -239,11 +275,12 @@ def export_html(path, model, visual_model, qs, dt, *, target=None, obstacles=(),
     return out
 
 
-def export_task_html(path, task, result) -> pathlib.Path:
+def export_task_html(path, task, result, geometry="visual") -> pathlib.Path:
     """`export_html` of a solved task: the trajectory of `result` (a pinddp.tasks.TaskResult)
     with what the task's problem asks to be drawn (target, its frame's path, obstacles:
-    pinddp.viz.scene.problem_markers) and the report of pinddp.viz.report.task_report."""
+    pinddp.viz.scene.problem_markers) and the report of pinddp.viz.report.task_report;
+    geometry: one of GEOMETRIES (the robot's collision model for "collision")."""
     robot, problem = task.robot, task.build_problem()
-    return export_html(path, robot.model, robot.visual_model, result.xs[:, : robot.model.nq], task.dt,
+    return export_html(path, robot.model, robot.visual_model, result.xs, task.dt,
                        **problem_markers(problem), report=task_report(problem, result),
-                       title=f"pinddp: {task.name}")
+                       title=f"pinddp: {task.name}", geometry=geometry, collision_model=robot.collision_model)

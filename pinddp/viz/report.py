@@ -17,6 +17,8 @@ from ..errors import InputError
 
 __all__ = ["report_html", "task_report"]
 
+# History keys whose zero is an answer, not a missing value: said in words, not plotted.
+_ZERO_MEANS = {"max_gap": "feasible throughout", "max_violation": "constraints satisfied throughout"}
 _COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2"]
 
 
@@ -44,6 +46,8 @@ def task_report(problem, result) -> dict:
         data = model.createData()
         tau = np.array([pin.rnea(model, data, xs[t, :nq], xs[t, nq:], us[t]) for t in range(len(us))])
     summary = {k: v for k, v in result.to_json().items() if k != "history"}
+    if "status" in summary:  # "status converged" says what "converged True" says
+        summary.pop("converged", None)
     return {"history": result.history, "q": xs[:, :nq], "q_lower": np.array(model.lowerPositionLimit),
             "q_upper": np.array(model.upperPositionLimit), "tau": tau,
             "tau_limit": np.array(model.effortLimit), "summary": summary}
@@ -62,12 +66,43 @@ def _fmt(x):
     return f"{x:.3g}"
 
 
+def text_width(text, size=10):
+    """Upper estimate [px] of `text`'s width in sans-serif at `size` px (0.62 em a character)."""
+    return 0.62 * size * len(str(text))
+
+
+def _skipped_note(n_nonfinite, n_nonpositive, log_y):
+    parts = ([f"{n_nonfinite} non-finite"] if n_nonfinite else []) + \
+            ([f"{n_nonpositive} <= 0"] if log_y and n_nonpositive else [])
+    return ", ".join(parts) + " not shown" if parts else ""
+
+
+def _round_labels(vlines, px, x0, x1, left, right, top, bottom):
+    """SVG of the AL round markers: a dashed line and a label right of it, or left of it if
+    it would leave the plot; a label that would overlap the previous one goes a row lower."""
+    out, ends = [], []  # ends[row]: right end of the last label in that row
+    for x, label in vlines:
+        if not x0 <= x <= x1:
+            continue
+        X, width = px(x), text_width(label)
+        lo, anchor, tx = (X + 2, "start", X + 2) if X + 2 + width <= right else (X - 2 - width, "end", X - 2)
+        lo = max(lo, left)
+        row = next((r for r, end in enumerate(ends) if lo >= end + 3), len(ends))
+        ends[row:row + 1] = [lo + width]
+        out.append(f'<line class="pinddp-al-round" x1="{X:.1f}" x2="{X:.1f}" y1="{top}" y2="{bottom}" '
+                   f'stroke="#888" stroke-dasharray="3,3"/>'
+                   f'<text x="{tx:.1f}" y="{top + 9 + 10 * row}" text-anchor="{anchor}" fill="#666">'
+                   f'{html.escape(label)}</text>')
+    return out
+
+
 def _svg_plot(title, series, *, log_y=False, x_label="", hlines=(), vlines=(), w=405, h=170):
     """One line plot as inline SVG. series: [(label, x, y, color)]; hlines: [(y, color)];
     vlines: [(x, label)]. Non-finite (and, on a log axis, non-positive) samples are skipped
     and break the line."""
     ml, mr, mt, mb = 50, 10, 22, 30
     pw, ph = w - ml - mr, h - mt - mb
+    h0 = h
 
     def ty(v):
         v = _num(v)
@@ -76,7 +111,9 @@ def _svg_plot(title, series, *, log_y=False, x_label="", hlines=(), vlines=(), w
         return math.log10(v) if log_y else v
 
     pts = [[(float(x), ty(y)) for x, y in zip(xs, ys) if _num(x) is not None] for _, xs, ys, _ in series]
-    skipped = sum(y is None for s in pts for _, y in s)
+    raw = [_num(y) for _, xs, ys, _ in series for x, y in zip(xs, ys) if _num(x) is not None]
+    note = _skipped_note(sum(v is None for v in raw), sum(v is not None and v <= 0 for v in raw), log_y)
+    h += 12 if note else 0  # the note gets its own line under the axis label
     yv = [y for s in pts for _, y in s if y is not None] + [v for v in (ty(y) for y, _ in hlines) if v is not None]
     xv = [x for s in pts for x, _ in s]
     out = [f'<svg class="pinddp-plot" width="{w}" height="{h}" '
@@ -101,17 +138,13 @@ def _svg_plot(title, series, *, log_y=False, x_label="", hlines=(), vlines=(), w
         label = f"1e{t}" if log_y else _fmt(t)
         out.append(f'<line x1="{ml}" x2="{ml + pw}" y1="{py(t):.1f}" y2="{py(t):.1f}" stroke="#eee"/>'
                    f'<text x="{ml - 4}" y="{py(t) + 3:.1f}" text-anchor="end">{label}</text>')
-    for t in _nice_ticks(x0, x1, 6):
+    for t in _nice_ticks(x0, x1, max(2, min(6, int(pw // 30)))):
         out.append(f'<text x="{px(t):.1f}" y="{mt + ph + 12}" text-anchor="middle">{_fmt(t)}</text>')
-    out.append(f'<text x="{ml + pw / 2}" y="{h - 3}" text-anchor="middle" fill="#555">{html.escape(x_label)}</text>')
-    if skipped:
-        why = "non-finite or <= 0" if log_y else "non-finite"
-        out.append(f'<text x="{ml + pw}" y="{h - 3}" text-anchor="end" fill="#999">{skipped} {why} not shown</text>')
-    for x, label in vlines:
-        if x0 <= x <= x1:
-            out.append(f'<line class="pinddp-al-round" x1="{px(x):.1f}" x2="{px(x):.1f}" y1="{mt}" '
-                       f'y2="{mt + ph}" stroke="#888" stroke-dasharray="3,3"/>'
-                       f'<text x="{px(x) + 2:.1f}" y="{mt + 9}" fill="#666">{html.escape(label)}</text>')
+    out.append(f'<text x="{ml + pw / 2}" y="{h0 - 3}" text-anchor="middle" fill="#555">{html.escape(x_label)}</text>')
+    if note:
+        out.append(f'<text class="pinddp-skipped" x="{ml + pw}" y="{h - 3}" text-anchor="end" fill="#999">'
+                   f'{html.escape(note)}</text>')
+    out += _round_labels(vlines, px, x0, x1, ml, ml + pw, mt, mt + ph)
     for y, color in hlines:
         v = ty(y)
         if v is not None:
@@ -188,6 +221,10 @@ def report_html(report, model, dt, title):
                            ("max_violation", "max constraint violation")):
             if any(key in e for e in history):
                 ys = [e.get(key) for e in history]
+                if key in _ZERO_MEANS and all(_num(y) == 0 for y in ys):  # an empty log plot
+                    parts.append(f'<p class="pinddp-note">{label}: 0 at every iteration '
+                                 f'({_ZERO_MEANS[key]})</p>')
+                    continue
                 parts.append(_svg_plot(f"{label} (log)", [("", it, ys, _COLORS[0])], log_y=True,
                                        x_label="iteration", vlines=vlines))
     q = _report_array(report, "q", 2)

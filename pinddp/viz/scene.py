@@ -19,13 +19,15 @@ import umsgpack
 from meshcat.path import Path as ScenePath
 
 from ..multibody.residuals import FramePlacementResidual, FrameTranslationResidual
+from .meshes import bvh_mesh, decimate
 
 try:  # coal ships with the pin wheels; without it only mesh files are drawn
     import coal
 except ImportError:  # pragma: no cover
     coal = None
 
-__all__ = ["ROOT", "robot_commands", "obstacle_commands", "marker_commands", "camera", "problem_markers"]
+__all__ = ["ROOT", "GRID_COLOR", "robot_commands", "obstacle_commands", "marker_commands", "ground_commands",
+           "ground", "grid_corners", "frame_points", "camera", "problem_markers"]
 
 log = logging.getLogger(__name__)
 
@@ -33,6 +35,9 @@ ROOT = ScenePath(("pinddp",))
 # three.js cylinders are along y; robotics cylinders along z: rotate +90 deg about x.
 _Y_TO_Z = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
 _OBSTACLE_COLOR, _OBSTACLE_OPACITY = 0xE0241B, 0.35
+GRID_COLOR = 0x9FB4CC  # light steel blue: reads on MeshCat's blue gradient, not robot grey
+# Orbit direction (world, toward the camera): from the side, about 20 degrees above the floor.
+_VIEW_DIRECTION = np.array([1.0, 0.55, 0.45]) / np.linalg.norm([1.0, 0.55, 0.45])
 
 
 def problem_markers(problem) -> dict:
@@ -158,12 +163,28 @@ def _dae_resources(path: pathlib.Path, text: str) -> dict:
     return resources
 
 
-def _geometry_parts(geom):
-    """[(sub-path or None, meshcat Object)] drawing one pinocchio GeometryObject, or []."""
+def _decimated_parts(geom):
+    """The mesh Pinocchio loaded for `geom` (scaled), vertex-clustered, in the URDF colour
+    (a DAE's own materials are not read), flat shaded (clustering merges the normals); or None."""
+    mesh = bvh_mesh(geom.geometry)
+    if mesh is None:
+        return None
+    vertices, faces = decimate(*mesh)
+    material = _phong(geom.meshColor, geom)
+    material.properties["flatShading"] = True
+    return [(None, _Mesh(mcg.TriangularMeshGeometry(vertices, faces), material))]
+
+
+def _geometry_parts(geom, decimated=False):
+    """[(sub-path or None, meshcat Object)] drawing one pinocchio GeometryObject, or [].
+    decimated: meshes as their vertex-clustered triangles (pinddp.viz.meshes)."""
     scale = np.asarray(geom.meshScale, float)
     shape = geom.geometry
     if coal is not None and isinstance(shape, coal.ShapeBase):
         return _primitive_parts(shape, _phong(geom.meshColor, geom), scale)
+    parts = _decimated_parts(geom) if decimated else None
+    if parts is not None:
+        return parts
     mesh_path = pathlib.Path(geom.meshPath) if geom.meshPath else None
     if mesh_path is None or not mesh_path.is_file():
         log.warning("geometry %r: no primitive and no mesh file (%r); not drawn", geom.name, geom.meshPath)
@@ -190,10 +211,9 @@ def _se3_matrix(M: pin.SE3) -> np.ndarray:
     return np.asarray(M.homogeneous, float)
 
 
-def robot_commands(model, visual_model, qs, fps):
-    """SetObject + initial SetTransform per geometry, and one animation clip per geometry;
-    and the (N * ngeom, 3) world positions of the geometries (to frame the camera).
-    qs: (N, nq); fps: animation frames per second (1 / dt)."""
+def robot_commands(model, visual_model, qs, fps, decimated=False):
+    """SetObject + initial SetTransform per geometry, and one animation clip per geometry.
+    qs: (N, nq); fps: animation frames per second (1 / dt); decimated: see _geometry_parts."""
     data, gdata = model.createData(), pin.GeometryData(visual_model)
     n = len(visual_model.geometryObjects)
     pos = np.zeros((len(qs), n, 3))
@@ -208,7 +228,7 @@ def robot_commands(model, visual_model, qs, fps):
     commands, clips, names = [], {}, set()
     frames = list(range(len(qs)))
     for i, geom in enumerate(visual_model.geometryObjects):
-        parts = _geometry_parts(geom)
+        parts = _geometry_parts(geom, decimated)
         if not parts:
             continue
         name = geom.name.replace("/", "_")
@@ -226,7 +246,19 @@ def robot_commands(model, visual_model, qs, fps):
         })
     if clips and len(qs) > 1:  # one configuration: the SetTransforms say it all
         commands.append(mcc.SetAnimation(mca.Animation(clips, default_framerate=fps), play=True))
-    return commands, pos.reshape(-1, 3)
+    return commands
+
+
+def frame_points(model, qs, samples=25):
+    """(k, 3) world positions of every frame of `model` at up to `samples` configurations of
+    qs (N, nq), first and last included: what the camera and the ground frame. They do not
+    depend on the geometry drawn, so every geometry option shows the same view."""
+    data = model.createData()
+    points = []
+    for k in np.unique(np.linspace(0, len(qs) - 1, min(samples, len(qs))).round().astype(int)):
+        pin.framesForwardKinematics(model, data, qs[k])
+        points += [M.translation.copy() for M in data.oMf]
+    return np.array(points).reshape(-1, 3)
 
 
 def obstacle_commands(obstacles):
@@ -264,10 +296,58 @@ def marker_commands(target, path_points, size):
     return commands
 
 
-def camera(points):
-    """Orbit target and radius that frame `points` (world, z up)."""
+def _nice_step(span, lines=12):
+    """A grid cell [m] of 1, 2 or 5 times a power of ten giving about `lines` lines over span."""
+    raw = max(span, 1e-3) / lines
+    base = 10.0 ** np.floor(np.log10(raw))
+    return float(base * next(m for m in (1, 2, 5, 10) if m * base >= raw))
+
+
+def ground(points):
+    """The floor grid under `points` (k, 3) [m]: {"z": height (0, or lower if something is
+    below 0), "cell": line spacing, "x": (lo, hi), "y": (lo, hi)}: the points' horizontal
+    extent widened by a margin and rounded out to whole cells."""
+    pts = np.asarray(points, float).reshape(-1, 3)
+    lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
+    margin = max(0.25 * float(np.max(hi - lo)), 0.2)
+    cell = _nice_step(float(np.max(hi - lo)) + 2 * margin)
+    lo, hi = np.floor((lo - margin) / cell) * cell, np.ceil((hi + margin) / cell) * cell
+    return {"z": min(0.0, float(pts[:, 2].min())), "cell": cell,
+            "x": (float(lo[0]), float(hi[0])), "y": (float(lo[1]), float(hi[1]))}
+
+
+def grid_corners(grid) -> np.ndarray:
+    """(4, 3) corners of a `ground` grid."""
+    return np.array([[x, y, grid["z"]] for x in grid["x"] for y in grid["y"]])
+
+
+def ground_commands(grid):
+    """Hide MeshCat's own 20 m grid (its lines pass behind the camera, where software
+    renderers drop them, and it hangs at z = 0 whatever the scene) and draw `grid`."""
+    (x0, x1), (y0, y1), cell = grid["x"], grid["y"], grid["cell"]
+    z = grid["z"] - 1e-3  # just under the floor: MeshCat's world axes on it stay visible
+    segments = []
+    for x in np.arange(x0, x1 + cell / 2, cell):
+        segments += [[x, y0, z], [x, y1, z]]
+    for y in np.arange(y0, y1 + cell / 2, cell):
+        segments += [[x0, y, z], [x1, y, z]]
+    lines = mcg.LineSegments(mcg.PointsGeometry(np.asarray(segments, np.float32).T),
+                             mcg.LineBasicMaterial(color=GRID_COLOR))
+    return [mcc.SetProperty("visible", False, ScenePath(("Grid",))),
+            mcc.SetObject(lines, path=ROOT.append("ground"))]
+
+
+def camera(points, grid=None):
+    """Orbit target, radius framing `points` (world, z up) and the direction toward the
+    camera; min_distance [m]: the camera stays at least that far from the target so that
+    the whole `grid` lies in front of it (no grid line passes behind the camera)."""
     pts = np.asarray([p for p in points if np.all(np.isfinite(p))] or [[0.0, 0.0, 0.5]])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
-    return {"target": ((lo + hi) / 2).tolist(),
-            "radius": float(max(0.5 * np.linalg.norm(hi - lo), 0.25) + 0.15),
-            "direction": [1.0, 0.55, 0.45]}
+    target = (lo + hi) / 2
+    radius = float(max(0.5 * np.linalg.norm(hi - lo), 0.25) + 0.15)
+    min_distance = 0.0
+    if grid is not None:
+        depth = (grid_corners(grid) - target) @ _VIEW_DIRECTION  # toward the camera
+        min_distance = float(depth.max()) + 0.1 * radius + 0.05
+    return {"target": target.tolist(), "radius": radius, "direction": _VIEW_DIRECTION.tolist(),
+            "min_distance": min_distance}
