@@ -16,8 +16,9 @@ from ..errors import InputError
 try:  # the optional `plot` extra
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 except ImportError:  # pragma: no cover - exercised only without matplotlib
-    FigureCanvasAgg = Figure = None
+    FigureCanvasAgg = Figure = MaxNLocator = None
 
 __all__ = ["HAVE_MATPLOTLIB", "plot_solution", "figure_size_px"]
 
@@ -65,15 +66,20 @@ def plot_solution(problem_or_task, result, path=None, title: str | None = None):
                             hspace=0.45, wspace=0.25)
     q_names, v_names = _coordinate_names(model)
     nq = model.nq
-    t_x, t_u = dt * np.arange(len(xs)), dt * np.arange(len(us))
+    tau = _torques(problem, xs, us)
+    tau = np.vstack([tau, tau[-1:]])  # the last control holds until the last knot (a step plot)
+    t_x, t_u = dt * np.arange(len(xs)), dt * np.arange(len(tau))
     columns = (
         ("position [rad, m]", t_x, xs[:, :nq], model.lowerPositionLimit, model.upperPositionLimit, q_names),
         ("velocity [rad/s, m/s]", t_x, xs[:, nq:], -model.velocityLimit, model.velocityLimit, v_names),
-        (_torque_title(problem), t_u, _torques(problem, xs, us), -model.effortLimit, model.effortLimit, v_names),
+        (_torque_title(problem), t_u, tau, -model.effortLimit, model.effortLimit, v_names),
     )
     for c, (label, t, values, lower, upper, names) in enumerate(columns):
         for i in range(values.shape[1]):
-            ax = fig.add_subplot(grid[i, c])
+            # one time axis per column, labelled at its foot (tick labels are most of the drawing time)
+            ax = fig.add_subplot(grid[i, c], sharex=None if i == 0 else column_axes)
+            column_axes = ax if i == 0 else column_axes
+            ax.tick_params(labelbottom=i == values.shape[1] - 1)
             _joint_panel(ax, t, values[:, i], float(lower[i]), float(upper[i]), step=c == 2)
             if c == 0 or model.nq != model.nv:  # one label per row when the columns align
                 ax.set_ylabel(names[i], fontsize=7)
@@ -146,6 +152,7 @@ def _joint_panel(ax, t, y, lower: float, upper: float, step: bool) -> None:
         span = max(max(finite + [float(y.max())]) - min(finite + [float(y.min())]), 1e-9)
         ax.set_ylim(min(finite + [float(y.min())]) - 0.05 * span, max(finite + [float(y.max())]) + 0.05 * span)
     ax.tick_params(labelsize=7)
+    ax.yaxis.set_major_locator(MaxNLocator(4))
     if len(t):
         ax.set_xlim(t[0], t[-1] if t[-1] > t[0] else t[0] + 1)
 
