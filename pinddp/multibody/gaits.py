@@ -1,0 +1,345 @@
+"""Gait problems of legged robots: the knots, costs, weights and contact gains of Crocoddyl
+3.2.1's `SimpleQuadrupedalGaitProblem` (walking, trotting, pacing, bounding, jumping on
+four point feet) and `SimpleBipedGaitProblem` (walking, jumping on two 6D soles).
+
+Every builder returns a `ShootingProblem` whose x0 is the given state; its default initial
+guess (`initial_guess`: `xs = [x0] * (T+1)`, quasi-static controls) is Crocoddyl's
+`quasiStatic` guess. A gait is a sequence of knots (time step dt [s]):
+
+- support / swing / flight knots: contact dynamics on the supporting feet (Baumgarte
+  Kp = 0, Kd = 50 for the quadruped's points, 30 for the biped's soles; no foot: free
+  dynamics), costs `comTrack` (1e6, the centre of mass to its reference), per support
+  foot a soft friction cone (`<foot>_frictionCone`, quadruped) or wrench cone
+  (`<foot>_wrenchCone`, biped) as a quadratic barrier (1e1), per swing foot
+  `<foot>_footTrack` (1e6: quadruped the foot's position, biped its placement with
+  identity rotation), `stateReg` (1e1, weighted towards the robot's reference posture,
+  the weights squared), `ctrlReg` (1e-1) and, quadruped only, `stateBounds` (1e3, a
+  barrier on the joint position and velocity limits);
+- impulse knots where swinging feet touch down: `<foot>_footTrack` (1e7 quadruped, 1e8
+  biped) and `stateReg`, evaluated at the pre-impact state, not scaled by dt.
+
+A step of N knots moves each swinging foot by L forward on the profile
+`dz = h k / (N/2)` up, `h (1 - (k - N/2) / (N/2))` down (k = 0..N-1), starting from the
+foot's height, and the centre-of-mass reference by `L (k + 1) / N` times the fraction of
+swinging feet; the step ends with the impulse knot (targets of the last swing knot).
+Crocoddyl's generator objects halve the first steps of their first walking, trotting or
+pacing call (`firstStep`); here that is the explicit `first_step` argument.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..core.action import ActionModel
+from ..core.activations import QuadraticBarrier, WeightedQuadratic
+from ..core.costs import CostSum
+from ..core.problem import ShootingProblem
+from ..errors import InputError, names_list
+from ..validation import as_float, as_int, as_vector
+from .contact_residuals import CoMPositionResidual, FrictionConeResidual, WrenchConeResidual
+from .contacts import Contact3D, Contact6D, ContactDynamics, frame_index
+from .dynamics import Actuation
+from .impulses import Impulse3D, Impulse6D, ImpulseDynamics
+from .residuals import ControlResidual, FramePlacementResidual, FrameTranslationResidual, StateResidual
+from .state import StateMultibody
+
+__all__ = ["QuadrupedGait", "BipedGait", "reference_state"]
+
+MU = 0.7  # friction coefficient of the cones (Crocoddyl's generators)
+
+
+def reference_state(state: StateMultibody, name: str) -> np.ndarray:
+    """(q_ref, 0) (nx,) from the robot's reference configuration `name` (SRDF)."""
+    refs = {e.key(): np.array(e.data()) for e in state.model.referenceConfigurations}  # pin 4: entries
+    if name not in refs:
+        raise InputError(f"{state.model.name} has no reference configuration {name!r}; "
+                         f"it has: {names_list(refs) if refs else 'none'}")
+    return np.r_[refs[name], np.zeros(state.nv)]
+
+
+class _Gait:
+    """The knot builders both robots share; subclasses set the contact kind and weights."""
+
+    contact, impulse = Contact3D, Impulse3D
+    kd = 50.0
+    reference_name = "standing"
+    impulse_track_weight = 1e7
+    n_feet = 4
+
+    def __init__(self, state: StateMultibody, feet, reference: str | None = None):
+        self.state = state
+        self.actuation = Actuation.floating_base(state)  # InputError without a free-flyer root
+        self.nu = self.actuation.nu
+        feet = list(feet)
+        if len(feet) != self.n_feet:
+            raise InputError(f"{type(self).__name__} needs {self.n_feet} foot frames, got {len(feet)}: {feet}")
+        ids = [frame_index(state, f) for f in feet]  # FrameNotFound lists the foot-like frames
+        self.feet = tuple(state.model.frames[i].name for i in ids)
+        if len(set(self.feet)) != len(self.feet):
+            raise InputError(f"the foot frames must differ, got {list(self.feet)}")
+        self.foot_ids = dict(zip(self.feet, ids))
+        self.x_ref = reference_state(state, reference or self.reference_name)
+        self.x_ref.flags.writeable = False
+        nv = state.nv
+        w = np.r_[[0.0] * 3, [500.0] * 3, [0.01] * (nv - 6), self.velocity_weights(nv)]
+        self.state_weights = w ** 2
+        self.impulse_weights = self.impulse_state_weights(nv) ** 2
+
+    @property
+    def x0(self) -> np.ndarray:
+        """The reference posture at rest (nx,): the usual initial state."""
+        return self.x_ref.copy()
+
+    # -- knots -------------------------------------------------------------------------
+    def _dynamics(self, cache, support):
+        key = tuple(sorted(support))
+        if key not in cache:
+            contacts = [self.contact(self.state, f, (0.0, self.kd)) for f in key]
+            cache[key] = ContactDynamics(self.state, self.actuation, contacts)
+        return cache[key]
+
+    def knot(self, cache, dt, support, com=None, swing=(), terminal=False) -> ActionModel:
+        """A support / swing / flight knot: contacts on `support` (foot names), the CoM to
+        `com` (3,) if given, each (foot, target (3,)) of `swing` tracked."""
+        state, nu = self.state, self.nu
+        dyn = self._dynamics(cache, support)
+        costs = CostSum(state, nu)
+        if com is not None:
+            costs.add("comTrack", CoMPositionResidual(state, nu, com), 1e6)
+        if not terminal:  # cones and controls contribute 0 at Crocoddyl's terminal knot
+            for f in support:
+                self.add_cone(costs, dyn, f)
+        for f, target in swing:
+            costs.add(f"{f}_footTrack", self.foot_residual(f, target), 1e6)
+        costs.add("stateReg", StateResidual(state, nu, self.x_ref), 1e1,
+                  activation=WeightedQuadratic(self.state_weights))
+        if not terminal:
+            costs.add("ctrlReg", ControlResidual(state, nu), 1e-1)
+        self.add_bounds(costs)
+        return ActionModel(dyn, costs, dt, terminal=terminal)
+
+    def impulse_knot(self, feet, swing, terminal=False) -> ActionModel:
+        """The touch-down of `feet`, each (foot, target) of `swing` tracked."""
+        state, nu = self.state, self.nu
+        dyn = ImpulseDynamics(state, [self.impulse(state, f) for f in feet], nu=nu)
+        costs = CostSum(state, nu)
+        for f, target in swing:
+            costs.add(f"{f}_footTrack", self.foot_residual(f, target), self.impulse_track_weight)
+        costs.add("stateReg", StateResidual(state, nu, self.x_ref), 1e1,
+                  activation=WeightedQuadratic(self.impulse_weights))
+        return ActionModel(dyn, costs, integrator="impulse", terminal=terminal)
+
+    def step(self, cache, com, feet_pos, length, height, dt, knots, swing) -> list:
+        """`knots` swing knots of the feet `swing` and their impulse knot. com (3,) and
+        feet_pos {foot: (3,)} are advanced in place for the next step."""
+        support = [f for f in self.feet if f not in swing]
+        share = len(swing) / self.n_feet
+        half = knots / 2
+        models, targets = [], []
+        for k in range(knots):
+            if k < half:
+                dz = height * k / half
+            elif k == half:
+                dz = height
+            else:
+                dz = height * (1 - (k - half) / half)
+            dx = length * (k + 1) / knots
+            targets = [(f, feet_pos[f] + np.array([dx, 0.0, dz])) for f in swing]
+            models.append(self.knot(cache, dt, support, com + np.array([dx * share, 0.0, 0.0]), targets))
+        models.append(self.impulse_knot(swing, targets))
+        com += [length * share, 0.0, 0.0]
+        for f in swing:
+            feet_pos[f] += [length, 0.0, 0.0]
+        return models
+
+    def start(self, x0):
+        """x0 checked, the feet's world positions {foot: (3,)} at x0 and the CoM
+        reference (the feet's mean, at the CoM's height)."""
+        x0 = self.state.check(x0, "x0")
+        model = self.state.model
+        data = model.createData()
+        q0 = x0[:model.nq]
+        pin.framesForwardKinematics(model, data, q0)
+        pos = {f: data.oMf[i].translation.copy() for f, i in self.foot_ids.items()}
+        com = sum(pos.values()) / self.n_feet
+        com[2] = pin.centerOfMass(model, data, q0)[2]
+        return x0, pos, com
+
+    def jumping(self, x0, jump_height, jump_length, dt, ground_knots, flying_knots,
+                landed_knots=None) -> ShootingProblem:
+        """Take off on all feet (ground_knots), fly up with the CoM to half the jump plus
+        jump_height [m] (flying_knots), fly down (flying_knots), land with the feet at
+        their start (height 0) plus jump_length (3,) [m], stand (landed_knots, the
+        last one terminal) with the CoM moved by the jump."""
+        dt, height = _dt(dt), as_float(jump_height, "jump_height")
+        jump = as_vector(jump_length, "jump_length", 3)
+        G, F = as_int(ground_knots, "ground_knots", low=1), as_int(flying_knots, "flying_knots", low=1)
+        x0, pos, _ = self.start(x0)
+        first = self.feet[1] if self.n_feet == 4 else self.feet[0]  # Crocoddyl's rfFoot / rightFoot
+        df = jump[2] - pos[first][2]
+        for p in pos.values():
+            p[2] = 0.0
+        com = sum(pos.values()) / self.n_feet
+        com[2] = pin.centerOfMass(self.state.model, self.state.model.createData(), x0[:self.state.nq])[2]
+        cache, feet = {}, list(self.feet)
+        ground = self.knot(cache, dt, feet)
+        up = np.array([jump[0] / 2, jump[1] / 2, jump[2] / 2 + height])
+        flying = [self.knot(cache, dt, [], up * (k + 1) / F + com) for k in range(F)]
+        down = self.knot(cache, dt, [])
+        landing = self.impulse_knot(feet, [(f, pos[f] + jump) for f in feet])
+        land_com = com + np.array([jump[0], jump[1], df])
+        landed = self.knot(cache, dt, feet, land_com)
+        n = G if landed_knots is None else landed_knots
+        running = [ground] * G + flying + [down] * F + [landing] + [landed] * (n - 1)
+        return ShootingProblem(x0, running, self.knot(cache, dt, feet, land_com, terminal=True))
+
+    # -- robot-specific parts ------------------------------------------------------------
+    def velocity_weights(self, nv):  # pragma: no cover - set by subclasses
+        raise NotImplementedError
+
+    def add_cone(self, costs, dyn, foot):  # pragma: no cover - set by subclasses
+        raise NotImplementedError
+
+    def foot_residual(self, foot, target):  # pragma: no cover - set by subclasses
+        raise NotImplementedError
+
+    def add_bounds(self, costs):
+        """No state bounds (the biped's knots)."""
+
+
+def _dt(dt):
+    return as_float(dt, "dt (the time step) [s]", low=0.0, low_open=True)
+
+
+def _knots(steps, support):
+    return (as_int(steps, "step_knots", low=1), as_int(support, "support_knots", low=1))
+
+
+class QuadrupedGait(_Gait):
+    """Crocoddyl 3.2.1's SimpleQuadrupedalGaitProblem. state: a floating-base robot; feet:
+    the frames (LF, RF, LH, RH); reference: the reference configuration of the posture
+    the state regularization pulls to (default 'standing')."""
+
+    def __init__(self, state: StateMultibody, feet, reference: str | None = None):
+        super().__init__(state, feet, reference)
+        if state.nq != state.nv + 1:
+            raise InputError(f"the quadruped gaits' state bounds need nq = nv + 1 (a free-flyer and 1-dof "
+                             f"joints); {state.model.name} has nq = {state.nq}, nv = {state.nv}")
+        lower, upper = _state_bounds(state.model)
+        self.bounds = QuadraticBarrier(lower, upper)
+
+    def velocity_weights(self, nv):
+        return np.r_[[10.0] * 6, [1.0] * (nv - 6)]
+
+    def impulse_state_weights(self, nv):
+        return np.r_[[1.0] * 6, [10.0] * (nv - 6), [10.0] * nv]
+
+    def add_cone(self, costs, dyn, foot):
+        cone = FrictionConeResidual(self.state, self.nu, dyn, f"{foot}_contact", mu=MU, nf=4, inner=False)
+        costs.add(f"{foot}_frictionCone", cone, 1e1, activation=QuadraticBarrier(cone.lower, cone.upper))
+
+    def foot_residual(self, foot, target):
+        return FrameTranslationResidual(self.state, self.nu, self.foot_ids[foot], target)
+
+    def add_bounds(self, costs):
+        costs.add("stateBounds", StateResidual(self.state, self.nu), 1e3, activation=self.bounds)
+
+    def _two_phases(self, x0, length, height, dt, step_knots, support_knots, first, second, first_length):
+        """Support, the steps `first` (each a tuple of swinging feet), support, the steps
+        `second`; terminal: a support knot."""
+        dt, N, S = _dt(dt), *_knots(step_knots, support_knots)
+        length, height = as_float(length, "step_length"), as_float(height, "step_height")
+        x0, pos, com = self.start(x0)
+        cache, feet = {}, list(self.feet)
+        ds = [self.knot(cache, dt, feet)] * S
+        running = list(ds)
+        for swing in first:
+            running += self.step(cache, com, pos, first_length * length, height, dt, N, swing)
+        running += ds
+        for swing in second:
+            running += self.step(cache, com, pos, length, height, dt, N, swing)
+        return ShootingProblem(x0, running, self.knot(cache, dt, feet, terminal=True))
+
+    def walking(self, x0, step_length, step_height, dt, step_knots, support_knots, first_step=True):
+        """Support, RH then RF steps (halved if first_step), support, LH then LF steps."""
+        lf, rf, lh, rh = self.feet
+        return self._two_phases(x0, step_length, step_height, dt, step_knots, support_knots,
+                                [(rh,), (rf,)], [(lh,), (lf,)], 0.5 if first_step else 1.0)
+
+    def trotting(self, x0, step_length, step_height, dt, step_knots, support_knots, first_step=True):
+        """Support, RF + LH step (halved if first_step), support, LF + RH step."""
+        lf, rf, lh, rh = self.feet
+        return self._two_phases(x0, step_length, step_height, dt, step_knots, support_knots,
+                                [(rf, lh)], [(lf, rh)], 0.5 if first_step else 1.0)
+
+    def pacing(self, x0, step_length, step_height, dt, step_knots, support_knots, first_step=True):
+        """Support, RF + RH step (halved if first_step), support, LF + LH step."""
+        lf, rf, lh, rh = self.feet
+        return self._two_phases(x0, step_length, step_height, dt, step_knots, support_knots,
+                                [(rf, rh)], [(lf, lh)], 0.5 if first_step else 1.0)
+
+    def bounding(self, x0, step_length, step_height, dt, step_knots, support_knots):
+        """Support, LF + RF step, support, LH + RH step (never halved)."""
+        lf, rf, lh, rh = self.feet
+        return self._two_phases(x0, step_length, step_height, dt, step_knots, support_knots,
+                                [(lf, rf)], [(lh, rh)], 1.0)
+
+
+def _state_bounds(model: pin.Model):
+    """Crocoddyl's quadruped stateBounds: the bounds (2 nv,) on x (-) (neutral, 0): the q
+    limits shifted by one (q indices 1..nv onto the tangent, the free-flyer's entries
+    unbounded), then -/+ the velocity limits; every non-finite limit unbounded."""
+    nq0 = model.joints[1].nq
+    lq, uq = model.lowerPositionLimit.copy(), model.upperPositionLimit.copy()
+    lq[:nq0], uq[:nq0] = -np.inf, np.inf
+    nv = model.nv
+    lower = np.r_[lq[1:nv + 1], -model.velocityLimit]
+    upper = np.r_[uq[1:nv + 1], model.velocityLimit]
+    lower[~np.isfinite(lower)] = -np.inf
+    upper[~np.isfinite(upper)] = np.inf
+    return lower, upper
+
+
+class BipedGait(_Gait):
+    """Crocoddyl 3.2.1's SimpleBipedGaitProblem. state: a floating-base robot; feet: the
+    sole frames (right, left); reference: default 'half_sitting'."""
+
+    contact, impulse = Contact6D, Impulse6D
+    kd = 30.0
+    reference_name = "half_sitting"
+    impulse_track_weight = 1e8
+    n_feet = 2
+
+    def velocity_weights(self, nv):
+        return np.full(nv, 10.0)
+
+    def impulse_state_weights(self, nv):
+        return np.r_[[1.0] * 6, [0.1] * (nv - 6), [10.0] * nv]
+
+    def add_cone(self, costs, dyn, foot):
+        cone = WrenchConeResidual(self.state, self.nu, dyn, f"{foot}_contact", mu=MU, box=(0.1, 0.05))
+        costs.add(f"{foot}_wrenchCone", cone, 1e1, activation=QuadraticBarrier(cone.lower, cone.upper))
+
+    def foot_residual(self, foot, target):
+        return FramePlacementResidual(self.state, self.nu, self.foot_ids[foot], target)
+
+    def walking(self, x0, step_length, step_height, dt, step_knots, support_knots, first_step=True):
+        """Support, a right step (halved if first_step) on the left foot, support, a left
+        step on the right foot; the left foot's touch-down is the terminal knot."""
+        dt, N, S = _dt(dt), *_knots(step_knots, support_knots)
+        length, height = as_float(step_length, "step_length"), as_float(step_height, "step_height")
+        x0, pos, com = self.start(x0)
+        right, left = self.feet
+        cache = {}
+        ds = [self.knot(cache, dt, [right, left])] * S
+        running = ds + self.step(cache, com, pos, (0.5 if first_step else 1.0) * length, height, dt, N, (right,))
+        running += ds + self.step(cache, com, pos, length, height, dt, N, (left,))
+        last = running.pop()
+        terminal = ActionModel(last.dynamics, last.costs, integrator="impulse", terminal=True)
+        return ShootingProblem(x0, running, terminal)
+
+    def jumping(self, x0, jump_height, jump_length, dt, ground_knots, flying_knots, landed_knots=None):
+        """The quadruped's jump on two soles; landed_knots default int(ground_knots / 2)."""
+        G = as_int(ground_knots, "ground_knots", low=1)
+        n = int(G / 2) if landed_knots is None else landed_knots
+        return super().jumping(x0, jump_height, jump_length, dt, G, flying_knots, n)

@@ -1,0 +1,117 @@
+"""Gait problems (pinddp.multibody.gaits) against Crocoddyl 3.2.1's generators
+(crocoddyl.utils.quadruped.SimpleQuadrupedalGaitProblem, crocoddyl.utils.biped.
+SimpleBipedGaitProblem): the same knots (count, impulse positions), the same cost of
+Crocoddyl's initial guess knot by knot, and FDDP reaching the same optimum in the same
+number of iterations. Problems are shorter than Crocoddyl's examples (fewer knots), some
+with other step parameters."""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin  # before crocoddyl
+import pytest
+import example_robot_data as erd
+
+from pinddp.errors import FrameNotFound, InputError
+from pinddp.multibody.gaits import BipedGait, QuadrupedGait
+from pinddp.multibody.state import StateMultibody
+from pinddp.solvers.fddp import FDDP
+
+crocoddyl = pytest.importorskip("crocoddyl")
+from crocoddyl.utils.biped import SimpleBipedGaitProblem  # noqa: E402
+from crocoddyl.utils.quadruped import SimpleQuadrupedalGaitProblem  # noqa: E402
+
+ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
+TALOS_FEET = ("right_sole_link", "left_sole_link")
+
+
+@pytest.fixture(scope="module")
+def anymal():
+    model = erd.load("anymal").model
+    return model, QuadrupedGait(StateMultibody(model), ANYMAL_FEET)
+
+
+@pytest.fixture(scope="module")
+def talos():
+    model = erd.load("talos_legs").model
+    return model, BipedGait(StateMultibody(model), TALOS_FEET)
+
+
+# (robot, gait, Crocoddyl's method, args after x0, FDDP th_stop)
+CASES = [
+    ("anymal", "trotting", "createTrottingProblem", (0.15, 0.1, 1e-2, 10, 2), 1e-9),
+    ("anymal", "walking", "createWalkingProblem", (0.25, 0.15, 1e-2, 8, 2), 1e-9),
+    ("anymal", "pacing", "createPacingProblem", (0.2, 0.08, 1e-2, 10, 3), 1e-9),
+    ("anymal", "bounding", "createBoundingProblem", (0.1, 0.12, 1e-2, 10, 2), 1e-9),
+    ("anymal", "jumping", "createJumpingProblem", (0.1, [0.0, 0.2, 0.0], 1e-2, 5, 8), 1e-9),
+    ("talos", "walking", "createWalkingProblem", (0.4, 0.1, 0.03, 8, 2), 1e-7),
+    ("talos", "jumping", "createJumpingProblem", (0.1, [0.1, 0.0, 0.0], 0.03, 6, 5), 1e-7),
+]
+
+
+def crocoddyl_problem(robot, model, method, x0, args):
+    feet = ANYMAL_FEET if robot == "anymal" else TALOS_FEET
+    gen = SimpleQuadrupedalGaitProblem(model, *feet) if robot == "anymal" else SimpleBipedGaitProblem(model, *feet)
+    # createJumpingProblem writes into the jump-length list: give it a copy
+    return getattr(gen, method)(x0, *[list(a) if isinstance(a, list) else a for a in args])
+
+
+def build(request, robot, gait, method, args):
+    model, gen = request.getfixturevalue(robot)
+    x0 = gen.x0
+    problem = getattr(gen, gait)(x0, *args)
+    return model, problem, crocoddyl_problem(robot, model, method, x0, args)
+
+
+def impulse_knots(cproblem):
+    return [t for t, m in enumerate(cproblem.runningModels) if m.nu == 0]
+
+
+@pytest.mark.parametrize("robot, gait, method, args, th_stop", CASES, ids=[f"{c[0]}-{c[1]}" for c in CASES])
+def test_gait_matches_crocoddyl(request, robot, gait, method, args, th_stop):
+    model, problem, cproblem = build(request, robot, gait, method, args)
+    assert problem.T == cproblem.T
+    impulses = impulse_knots(cproblem)
+    assert impulses == [t for t, m in enumerate(problem.running_models) if m.integrator.timed is False]
+    # (a) the initial guess: the same quasi-static controls, the same cost knot by knot
+    xs, us = problem.initial_guess()
+    cus = cproblem.quasiStatic(list(xs[:-1]))
+    for t in range(problem.T):
+        ref = np.zeros(problem.nu) if t in impulses else cus[t]
+        np.testing.assert_allclose(us[t], ref, rtol=0, atol=1e-9 * max(1.0, np.abs(ref).max()))
+    data = problem.create_data()
+    total = problem.calc(data, xs, us)
+    ctotal = cproblem.calc(list(xs), cus)
+    ccost = [d.cost for d in cproblem.runningDatas] + [cproblem.terminalData.cost]
+    for t, (mine, ref) in enumerate(zip(data.cost, ccost)):
+        assert abs(mine - ref) <= 1e-9 * max(abs(ref), 1e-12), (t, mine, ref)
+    assert abs(total - ctotal) <= 1e-9 * abs(ctotal)
+    # (b) FDDP from that guess: the same optimum, the same iterations
+    result = FDDP(problem, th_stop=th_stop).solve(xs, us, max_iter=100)
+    solver = crocoddyl.SolverFDDP(cproblem)
+    solver.th_stop = th_stop
+    converged = solver.solve(list(xs), cus, 100, False)
+    assert converged and result.converged
+    assert abs(result.cost - solver.cost) <= 1e-6 * abs(solver.cost), (result.cost, solver.cost)
+    assert abs(result.iterations - (solver.iter + 1)) <= 1, (result.iterations, solver.iter + 1)
+    assert np.abs(result.xs - np.array(solver.xs)).max() <= 1e-5 * max(1.0, np.abs(result.xs).max())
+
+
+def test_jumping_keeps_the_jump_length(anymal):
+    _, gen = anymal
+    jump = [0.0, 0.3, 0.0]
+    gen.jumping(gen.x0, 0.15, jump, 1e-2, 2, 2)
+    assert jump == [0.0, 0.3, 0.0]
+
+
+def test_unknown_foot_lists_the_feet(anymal):
+    model, _ = anymal
+    with pytest.raises(FrameNotFound, match="RH_FOOT"):
+        QuadrupedGait(StateMultibody(model), ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOTX"))
+
+
+def test_fixed_base_and_missing_reference_refused(anymal):
+    with pytest.raises(InputError, match="free-flyer"):
+        QuadrupedGait(StateMultibody(erd.load("double_pendulum").model), ANYMAL_FEET)
+    model, _ = anymal
+    with pytest.raises(InputError, match="standing"):
+        QuadrupedGait(StateMultibody(model), ANYMAL_FEET, reference="crouching")
