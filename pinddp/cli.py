@@ -1,8 +1,8 @@
 """The `pinddp` command (docs/design.md section 3).
 
     pinddp solve TASK [--solver ddp|fddp] [--max-iter N] [--json FILE|-] [--save FILE.npz]
-                      [--html FILE.html] [--quiet]
-    pinddp robots
+                      [--html FILE.html] [--plot FILE.png] [--quiet]
+    pinddp robots [--long [NAME ...] | --show NAME]
     pinddp bench ...          # pinddp.bench, when installed
 
 Exit status: 0 converged, 3 solved but not converged (outputs still written), 2 bad
@@ -24,9 +24,10 @@ import numpy as np
 from . import __version__
 from .batch.cli import add_batch_arguments, run_batch_command
 from .errors import PinddpError
-from .tasks.catalogue import bundled_tasks
+from .tasks.catalogue import bundled_tasks, robot_info, task_template
 from .tasks.loader import load_task, solve_task
 from .viz.html import GEOMETRIES, export_task_html
+from .viz.plot import HAVE_MATPLOTLIB, plot_solution
 
 __all__ = ["main", "EXIT_OK", "EXIT_NOT_CONVERGED", "EXIT_BAD_INPUT"]
 
@@ -59,9 +60,17 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--html", metavar="FILE.html", help="write a self-contained MeshCat animation")
     s.add_argument("--geometry", choices=GEOMETRIES, default="visual", help="what --html draws the robot "
                    "with: its visual meshes, its collision geometry or decimated visual meshes (smaller pages)")
+    s.add_argument("--plot", metavar="FILE.png", help="write one figure: q, v, torques against their "
+                   "limits, and the convergence (needs matplotlib: pip install pinddp[plot])")
     s.add_argument("--quiet", action="store_true", help="no per-iteration lines")
-    sub.add_parser("robots", help="list the bundled robots/tasks, one per line",
-                   description="List the bundled robots (task names usable as 'pinddp solve NAME').")
+    rb = sub.add_parser("robots", help="list the bundled robots/tasks, one per line",
+                        description="List the bundled robots (task names usable as 'pinddp solve NAME').")
+    rb.add_argument("names", nargs="*", metavar="NAME", help="with --long: only these robots")
+    shown = rb.add_mutually_exclusive_group()
+    shown.add_argument("--long", action="store_true", help="also nq, nv, likely end-effector/foot frames, "
+                       "SRDF reference configurations and the task file (loads every robot)")
+    shown.add_argument("--show", metavar="NAME", help="print NAME's bundled task as a commented template "
+                       "(pinddp robots --show panda > my_task.toml)")
     b = sub.add_parser("batch", help="solve a sweep of tasks on local processes or a Dask cluster",
                        description="Run the solves of SPEC.toml (docs/batch.md) into DIR.")
     add_batch_arguments(b)
@@ -131,13 +140,16 @@ def _save_npz(path: str, result) -> None:
 # -- commands ----------------------------------------------------------------------------------
 def _solve(args) -> int:
     task = load_task(args.task)
-    for option, path in (("--json", args.json), ("--save", args.save), ("--html", args.html)):
+    for option, path in (("--json", args.json), ("--save", args.save), ("--html", args.html),
+                         ("--plot", args.plot)):
         if path and path != "-":
             parent = pathlib.Path(path).expanduser().resolve().parent
             if not parent.is_dir():
                 raise _BadInput(f"{option} {path}: directory {str(parent)!r} does not exist")
-    if args.html == "-" or args.save == "-":
+    if args.html == "-" or args.save == "-" or args.plot == "-":
         raise _BadInput("only --json can write to stdout ('-')")
+    if args.plot and not HAVE_MATPLOTLIB:  # before the solve, not after
+        raise _BadInput("--plot needs matplotlib: pip install pinddp[plot]")
     stream = sys.stderr if args.json == "-" else sys.stdout  # keep stdout pure JSON
     callbacks = () if args.quiet else (_progress(stream),)
     result = solve_task(task, solver=args.solver, max_iter=args.max_iter, callbacks=callbacks)
@@ -147,6 +159,8 @@ def _solve(args) -> int:
         _save_npz(args.save, result)
     if args.html:
         export_task_html(args.html, task, result, geometry=args.geometry)
+    if args.plot:
+        plot_solution(task, result, args.plot, title=f"{task.name}: {result.status}, cost {result.cost:.6g}")
     if not args.quiet:
         print(f"{task.name}: {result.status} after {result.iterations} iterations, cost {result.cost:.8e}, "
               f"max gap {result.max_gap:.2e}, max violation {result.max_violation:.2e}, "
@@ -155,8 +169,27 @@ def _solve(args) -> int:
 
 
 def _robots(args) -> int:
-    for name in bundled_tasks():
-        print(name)
+    if args.show:
+        sys.stdout.write(task_template(args.show))
+        return EXIT_OK
+    if args.names and not args.long:
+        raise _BadInput(f"robot names ({' '.join(args.names)}) go with --long (or one with --show)")
+    if not args.long:
+        for name in bundled_tasks():
+            print(name)
+        return EXIT_OK
+    total = 0.0
+    names = args.names or list(bundled_tasks())
+    for name in names:  # one robot load each (0.3-6 s, ~50 s for all): printed as they come
+        info = robot_info(name)
+        total += info.load_time_s
+        print(f"{name}: model {info.model}, nq {info.nq}, nv {info.nv}"
+              + (f" (locked joints: {len(info.locked_joints)})" if info.locked_joints else "")
+              + f", task {info.task_file.name}, loaded in {info.load_time_s:.2f} s", flush=True)
+        frames = list(info.effector_frames)
+        print(f"  frames: {', '.join(frames[:8]) or '-'}" + (f" (+{len(frames) - 8} more)" if len(frames) > 8 else ""))
+        print(f"  reference configurations: {', '.join(info.reference_configurations) or '-'}", flush=True)
+    print(f"{len(names)} robots, {total:.1f} s loading them", file=sys.stderr)
     return EXIT_OK
 
 

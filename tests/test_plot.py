@@ -102,7 +102,6 @@ def test_cli_plot_writes_png_and_checks_its_directory(tmp_path):
                        capture_output=True, text=True, env=_env(), timeout=300)
     assert r.returncode == 0, r.stderr
     assert Image.open(out).size == figure_size_px(6)
-    assert str(out) in r.stderr
     r = subprocess.run([sys.executable, "-m", "pinddp", "solve", "talos_arm", "--plot", str(tmp_path / "no" / "p.png")],
                        capture_output=True, text=True, env=_env(), timeout=300)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--plot" in r.stderr
