@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+import pickle
 import subprocess
 import sys
 import tomllib
@@ -98,6 +99,10 @@ def test_cache_returns_the_same_robot_and_nothing_writes_to_it(tmp_path):
     assert fresh is not a and fresh.model == a.model
     assert fresh.collision_model.ngeoms == a.collision_model.ngeoms
     np.testing.assert_array_equal(fresh.q0, a.q0)
+    # batch workers receive robots by pickle: the copy is as read-only and equal
+    copy = pickle.loads(pickle.dumps(a))
+    assert copy.model == a.model and dict(copy.reference_configurations).keys() == a.reference_configurations.keys()
+    assert not copy.q0.flags.writeable and copy.locked_joints == a.locked_joints
 
 
 def test_cache_reloads_an_edited_urdf(tmp_path):

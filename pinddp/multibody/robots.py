@@ -54,6 +54,11 @@ class Robot:
     locked_joints: tuple = ()
     source: str = ""
 
+    def __reduce__(self):  # picklable (batch workers) although its mapping is a read-only proxy
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        values["reference_configurations"] = dict(self.reference_configurations)
+        return (_shared_robot, tuple(values.values()))
+
     def frame_id(self, name: str) -> int:
         """Index of frame `name`; FrameNotFound listing the valid names otherwise."""
         if not isinstance(name, str) or not self.model.existFrame(name):
@@ -221,9 +226,14 @@ def _load(name, urdf, package_dirs, locked_joints, lock_configuration) -> Robot:
         refs = {k: np.asarray(v)[keep] for k, v in refs.items()}
         q0 = q0[keep]
         model, (collision, visual) = reduced, reduced_geoms
+    return _shared_robot(label, model, collision, visual, q0, refs, locked, source)
+
+
+def _shared_robot(label, model, collision, visual, q0, refs, locked, source) -> Robot:
+    """A Robot whose arrays are read-only copies and whose configurations a read-only mapping."""
     q0 = _read_only(np.array(q0, float))
     refs = types.MappingProxyType({k: _read_only(np.array(v, float)) for k, v in refs.items()})
-    return Robot(label, model, collision, visual, q0, refs, locked, source)
+    return Robot(label, model, collision, visual, q0, refs, tuple(locked), source)
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
