@@ -290,6 +290,11 @@ def test_ground_under_the_robot_in_front_of_the_camera(panda, qs, pages, light_p
         assert depth.min() > 0.05, (width, height, depth)
     for page in (pages["bare"], light_pages["collision"], light_pages["decimated"]):
         assert page_config(page)["camera"] == cam and page_config(page)["ground"] == grid
+    commands = scene_commands(pages["full"])
+    assert {"type": "set_property", "path": "/Grid", "property": "visible", "value": False} in commands
+    (axes,) = [c for c in commands if c["path"] == "/Axes"]  # MeshCat's 0.5 m world axes, on the grid
+    length = 0.5 * np.reshape(axes["matrix"], (4, 4), order="F")[0, 0]
+    assert 0 < length <= min(grid["x"][1], grid["y"][1])
 
 
 def svg_texts(svg: str):

@@ -312,6 +312,7 @@ def ground(points):
     margin = max(0.25 * float(np.max(hi - lo)), 0.2)
     cell = _nice_step(float(np.max(hi - lo)) + 2 * margin)
     lo, hi = np.floor((lo - margin) / cell) * cell, np.ceil((hi + margin) / cell) * cell
+    lo, hi = lo.round(12) + 0.0, hi.round(12) + 0.0  # 0.30000000000000004 -> 0.3
     return {"z": min(0.0, float(pts[:, 2].min())), "cell": cell,
             "x": (float(lo[0]), float(hi[0])), "y": (float(lo[1]), float(hi[1]))}
 
@@ -323,7 +324,9 @@ def grid_corners(grid) -> np.ndarray:
 
 def ground_commands(grid):
     """Hide MeshCat's own 20 m grid (its lines pass behind the camera, where software
-    renderers drop them, and it hangs at z = 0 whatever the scene) and draw `grid`."""
+    renderers drop them, and it hangs at z = 0 whatever the scene) and draw `grid`; scale
+    MeshCat's world axes (0.5 m) to at most 3 cells, inside the grid (hidden if the world
+    origin is outside it)."""
     (x0, x1), (y0, y1), cell = grid["x"], grid["y"], grid["cell"]
     z = grid["z"] - 1e-3  # just under the floor: MeshCat's world axes on it stay visible
     segments = []
@@ -333,8 +336,14 @@ def ground_commands(grid):
         segments += [[x0, y, z], [x1, y, z]]
     lines = mcg.LineSegments(mcg.PointsGeometry(np.asarray(segments, np.float32).T),
                              mcg.LineBasicMaterial(color=GRID_COLOR))
+    axes = ScenePath(("Axes",))
+    if not (x0 < 0.0 < x1 and y0 < 0.0 < y1):
+        axes_commands = [mcc.SetProperty("visible", False, axes)]
+    else:
+        length = min(0.5, 3 * cell, x1, y1)
+        axes_commands = [mcc.SetTransform(np.diag([length / 0.5] * 3 + [1.0]), axes)]
     return [mcc.SetProperty("visible", False, ScenePath(("Grid",))),
-            mcc.SetObject(lines, path=ROOT.append("ground"))]
+            mcc.SetObject(lines, path=ROOT.append("ground"))] + axes_commands
 
 
 def camera(points, grid=None):
