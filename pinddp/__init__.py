@@ -19,14 +19,16 @@ from .multibody.residuals import (ControlGravityResidual, ControlResidual, Frame
                         StateResidual)
 from .multibody.robots import Robot, load_robot
 from .tasks.catalogue import bundled_tasks
-from .solvers import DDP, FDDP, SOLVERS, SolverOptions, SolverResult
+from .solvers import DDP, FDDP, SOLVERS, CallbackLogger, CallbackVerbose, SolverOptions, SolverResult
 from .multibody.state import StateMultibody
 from .tasks.loader import Task, TaskResult, load_task, solve_task
+from .tasks.results import SavedResult, load_result, save_result
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "ActionData", "ActionModel", "Activation", "ActivationData", "Actuation",
+    "ActionData", "ActionModel", "Activation", "ActivationData", "Actuation", "CallbackLogger",
+    "CallbackVerbose",
     "ControlGravityResidual", "ControlResidual", "CostSum", "CostTerm", "DDP", "Euler", "FDDP",
     "ForwardDynamics", "FrameNotFound", "FramePlacementResidual", "FrameRotationResidual",
     "FrameTranslationResidual", "FrameVelocityResidual", "InputError", "InverseDynamics",
@@ -34,5 +36,5 @@ __all__ = [
     "Robot", "RobotNotFound", "SOLVERS", "ShootingProblem", "SolverError", "SolverOptions",
     "SolverResult", "StateMultibody", "StateResidual", "Task", "TaskError", "TaskResult",
     "WeightedQuadratic", "WeightedQuadraticBarrier", "bundled_tasks", "load_robot", "load_task",
-    "solve_task", "__version__",
+    "solve_task", "SavedResult", "load_result", "save_result", "__version__",
 ]

@@ -1,7 +1,8 @@
 """The `pinddp` command (docs/design.md section 3).
 
     pinddp solve TASK [--solver ddp|fddp] [--max-iter N] [--json FILE|-] [--save FILE.npz]
-                      [--html FILE.html] [--plot FILE.png] [--quiet]
+                      [--init FILE.npz] [--html FILE.html] [--plot FILE.png] [--quiet]
+    pinddp render FILE.npz [--task TASK] [--html FILE.html] [--plot FILE.png]
     pinddp robots [--long [NAME ...] | --show NAME]
     pinddp bench ...          # pinddp.bench, when installed
 
@@ -16,16 +17,18 @@ import importlib.util
 import json
 import os
 import pathlib
+import re
 import sys
 import tomllib
 
-import numpy as np
 
 from . import __version__
 from .batch.cli import add_batch_arguments, run_batch_command
-from .errors import PinddpError
+from .errors import PinddpError, closest
+from .solvers.callbacks import CallbackVerbose
 from .tasks.catalogue import bundled_tasks, robot_info, task_template
 from .tasks.loader import load_task, solve_task
+from .tasks.results import load_init, load_result, save_result
 from .viz.html import GEOMETRIES, export_task_html
 from .viz.plot import HAVE_MATPLOTLIB, plot_solution
 
@@ -48,7 +51,7 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="pinddp", description="Trajectory optimization for rigid-body robots: "
                 "DDP/FDDP + Augmented Lagrangian on Pinocchio's analytic derivatives.")
     p.add_argument("--version", action="version", version=f"pinddp {__version__}")
-    sub = p.add_subparsers(dest="command", metavar="{solve,robots,batch,bench}", parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", metavar="{solve,render,robots,batch,bench}", parser_class=_Parser)
     s = sub.add_parser("solve", help="solve a task file or a bundled robot's task",
                        description="Solve TASK (a task file, or a bundled robot name: see 'pinddp robots').")
     s.add_argument("task", metavar="TASK", help="task file path or bundled robot name")
@@ -56,13 +59,15 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--max-iter", type=_non_negative_int, metavar="N",
                    help="override [solver].max_iter (iterations of the whole solve)")
     s.add_argument("--json", metavar="FILE|-", help="write the result summary as JSON ('-': stdout)")
-    s.add_argument("--save", metavar="FILE.npz", help="write xs (T+1, nx), us (T, nu) [, multipliers]")
+    s.add_argument("--save", metavar="FILE.npz", help="write the result and its task (xs, us, K, k, "
+                   "multipliers, history, ...: pinddp.tasks.results; 'pinddp render' reads it)")
+    s.add_argument("--init", metavar="FILE.npz", help="warm start from the xs, us of a saved result")
     s.add_argument("--html", metavar="FILE.html", help="write a self-contained MeshCat animation")
     s.add_argument("--geometry", choices=GEOMETRIES, default="visual", help="what --html draws the robot "
                    "with: its visual meshes, its collision geometry or decimated visual meshes (smaller pages)")
     s.add_argument("--plot", metavar="FILE.png", help="write one figure: q, v, torques against their "
                    "limits, and the convergence (needs matplotlib: pip install pinddp[plot])")
-    s.add_argument("--quiet", action="store_true", help="no per-iteration lines")
+    s.add_argument("--quiet", action="store_true", help="no per-iteration lines: one summary line on stderr")
     rb = sub.add_parser("robots", help="list the bundled robots/tasks, one per line",
                         description="List the bundled robots (task names usable as 'pinddp solve NAME').")
     rb.add_argument("names", nargs="*", metavar="NAME", help="with --long: only these robots")
@@ -74,8 +79,26 @@ def _parser() -> argparse.ArgumentParser:
     b = sub.add_parser("batch", help="solve a sweep of tasks on local processes or a Dask cluster",
                        description="Run the solves of SPEC.toml (docs/batch.md) into DIR.")
     add_batch_arguments(b)
+    r = sub.add_parser("render", help="write the HTML page of a saved result, without solving",
+                       description="Render FILE.npz (written by 'pinddp solve --save') with its task.")
+    r.add_argument("result", metavar="FILE.npz", help="a result saved by 'pinddp solve --save'")
+    r.add_argument("--task", metavar="TASK", help="the task to draw it with (default: the one saved in FILE.npz)")
+    r.add_argument("--html", metavar="FILE.html", help="write a self-contained MeshCat animation")
+    r.add_argument("--plot", metavar="FILE.png", help="write the figure of 'pinddp solve --plot'")
+    r.add_argument("--geometry", choices=GEOMETRIES, default="visual", help="what --html draws the robot "
+                   "with: its visual meshes, its collision geometry or decimated visual meshes (smaller pages)")
     sub.add_parser("bench", help="benchmarks against Crocoddyl (pinddp.bench)", add_help=False)
+    p.commands = {"solve": s, "batch": b, "render": r, "robots": rb}  # for did-you-mean on their options
     return p
+
+
+def _unknown_option(extra: list, parser) -> str:
+    """The one-line error for arguments no option took, naming the closest option."""
+    given = next((a for a in extra if a.startswith("-")), extra[0]).split("=")[0]
+    valid = list(dict.fromkeys(re.findall(r"--[A-Za-z][\w-]*", parser.format_help())))
+    if given.startswith("-"):
+        return f"unknown option {given}{closest(given, valid)}; valid options: {', '.join(valid)}"
+    return f"unexpected argument {given!r}"
 
 
 def _non_negative_int(text: str) -> int:
@@ -88,27 +111,6 @@ def _non_negative_int(text: str) -> int:
     return n
 
 
-# -- progress ----------------------------------------------------------------------------------
-def _progress(stream):
-    """A solver callback printing one line per iteration: the iteration (counted over all
-    AL rounds), cost, stop measure, step, regularization, largest gap, largest violation,
-    and the AL round when there is one."""
-    state = {"n": 0}
-
-    def cb(solver, rec):
-        al = "al_round" in rec
-        if state["n"] == 0:
-            print(f"{'iter':>5} {'cost':>15} {'stop':>10} {'step':>7} {'reg':>8} {'gap':>9} {'violation':>10}"
-                  + ("  round" if al else ""), file=stream)
-        state["n"] += 1
-        line = (f"{state['n']:5d} {rec.get('cost', float('nan')):15.8e} {rec.get('stop', float('nan')):10.3e} "
-                f"{rec.get('step', 0.0):7.4f} {rec.get('reg', 0.0):8.1e} {rec.get('max_gap', 0.0):9.2e} "
-                f"{rec.get('max_violation', 0.0):10.3e}")
-        print(line + (f" {rec['al_round']:6d}" if al else ""), file=stream, flush=True)
-
-    return cb
-
-
 # -- outputs -----------------------------------------------------------------------------------
 def _write_text(path: str, text: str) -> None:
     if path == "-":
@@ -118,54 +120,62 @@ def _write_text(path: str, text: str) -> None:
         pathlib.Path(path).write_text(text + "\n")
 
 
-def _save_npz(path: str, result) -> None:
-    arrays = {"xs": result.xs, "us": result.us}
-    m = result.multipliers
-    if m is not None:
-        if isinstance(m, dict):
-            for k, v in m.items():
-                arrays[f"multipliers_{k}"] = np.asarray(v, dtype=float)
-        elif isinstance(m, (list, tuple)) and m and not np.isscalar(m[0]):
-            try:
-                arrays["multipliers"] = np.asarray(m, dtype=float)
-            except ValueError:  # ragged: one array per constraint/knot
-                for i, v in enumerate(m):
-                    arrays[f"multipliers_{i}"] = np.asarray(v, dtype=float)
-        else:
-            arrays["multipliers"] = np.asarray(m, dtype=float)
-    with open(path, "wb") as fh:
-        np.savez(fh, **arrays)
-
-
 # -- commands ----------------------------------------------------------------------------------
-def _solve(args) -> int:
-    task = load_task(args.task)
-    for option, path in (("--json", args.json), ("--save", args.save), ("--html", args.html),
-                         ("--plot", args.plot)):
+def _check_outputs(args, options) -> None:
+    for option in options:
+        path = getattr(args, option[2:])
         if path and path != "-":
             parent = pathlib.Path(path).expanduser().resolve().parent
             if not parent.is_dir():
                 raise _BadInput(f"{option} {path}: directory {str(parent)!r} does not exist")
-    if args.html == "-" or args.save == "-" or args.plot == "-":
-        raise _BadInput("only --json can write to stdout ('-')")
+        if path == "-" and option != "--json":
+            raise _BadInput("only --json can write to stdout ('-')")
+
+
+def _solve(args) -> int:
+    task = load_task(args.task)
+    _check_outputs(args, ("--json", "--save", "--html", "--plot"))
     if args.plot and not HAVE_MATPLOTLIB:  # before the solve, not after
         raise _BadInput("--plot needs matplotlib: pip install pinddp[plot]")
+    xs, us = load_init(args.init, task) if args.init else (None, None)
     stream = sys.stderr if args.json == "-" else sys.stdout  # keep stdout pure JSON
-    callbacks = () if args.quiet else (_progress(stream),)
-    result = solve_task(task, solver=args.solver, max_iter=args.max_iter, callbacks=callbacks)
+    callbacks = () if args.quiet else (CallbackVerbose(stream),)
+    result = solve_task(task, solver=args.solver, max_iter=args.max_iter, callbacks=callbacks, xs=xs, us=us)
     if args.json:
         _write_text(args.json, json.dumps(result.to_json(), indent=1))
     if args.save:
-        _save_npz(args.save, result)
+        save_result(args.save, result, task)
     if args.html:
         export_task_html(args.html, task, result, geometry=args.geometry)
     if args.plot:
         plot_solution(task, result, args.plot, title=f"{task.name}: {result.status}, cost {result.cost:.6g}")
-    if not args.quiet:
-        print(f"{task.name}: {result.status} after {result.iterations} iterations, cost {result.cost:.8e}, "
-              f"max gap {result.max_gap:.2e}, max violation {result.max_violation:.2e}, "
-              f"{result.solve_time_s:.3f} s ({result.solver})", file=stream)
+    written = [p for p in (args.json, args.save, args.html, args.plot) if p and p != "-"]
+    # --quiet keeps this line, on stderr (stdout may be the JSON)
+    print(f"{task.name}: {result.status} after {result.iterations} iterations, cost {result.cost:.8e}, "
+          f"max gap {result.max_gap:.2e}, max violation {result.max_violation:.2e}, "
+          f"{result.solve_time_s:.3f} s ({result.solver})" + (f"; wrote {', '.join(written)}" if written else ""),
+          file=sys.stderr if args.quiet else stream)
     return EXIT_OK if result.converged else EXIT_NOT_CONVERGED
+
+
+def _render(args) -> int:
+    """The outputs of a saved result (pinddp.tasks.results) drawn with its task, no solve."""
+    if not (args.html or args.plot):
+        raise _BadInput("nothing to write: give --html FILE.html and/or --plot FILE.png")
+    _check_outputs(args, ("--html", "--plot"))
+    if args.plot and not HAVE_MATPLOTLIB:
+        raise _BadInput("--plot needs matplotlib: pip install pinddp[plot]")
+    saved = load_result(args.result)
+    task, res = load_task(args.task) if args.task else saved.task(), saved.result
+    load_init(args.result, task)  # the shapes fit the task (one clear line if not)
+    if args.html:
+        export_task_html(args.html, task, res, geometry=args.geometry)
+    if args.plot:
+        plot_solution(task, res, args.plot, title=f"{task.name}: {res.status}, cost {res.cost:.6g}")
+    written = ", ".join(p for p in (args.html, args.plot) if p)
+    print(f"{task.name}: wrote {written} from {args.result} ({res.status}, {res.iterations} iterations, "
+          f"cost {res.cost:.8e})", file=sys.stderr)
+    return EXIT_OK
 
 
 def _robots(args) -> int:
@@ -209,7 +219,12 @@ def main(argv=None) -> int:
     try:
         if argv and argv[0] == "bench":  # its own options belong to pinddp.bench
             return _bench(argv[1:])
-        args = _parser().parse_args(argv)
+        parser = _parser()
+        args, extra = parser.parse_known_args(argv)
+        if extra:
+            raise _BadInput(_unknown_option(extra, parser.commands.get(args.command, parser)))
+        if args.command == "render":
+            return _render(args)
         if args.command == "solve":
             return _solve(args)
         if args.command == "robots":
@@ -217,7 +232,7 @@ def main(argv=None) -> int:
         if args.command == "batch":
             return run_batch_command(args)
         _parser().print_help()
-        return _fail("no command given; valid commands: solve, robots, batch, bench")
+        return _fail("no command given; valid commands: solve, render, robots, batch, bench")
     except (_BadInput, PinddpError, tomllib.TOMLDecodeError) as exc:
         return _fail(str(exc))
     except BrokenPipeError:  # e.g. `pinddp robots | head -1`: stop quietly

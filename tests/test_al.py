@@ -469,7 +469,7 @@ def test_a_solve_changes_no_model(panda):
     during = []
 
     def interleave(solver, record):
-        if record["iter"] == 2:
+        if record["round_iter"] == 2:
             during.append(FDDP(problem, max_iter=100).solve())
 
     res = AugmentedLagrangian(problem, callbacks=[interleave], max_iter=200).solve()

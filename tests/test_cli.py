@@ -80,10 +80,10 @@ def test_solve_panda_writes_json_and_npz(tmp_path):
     problem, _ = load_task("panda").build()
     np.testing.assert_allclose(problem.rollout(us), xs, atol=1e-9)
     assert problem.calc(problem.create_data(), xs, us) == pytest.approx(doc["cost"], rel=1e-10)
-    # one progress line per iteration (iteration, cost, stop, step, reg, gap, violation) + header + summary
+    # one progress line per iteration (iteration, cost, stop, step, reg, gap: CallbackVerbose) + headers + summary
     lines = [ln for ln in r.stdout.splitlines() if ln.strip()]
     rows = [ln.split() for ln in lines if ln.split()[0].isdigit()]
-    assert len(rows) == doc["iterations"] and all(len(row) == 7 for row in rows)
+    assert len(rows) == doc["iterations"] and all(len(row) == 6 for row in rows)
     assert [int(row[0]) for row in rows] == list(range(1, doc["iterations"] + 1))
     assert float(rows[-1][1]) == pytest.approx(doc["cost"], rel=1e-8)
     assert "converged" in lines[-1]
@@ -105,7 +105,9 @@ def test_not_converged_exits_3_and_still_writes_outputs(tmp_path):
     out, npz = tmp_path / "o.json", tmp_path / "o.npz"
     r = pinddp("solve", task, "--max-iter", "1", "--quiet", "--json", out, "--save", npz)
     assert r.returncode == 3, r.stderr
-    assert r.stdout == "" and r.stderr == ""  # --quiet
+    assert r.stdout == ""  # --quiet: only the summary line, on stderr, naming the files written
+    (line,) = r.stderr.splitlines()
+    assert line.startswith("pendulum: max_iter after 1 iterations, cost ") and f"wrote {out}, {npz}" in line
     doc = json.loads(out.read_text())
     assert doc["converged"] is False and doc["iterations"] == 1 and doc["status"] == "max_iter"
     with np.load(npz) as z:
@@ -202,7 +204,11 @@ BAD_ARGS = [
     (["solve", "panda", "--json", "no/such/dir/out.json"], "does not exist"),
     (["solve"], "TASK"),
     (["frobnicate"], "invalid choice"),
-    ([], "no command given; valid commands: solve, robots, batch, bench"),
+    ([], "no command given; valid commands: solve, render, robots, batch, bench"),
+    (["solve", "panda", "--jsn", "x.json"], "unknown option --jsn (did you mean '--json'?)"),
+    (["batch", "spec.toml", "--out", ".", "--wrokers", "2"], "unknown option --wrokers (did you mean '--workers'?)"),
+    (["render", "x.npz", "--hmtl", "x.html"], "unknown option --hmtl (did you mean '--html'?)"),
+    (["solve", "panda", "--init", "no/such.npz"], "result file not found"),
     (["solve", "."], "'.' is a directory, not a task file"),
 ]
 
@@ -243,3 +249,32 @@ def test_help_version_and_bench_dispatch(tmp_path):
         assert r.returncode == 2 and "needs the pinddp.bench.arms module" in r.stderr
     else:  # the options are pinddp.bench.arms's own
         assert r.returncode == 0 and "usage: pinddp bench" in r.stdout and "--quick" in r.stdout
+
+
+def test_save_init_and_render(tmp_path):
+    """--save writes the result with its task; --init from it converges at once; render
+    draws it without solving, with the task from the file or another one."""
+    npz, page, again = tmp_path / "p.npz", tmp_path / "p.html", tmp_path / "again.json"
+    r = pinddp("solve", "panda", "--quiet", "--save", npz)
+    assert r.returncode == 0, r.stderr
+    runs = pinddp_many({
+        "init": ["solve", "panda", "--quiet", "--init", npz, "--json", again],
+        "render": ["render", npz, "--html", page],
+        "other": ["solve", "talos_arm", "--init", npz],
+        "nothing": ["render", npz],
+    }, tmp_path)
+    r = runs["init"]
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(again.read_text())
+    assert doc["converged"] and doc["iterations"] <= 2
+    with np.load(npz) as z:  # the keys of the earlier format are kept
+        assert z["xs"].shape == (101, 14) and z["us"].shape == (100, 7) and "meta" in z.files
+    r = runs["render"]
+    assert r.returncode == 0, r.stderr
+    assert "<script" in page.read_text() and "panda" in r.stderr
+    for case, expected in (("other", "expected xs (T+1, nx) = (101, 12) and us (T, nu) = (100, 6)"),
+                           ("nothing", "nothing to write")):
+        r = runs[case]
+        assert r.returncode == 2 and r.stdout == "", r.stderr
+        (line,) = r.stderr.splitlines()
+        assert line.startswith("pinddp: error: ") and expected in line

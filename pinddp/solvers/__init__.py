@@ -5,11 +5,12 @@ SOLVERS maps a name to a solver class called as `SOLVERS[name](problem, options,
 (MPC and the task loader build their solvers through it)."""
 from .al import ALOptions, AugmentedLagrangian
 from .base import ShootingSolver, SolverOptions
+from .callbacks import CallbackLogger, CallbackVerbose
 from .ddp import DDP
 from .fddp import FDDP
 from .result import STATUSES, SolverResult
 
 SOLVERS = {"ddp": DDP, "fddp": FDDP, "al": AugmentedLagrangian}
 
-__all__ = ["ALOptions", "AugmentedLagrangian", "DDP", "FDDP", "SOLVERS", "STATUSES", "ShootingSolver",
-           "SolverOptions", "SolverResult"]
+__all__ = ["ALOptions", "AugmentedLagrangian", "CallbackLogger", "CallbackVerbose", "DDP", "FDDP", "SOLVERS",
+           "STATUSES", "ShootingSolver", "SolverOptions", "SolverResult"]

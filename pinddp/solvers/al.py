@@ -276,12 +276,15 @@ class AugmentedLagrangian:
 
     def tag(self, solver, record: dict) -> None:
         """Inner-iteration callback: the record's cost without penalties (augmented_cost
-        with), its AL round and the largest violation."""
+        with), its AL round, the largest violation, iter over all rounds (round_iter: within)."""
         run = self.run
         if record.get("step", 0.0) > 0:
             run.cost, run.viol = self.penalty.current(solver.data)
         record["augmented_cost"] = record["cost"]
         record["cost"] = run.cost
+        # iter counts over all rounds (as the CLI's lines), round_iter within the round
+        record["round_iter"] = record["iter"]
+        record["iter"] = run.used + record["iter"]
         record["al_round"] = run.round
         record["max_violation"] = run.viol
 

@@ -402,17 +402,20 @@ class ShootingSolver:
 
     # -- bookkeeping ---------------------------------------------------------------------
     def record(self, run: SolveState, it: int, d: Direction, step: Step) -> None:
-        """The history record of iteration `it`; the log line; the callbacks cb(solver, record)."""
+        """The history record of iteration `it`; the callbacks cb(solver, record); one DEBUG
+        record on the logger "pinddp.solver"."""
         rec = {
             "iter": it, "cost": run.cost, "stop": d.stop, "step": step.alpha if step.accepted else 0.0,
             "reg": self.reg, "max_gap": float(np.abs(self.data.fs).max()), "dV": step.dV,
             "dV_exp": step.dV_exp, "time_s": time.perf_counter() - run.t_start,
         }
         run.history.append(rec)
-        log.info("%4d  cost %.8e  stop %.3e  step %.4f  reg %.1e  gap %.2e",
-                 it, run.cost, d.stop, rec["step"], self.reg, rec["max_gap"])
         for cb in self.callbacks:
             cb(self, rec)
+        # after the callbacks, which complete an AL record (global iter, round, violation)
+        log.debug("%4d  cost %.8e  stop %.3e  step %.4f  reg %.1e  gap %.2e  violation %.3e  round %d",
+                  rec["iter"], rec["cost"], d.stop, rec["step"], self.reg, rec["max_gap"],
+                  rec.get("max_violation", 0.0), rec.get("al_round", 0))
 
     def stopping_criteria(self, run: SolveState, d: Direction, step: Step) -> bool:
         """True (status set) when the solve ends after this iteration: converged (a

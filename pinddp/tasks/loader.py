@@ -38,6 +38,7 @@ from ..multibody.state import StateMultibody
 from ..solvers import SOLVERS, SolverOptions
 from .catalogue import bundled_tasks
 from .constraints import build_constraints
+from .gaits import GaitSpec, build_gait
 from .schema import CostSpec, parse_task
 
 __all__ = ["Task", "TaskResult", "load_task", "solve_task"]
@@ -74,6 +75,8 @@ class Task:
     th_stop: float | None = None
     al_options: dict = dataclasses.field(default_factory=dict)
     description: str = ""
+    tables: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)  # as read
+    gait: GaitSpec | None = None  # a [gait] task (pinddp.tasks.gaits): no costs of its own
     _robot: Robot | None = dataclasses.field(default=None, repr=False, compare=False)
 
     # -- the robot ------------------------------------------------------------------------
@@ -102,6 +105,8 @@ class Task:
     def build_problem(self) -> ShootingProblem:
         """A fresh ShootingProblem (its models carry the constraints, if any)."""
         robot = self.robot
+        if self.gait is not None:
+            return build_gait(self.gait, robot, self.x0)
         state = StateMultibody(robot.model)
         x0 = self.x0
         dyn = ForwardDynamics(state) if self.dynamics == "forward" else InverseDynamics(state)
@@ -239,7 +244,7 @@ def load_task(task, validate: bool = True) -> Task:
                 raise TaskError(f"task file not found: {text!r}")
     else:
         raise TaskError(f"a task is a file path, a bundled robot name or a dict, got {type(task).__name__}")
-    t = Task(**parse_task(doc, src, name, base))
+    t = Task(**parse_task(doc, src, name, base), tables=doc)
     if validate:
         t.build_problem()
     return t
@@ -298,15 +303,16 @@ def _jsonable(v):
 
 
 def solve_task(task, solver: str | None = None, max_iter: int | None = None,
-               callbacks: Sequence[Callable] = ()) -> TaskResult:
+               callbacks: Sequence[Callable] = (), xs=None, us=None) -> TaskResult:
     """Load (if needed), build and solve a task from the default guess (docs/design.md section 1).
 
     solver / max_iter override the task's [solver] table; callbacks: `cb(solver, record)`
-    called after every iteration with the iteration's history record.
+    called after every iteration with the iteration's history record; xs (T+1, nx), us
+    (T, nu): a warm start instead of the default guess (pinddp.tasks.results.load_init).
     """
     t = load_task(task)
     problem, s = t.build(solver, max_iter, callbacks)
-    res = s.solve()
+    res = s.solve(xs, us)
     return TaskResult(
         task=t.name, robot=t.robot.name, solver=getattr(res, "solver", solver or t.solver),
         converged=bool(res.converged), status=res.status, iterations=int(res.iterations),

@@ -16,6 +16,7 @@ from ..errors import InputError, TaskError, closest, names_list
 from ..solvers import SOLVERS
 from ..solvers.al import ALOptions
 from ..validation import TaskTable, table_rotation, table_vector, type_name, unique_name
+from .gaits import gait_horizon, parse_gait
 
 __all__ = ["CostSpec", "parse_task", "COST_KINDS", "DYNAMICS"]
 
@@ -31,7 +32,7 @@ COST_KINDS = {
     "control_gravity": ((), ()),
 }
 _COMMON_COST_KEYS = ("kind", "name", "weight", "terminal_weight")
-_TOP_KEYS = ("name", "description", "robot", "problem", "cost", "constraint", "solver")
+_TOP_KEYS = ("name", "description", "robot", "problem", "cost", "constraint", "solver", "gait")
 _ROBOT_KEYS = ("model", "urdf", "package_dirs", "locked_joints", "q0")
 _PROBLEM_KEYS = ("T", "dt", "integrator", "dynamics")
 _SOLVER_KEYS = ("name", "max_iter", "second_order", "th_stop", "al")
@@ -54,6 +55,8 @@ def parse_task(doc: dict, src: str, name: str, base: pathlib.Path | None) -> dic
     the document `doc` read from `src` (a file name, for messages); name: the default task
     name; base: the folder a relative URDF path is relative to (None: the working folder)."""
     top = TaskTable(doc, src, _TOP_KEYS)
+    if top.has("gait"):
+        return _gait_task(top, doc, src, name, base)
     for section in ("robot", "problem"):
         if not top.has(section):
             raise TaskError(f"{src}: missing table [{section}]")
@@ -70,6 +73,22 @@ def parse_task(doc: dict, src: str, name: str, base: pathlib.Path | None) -> dic
     return fields
 
 
+def _gait_task(top: TaskTable, doc: dict, src: str, name: str, base: pathlib.Path | None) -> dict:
+    """A [gait] task (pinddp.tasks.gaits): the gait builds the knots and costs itself."""
+    extra = [k for k in ("problem", "cost", "constraint") if top.has(k)]
+    if extra:
+        raise TaskError(f"{src}: a [gait] task builds its own knots and costs; remove {names_list(extra)}")
+    if not top.has("robot"):
+        raise TaskError(f"{src}: missing table [robot]")
+    fields = _robot(TaskTable(doc["robot"], f"{src}: [robot]", _ROBOT_KEYS), src, base)
+    gait = parse_gait(doc["gait"], src)
+    fields.update(T=gait_horizon(gait), dt=gait.dt, integrator="euler", dynamics="contact", costs=[],
+                  constraints=[], gait=gait)
+    fields.update(_solver(TaskTable(top.raw("solver", {}), f"{src}: [solver]", _SOLVER_KEYS), False))
+    fields.update(name=top.string("name", name), source=src, description=top.string("description", ""))
+    return fields
+
+
 def _robot(r: TaskTable, src: str, base: pathlib.Path | None) -> dict:
     model, urdf = r.string("model"), r.string("urdf")
     if (model is None) == (urdf is None):
@@ -80,8 +99,22 @@ def _robot(r: TaskTable, src: str, base: pathlib.Path | None) -> dict:
     q0 = r.raw("q0", "default")
     if not isinstance(q0, str):
         q0 = table_vector(q0, r.key("q0"))
-    return {"model": model, "urdf": urdf, "package_dirs": r.strings("package_dirs"),
+    return {"model": model, "urdf": urdf, "package_dirs": _package_dirs(r, base),
             "locked_joints": r.strings("locked_joints"), "q0": q0}
+
+
+def _package_dirs(r: TaskTable, base: pathlib.Path | None) -> tuple:
+    """[robot].package_dirs: existing folders (relative to the task file) holding the
+    packages the URDF's package://NAME/... paths name."""
+    dirs = []
+    for d in r.strings("package_dirs"):
+        path = pathlib.Path(d).expanduser()
+        if base is not None and not path.is_absolute():
+            path = base / path
+        if not path.is_dir():
+            raise TaskError(f"{r.key('package_dirs')}: {d!r} is not a folder ({str(path)!r} does not exist)")
+        dirs.append(str(path))
+    return tuple(dirs)
 
 
 def _costs(tables, src: str) -> list[CostSpec]:
