@@ -11,10 +11,11 @@ import pinocchio as pin  # before crocoddyl
 import pytest
 import example_robot_data as erd
 
-from pinddp.errors import FrameNotFound, InputError
+from pinddp.errors import FrameNotFound, InputError, TaskError
 from pinddp.multibody.gaits import BipedGait, QuadrupedGait
 from pinddp.multibody.state import StateMultibody
 from pinddp.solvers.fddp import FDDP
+from pinddp.tasks.loader import load_task, solve_task
 
 crocoddyl = pytest.importorskip("crocoddyl")
 from crocoddyl.utils.biped import SimpleBipedGaitProblem  # noqa: E402
@@ -115,3 +116,52 @@ def test_fixed_base_and_missing_reference_refused(anymal):
     model, _ = anymal
     with pytest.raises(InputError, match="standing"):
         QuadrupedGait(StateMultibody(model), ANYMAL_FEET, reference="crouching")
+
+
+# -- the [gait] task table (pinddp.tasks.gaits) -------------------------------------------
+def gait_doc(**gait):
+    table = {"kind": "trotting", "feet": list(ANYMAL_FEET), "dt": 1e-2, "step_length": 0.15, "step_height": 0.1,
+             "step_knots": 10, "support_knots": 2}
+    table.update(gait)
+    return {"name": "g", "robot": {"model": "anymal", "q0": "standing"}, "gait": table}
+
+
+def test_gait_task_is_the_builders_problem(anymal):
+    _, gen = anymal
+    task = load_task(gait_doc())
+    problem = task.build_problem()
+    ref = gen.trotting(gen.x0, 0.15, 0.1, 1e-2, 10, 2)
+    assert task.T == problem.T == ref.T
+    xs, us = ref.initial_guess()
+    assert problem.calc(problem.create_data(), xs, us) == ref.calc(ref.create_data(), xs, us)
+    for kind, extra in (("walking", {}), ("jumping", {"jump_height": 0.1, "jump_length": [0.0, 0.1, 0.0],
+                                                       "ground_knots": 3, "flying_knots": 4})):
+        doc = gait_doc(kind=kind, **extra)
+        if kind == "jumping":
+            for k in ("step_length", "step_height", "step_knots", "support_knots"):
+                del doc["gait"][k]
+        task = load_task(doc)
+        assert task.build_problem().T == task.T
+
+
+def test_bundled_gait_task_converges():
+    result = solve_task("anymal_trotting")
+    assert result.converged
+
+
+@pytest.mark.parametrize("change, error, match", [
+    ({"gait": {"feet": ["LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOT"]}}, FrameNotFound, r"\[gait\]\.feet.*RH_FOOT"),
+    ({"gait": {"feet": ["LF_FOOT", "RF_FOOT"]}}, TaskError, "4 foot frames"),
+    ({"gait": {"kind": "troting"}}, TaskError, "trotting"),
+    ({"gait": {"step_knots": 0}}, TaskError, "step_knots"),
+    ({"robot": {"model": "panda", "q0": "default"}}, TaskError, "floating-base"),
+    ({"robot": {"model": "anymal", "q0": "crouching"}}, TaskError, "crouching.*standing"),
+    ({"gait": {"reference": "crouching"}}, TaskError, "no reference configuration 'crouching'.*standing"),
+    ({"problem": {"T": 10, "dt": 0.01}}, TaskError, "builds its own knots"),
+])
+def test_gait_task_errors(change, error, match):
+    doc = gait_doc()
+    for table, values in change.items():
+        doc.setdefault(table, {}).update(values)
+    with pytest.raises(error, match=match):
+        load_task(doc)
