@@ -112,19 +112,22 @@ def _coordinate_names(model: pin.Model) -> tuple[list[str], list[str]]:
 
 def _torque_title(problem) -> str:
     kind = problem.running_models[0].dynamics.kind if problem.running_models else "forward"
-    return "torque [N m]" if kind == "forward" else "torque RNEA(q, v, u) [N m]"
+    return "torque RNEA(q, v, u) [N m]" if kind == "inverse" else "torque [N m]"
 
 
 def _torques(problem, xs, us) -> np.ndarray:
-    """(T, nv) joint torques: S u under forward dynamics, RNEA under inverse dynamics."""
+    """(T, nv) joint torques per knot: RNEA(q, v, u) under inverse dynamics, S u under
+    dynamics with an actuation (forward, contact), NaN (not drawn) at impulse knots."""
     model = problem.state.model
-    if not problem.running_models:
-        return np.zeros((0, model.nv))
-    dynamics = problem.running_models[0].dynamics
-    if dynamics.kind == "forward":
-        return us @ dynamics.actuation.S.T
+    tau = np.full((len(us), model.nv), np.nan)
     data, nq = model.createData(), model.nq
-    return np.array([pin.rnea(model, data, xs[t, :nq], xs[t, nq:], us[t]) for t in range(len(us))]).reshape(-1, model.nv)
+    for t, action in enumerate(problem.running_models):
+        dynamics = action.dynamics
+        if dynamics.kind == "inverse":
+            tau[t] = pin.rnea(model, data, xs[t, :nq], xs[t, nq:], us[t])
+        elif getattr(dynamics, "actuation", None) is not None:
+            tau[t] = dynamics.actuation.S @ us[t]
+    return tau
 
 
 def _limit(value: float, zero_is_none: bool) -> float | None:
@@ -148,9 +151,10 @@ def _joint_panel(ax, t, y, lower: float, upper: float, step: bool) -> None:
         if beyond.any():
             ax.fill_between(t, y, bound, where=beyond, interpolate=not step, **_EXCESS_STYLE)
     finite = [b for b in (lo, hi) if b is not None]
-    if finite and len(y):  # show the limits, and the excess in full
-        span = max(max(finite + [float(y.max())]) - min(finite + [float(y.min())]), 1e-9)
-        ax.set_ylim(min(finite + [float(y.min())]) - 0.05 * span, max(finite + [float(y.max())]) + 0.05 * span)
+    shown = finite + [float(v) for v in (np.nanmin(y), np.nanmax(y))] if np.isfinite(y).any() else finite
+    if finite:  # show the limits, and the excess in full (NaN: impulse knots, not drawn)
+        span = max(max(shown) - min(shown), 1e-9)
+        ax.set_ylim(min(shown) - 0.05 * span, max(shown) + 0.05 * span)
     ax.tick_params(labelsize=7)
     ax.yaxis.set_major_locator(MaxNLocator(4))
     if len(t):
