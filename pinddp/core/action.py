@@ -66,8 +66,8 @@ class ActionModel:
     def __init__(self, dynamics, costs: CostSum, dt: float = 0.0, integrator: str = "euler",
                  constraints=(), terminal: bool = False):
         if not hasattr(dynamics, "evaluate") or not hasattr(dynamics, "state"):
-            raise InputError("dynamics must be a ForwardDynamics, InverseDynamics, ContactDynamics or "
-                             f"ImpulseDynamics, got {type(dynamics).__name__}")
+            raise InputError("dynamics must be a ForwardDynamics or InverseDynamics (legged robots: ContactDynamics, "
+                             f"ImpulseDynamics), got {type(dynamics).__name__}")
         if not isinstance(costs, CostSum):
             raise InputError(f"costs must be a CostSum, got {type(costs).__name__}")
         self.dynamics = dynamics
