@@ -1,6 +1,7 @@
 """The Augmented Lagrangian loop: constrained solutions checked outside the solver
 (violations recomputed from the returned trajectory with Pinocchio / coal), against
 mim_solvers' SolverCSQP on the same problem (bench extra), KKT reports, infeasible cases."""
+import dataclasses
 import importlib.util
 import json
 import pathlib
@@ -332,8 +333,8 @@ def test_velocity_limits(panda):
 def test_target_inside_obstacle_is_infeasible():
     """A terminal equality that puts the hand at an obstacle's centre cannot hold with the
     hand's collision spheres kept outside: the solve ends non-converged, finite, in budget."""
-    robot = load_robot("panda_collision", locked_joints=LOCK)
-    robot.q0 = np.array([0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398])
+    robot = dataclasses.replace(load_robot("panda_collision", locked_joints=LOCK),  # a shared, frozen Robot
+                                q0=np.array([0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398]))
     centre = np.array([0.45, 0.1, 0.45])
     ob = Obstacle("sphere", centre, radius=0.05)
     hand = robot.frame_id("panda_hand_tcp")
