@@ -40,6 +40,8 @@ def talos():
 # (robot, gait, Crocoddyl's method, args after x0, FDDP th_stop)
 CASES = [
     ("anymal", "trotting", "createTrottingProblem", (0.15, 0.1, 1e-2, 10, 2), 1e-9),
+    # the example's size: the backward pass needs V symmetrized here (pinddp.core.backward)
+    ("anymal", "trotting", "createTrottingProblem", (0.15, 0.1, 1e-2, 25, 2), 1e-9),
     ("anymal", "walking", "createWalkingProblem", (0.25, 0.15, 1e-2, 8, 2), 1e-9),
     ("anymal", "pacing", "createPacingProblem", (0.2, 0.08, 1e-2, 10, 3), 1e-9),
     ("anymal", "bounding", "createBoundingProblem", (0.1, 0.12, 1e-2, 10, 2), 1e-9),
@@ -67,7 +69,7 @@ def impulse_knots(cproblem):
     return [t for t, m in enumerate(cproblem.runningModels) if m.nu == 0]
 
 
-@pytest.mark.parametrize("robot, gait, method, args, th_stop", CASES, ids=[f"{c[0]}-{c[1]}" for c in CASES])
+@pytest.mark.parametrize("robot, gait, method, args, th_stop", CASES, ids=[f"{c[0]}-{c[1]}-{c[3][3]}" for c in CASES])
 def test_gait_matches_crocoddyl(request, robot, gait, method, args, th_stop):
     model, problem, cproblem = build(request, robot, gait, method, args)
     assert problem.T == cproblem.T

@@ -71,6 +71,7 @@ class _Workspace:
         self.AX = np.zeros((T, nz, nu))
         self.Xt = self.AX[:, nu:, :]
         self.FtV = np.zeros((nz, ndx + 1))
+        self.Vs = np.zeros((ndx + 1, ndx + 1))  # V + V^T, to symmetrize V
         # Y = [-X; I]: the Schur complement Q_xx - Q_xu X as one product of contiguous
         # operands, Q[nu:, :] Y (the strided blocks of Q cost more than the flops)
         self.Y = np.zeros((nz, ndx + 1))
@@ -111,7 +112,14 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
         raise InputError(f"RiccatiBuffers for (T, ndx, nu) = {None if ws is None else ws.shape}, "
                          f"the pass has {(T, ndx, nu)}: use RiccatiBuffers.allocate(T, ndx, nu)")
     _load(ws, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg)
-    fail = _recursion(ws, fs, second_order)
+    fail = _recursion(ws, fs, second_order, False)
+    if fail >= 0:
+        # again with V symmetrized at every knot (as Crocoddyl always does): over long
+        # horizons with stiff costs the round-off asymmetry of V grows until the triangle
+        # of Quu that LAPACK reads is not positive definite (anymal trotting with 25 step
+        # knots: FDDP stalled at reg 1e-3 for 100 iterations; symmetrized, 8 iterations at
+        # reg 1e-9 as Crocoddyl). Only failing passes pay for it.
+        fail = _recursion(ws, fs, second_order, True)
     if fail >= 0:
         return fail
     # a non-finite value at any knot spreads through V[t] into every entry of Q at t - 1
@@ -154,17 +162,18 @@ def _load(ws, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg) -> None:
     VT.reshape(-1)[:ndx * (ndx + 2):ndx + 2] += reg
 
 
-def _recursion(ws, fs, second_order) -> int:
+def _recursion(ws, fs, second_order, symmetric: bool) -> int:
     """Q = L + F^T V' F and V = Q_xx - Q_xu Quu^-1 Q_ux from knot T-1 down to 0, in place
-    in the workspace; -1, or the knot where Quu + reg I is not positive definite."""
+    in the workspace (symmetric: V replaced by (V + V^T) / 2 at every knot); -1, or the
+    knot where Quu + reg I is not positive definite."""
     T, ndx, nu = ws.shape
     x_ = slice(nu, nu + ndx)
-    FtV, Y = ws.FtV, ws.Y
+    FtV, Y, Vs = ws.FtV, ws.Y, ws.Vs
     Ytop = Y[:nu]
     # np.dot, not np.matmul: for 2-D operands it skips the gufunc machinery (0.25 us less
     # per call here, three calls per knot); every `out` is C-contiguous, as dot requires,
     # and passed by position (keyword parsing costs 10-20 ns a call)
-    dot, add, negative = np.dot, np.add, np.negative
+    dot, add, negative, multiply = np.dot, np.add, np.negative, np.multiply
     for t in range(T - 1, -1, -1):
         Ft, FtT, Qt, Qtop, Qbot, Lt, Vt, Vn, AX, A, X = ws.knots[t]
         dot(FtT, Vn, FtV)
@@ -186,8 +195,11 @@ def _recursion(ws, fs, second_order) -> int:
             X[:] = 0.0 if sol is None else sol
         if info != 0:
             return t
-        # not symmetrized (2 more calls per knot): LAPACK reads one triangle of Quu, and the
-        # round-off asymmetry only propagates, as V itself does
+        # not symmetrized on the first try (2 more calls per knot): LAPACK reads one
+        # triangle of Quu, and the round-off asymmetry mostly only propagates, as V does
         negative(X, Ytop)
         dot(Qbot, Y, Vt)
+        if symmetric:
+            add(Vt, Vt.T, Vs)
+            multiply(Vs, 0.5, Vt)
     return -1
