@@ -23,7 +23,7 @@ from ..errors import InputError
 from .request import KinematicsRequest
 
 __all__ = [
-    "Constraint", "ConstraintData", "ResidualEquality", "PythonConstraint",
+    "Constraint", "ConstraintData", "ResidualConstraint", "ResidualEquality", "PythonConstraint",
     "violation",
 ]
 
@@ -70,15 +70,12 @@ class Constraint:
         return f"{type(self).__name__}({self.name!r}, nc={self.nc})"
 
 
-class ResidualEquality(Constraint):
-    """h(x, u) = r(x, u) = 0 for a residual (pinddp.multibody.residuals), e.g. a terminal frame
-    translation (`FrameTranslationResidual`) or placement (`FramePlacementResidual`)."""
+class ResidualConstraint(Constraint):
+    """Base of the constraints on a residual's values: the residual is evaluated into
+    `data.res` (its ResidualData) and the constraint rows are made from it."""
 
-    equality = True
-
-    def __init__(self, residual, name=None, kind=None):
-        self.kind = kind or f"{residual.kind}_equality"
-        super().__init__(residual.state, residual.nu, residual.nr, name)
+    def __init__(self, residual, nc: int, name=None):
+        super().__init__(residual.state, residual.nu, nc, name)
         self.residual = residual
         self.uses_x = residual.uses_q or residual.uses_v
         self.uses_u = residual.uses_u
@@ -90,6 +87,17 @@ class ResidualEquality(Constraint):
         d = super().create_data(N)
         d.res = self.residual.create_data(N)
         return d
+
+
+class ResidualEquality(ResidualConstraint):
+    """h(x, u) = r(x, u) = 0 for a residual (pinddp.multibody.residuals), e.g. a terminal frame
+    translation (`FrameTranslationResidual`) or placement (`FramePlacementResidual`)."""
+
+    equality = True
+
+    def __init__(self, residual, name=None, kind=None):
+        self.kind = kind or f"{residual.kind}_equality"
+        super().__init__(residual, residual.nr, name)
 
     def calc(self, data, ad, X, U=None):
         self.residual.calc(data.res, ad.kin, X, U)

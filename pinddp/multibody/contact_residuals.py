@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ..core.constraints import Constraint
+from ..core.constraints import ResidualConstraint
 from ..core.residuals import Residual
 from ..errors import InputError
 from ..validation import as_float, as_int, as_rotation, as_vector
@@ -206,7 +206,7 @@ class WrenchConeResidual(ContactForceResidual):
         self.cone = dict(cone)
 
 
-class ResidualBounds(Constraint):
+class ResidualBounds(ResidualConstraint):
     """The hard version of a bounded residual: lower <= r(x, u) <= upper as inequalities
     g >= 0 (one row per finite bound: r - lower, then upper - r), for the Augmented
     Lagrangian. Default bounds: the residual's own `lower`, `upper` (a cone: the hard
@@ -225,19 +225,7 @@ class ResidualBounds(Constraint):
             raise InputError(f"lower bounds must be <= upper bounds, got {lo.tolist()} and {hi.tolist()}")
         self.low_rows, self.high_rows = np.flatnonzero(np.isfinite(lo)), np.flatnonzero(np.isfinite(hi))
         self.lower, self.upper = lo, hi
-        super().__init__(residual.state, residual.nu, self.low_rows.size + self.high_rows.size,
-                         name or f"{residual.kind}_bounds")
-        self.residual = residual
-        self.uses_x = residual.uses_q or residual.uses_v
-        self.uses_u = residual.uses_u
-
-    def request(self):
-        return self.residual.request()
-
-    def create_data(self, N):
-        d = super().create_data(N)
-        d.res = self.residual.create_data(N)
-        return d
+        super().__init__(residual, self.low_rows.size + self.high_rows.size, name or f"{residual.kind}_bounds")
 
     def _values(self, data, r):
         k = self.low_rows.size
