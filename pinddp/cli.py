@@ -28,6 +28,7 @@ from .errors import PinddpError, closest
 from .solvers.callbacks import CallbackVerbose
 from .tasks.catalogue import bundled_tasks, robot_info, task_template
 from .tasks.loader import load_task, solve_task
+from .validation import option_value
 from .tasks.results import load_init, load_result, save_result
 from .viz.html import GEOMETRIES, export_task_html
 from .viz.plot import HAVE_MATPLOTLIB, plot_solution
@@ -56,7 +57,7 @@ def _parser() -> argparse.ArgumentParser:
                        description="Solve TASK (a task file, or a bundled robot name: see 'pinddp robots').")
     s.add_argument("task", metavar="TASK", help="task file path or bundled robot name")
     s.add_argument("--solver", choices=("ddp", "fddp"), help="override [solver].name")
-    s.add_argument("--max-iter", type=_non_negative_int, metavar="N",
+    s.add_argument("--max-iter", type=option_value(int, 0), metavar="N",
                    help="override [solver].max_iter (iterations of the whole solve)")
     s.add_argument("--json", metavar="FILE|-", help="write the result summary as JSON ('-': stdout)")
     s.add_argument("--save", metavar="FILE.npz", help="write the result and its task (xs, us, K, k, "
@@ -99,16 +100,6 @@ def _unknown_option(extra: list, parser) -> str:
     if given.startswith("-"):
         return f"unknown option {given}{closest(given, valid)}; valid options: {', '.join(valid)}"
     return f"unexpected argument {given!r}"
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {n}")
-    return n
 
 
 # -- outputs -----------------------------------------------------------------------------------

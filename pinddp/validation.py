@@ -12,9 +12,10 @@ is allowed out, so that no TypeError/ValueError from numpy or float() leaks.
 """
 from __future__ import annotations
 
+import argparse
 import math
 import numbers
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -22,7 +23,8 @@ from .errors import InputError, TaskError, closest, names_list
 
 __all__ = ["as_float", "as_int", "as_number", "as_array", "as_vector", "as_rotation", "first_non_finite",
            "OBSTACLE_SHAPES", "obstacle_fields",
-           "TaskTable", "is_number", "type_name", "table_vector", "table_rotation", "unique_name"]
+           "TaskTable", "is_number", "type_name", "table_vector", "table_rotation", "unique_name",
+           "option_value"]
 
 
 def as_float(value, name: str, *, low: float | None = None, high: float | None = None,
@@ -315,3 +317,21 @@ def unique_name(given, default: str, taken, where: str, what: str) -> str:
     while name in taken:
         name, k = f"{default}_{k}", k + 1
     return name
+
+
+# -- command-line option values ------------------------------------------------------------------
+def option_value(kind: type, low: float, low_open: bool = False) -> Callable[[str], float]:
+    """An argparse `type` for option values of `kind` (int or float) >= low (> low with
+    low_open); a bad value is argparse's one-line error naming what is allowed."""
+    allowed = f"{'an integer' if kind is int else 'a number'} {'>' if low_open else '>='} {low:g}"
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text!r}") from None
+        if not (value > low if low_open else value >= low) or (kind is float and not math.isfinite(value)):
+            raise argparse.ArgumentTypeError(f"must be {allowed}, got {text!r}")
+        return value
+
+    return parse

@@ -13,28 +13,9 @@ from .cluster import connect
 from .progress import Progress, summary_line
 from .run import run_batch
 from .spec import load_spec
+from ..validation import option_value
 
 __all__ = ["add_batch_arguments", "run_batch_command"]
-
-
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {n}")
-    return n
-
-
-def _positive_float(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
-    if not x > 0:
-        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}")
-    return x
 
 
 def add_batch_arguments(p: argparse.ArgumentParser) -> None:
@@ -42,13 +23,13 @@ def add_batch_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("spec", metavar="SPEC.toml", help="the batch spec (docs/batch.md)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder: index.jsonl, tasks/, trajectories/")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=_positive_int, metavar="N",
+    where.add_argument("--workers", type=option_value(int, 1), metavar="N",
                        help="N local processes (default: one per core)")
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="a Dask distributed scheduler, tcp://HOST:PORT (workers need pinddp)")
     p.add_argument("--resume", action="store_true", help="skip the solves already in DIR/index.jsonl")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no closing line")
-    p.add_argument("--connect-timeout", type=_positive_float, default=10.0, metavar="SECONDS",
+    p.add_argument("--connect-timeout", type=option_value(float, 0, low_open=True), default=10.0, metavar="SECONDS",
                    help="give up on an unreachable --scheduler after this long (default 10)")
     p.add_argument("--retries", type=int, default=3, metavar="N",
                    help="resubmissions of a solve whose worker was lost (default 3)")
