@@ -16,6 +16,7 @@ from pinddp.multibody.gaits import BipedGait, QuadrupedGait
 from pinddp.multibody.state import StateMultibody
 from pinddp.solvers.fddp import FDDP
 from pinddp.tasks.loader import load_task, solve_task
+from pinddp.viz.report import task_report
 
 crocoddyl = pytest.importorskip("crocoddyl")
 from crocoddyl.utils.biped import SimpleBipedGaitProblem  # noqa: E402
@@ -167,3 +168,13 @@ def test_gait_task_errors(change, error, match):
         doc.setdefault(table, {}).update(values)
     with pytest.raises(error, match=match):
         load_task(doc)
+
+
+def test_report_of_a_gait_task():
+    """The HTML report's torques of a gait: S u (zero on the free-flyer, and at impulse knots)."""
+    task = load_task(gait_doc())
+    problem = task.build_problem()
+    result = solve_task(task)
+    tau = task_report(problem, result)["tau"]
+    assert tau.shape == (problem.T, problem.state.nv) and not tau[:, :6].any()
+    np.testing.assert_array_equal(tau[:, 6:], result.us)

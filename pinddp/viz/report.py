@@ -35,12 +35,12 @@ def task_report(problem, result) -> dict:
     """The report dict of export_html for a solved ShootingProblem on a StateMultibody:
     result (a pinddp.tasks.TaskResult) gives xs (T+1, nx), us (T, nu), the history and the
     summary (its JSON document without the history). Torques [N m] (T, nv): S u under
-    forward dynamics, RNEA(q, v, u) along the trajectory under inverse dynamics."""
+    forward or contact dynamics, RNEA(q, v, u) along the trajectory under inverse dynamics."""
     model = problem.state.model
     nq = model.nq
     xs, us = np.asarray(result.xs), np.asarray(result.us)
     dynamics = problem.running_models[0].dynamics
-    if dynamics.kind == "forward":
+    if dynamics.kind in ("forward", "contact"):  # contact: a gait (zero u at its impulse knots)
         tau = us @ dynamics.actuation.S.T
     else:
         data = model.createData()
