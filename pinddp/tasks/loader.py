@@ -41,7 +41,7 @@ from .constraints import build_constraints
 from .gaits import GaitSpec, build_gait
 from .schema import CostSpec, parse_task
 
-__all__ = ["Task", "TaskResult", "load_task", "solve_task"]
+__all__ = ["Task", "TaskResult", "load_task", "solve_task", "jsonable"]
 
 log = logging.getLogger(__name__)
 
@@ -282,23 +282,25 @@ class TaskResult:
             "iterations": int(self.iterations), "cost": float(self.cost),
             "max_gap": float(self.max_gap), "max_violation": float(self.max_violation),
             "solve_time_s": float(self.solve_time_s), "message": self.message,
-            "history": [_jsonable(h) for h in self.history],
+            "history": [jsonable(h) for h in self.history],
         }
 
 
-def _jsonable(v):
+def jsonable(v):
+    """v with numpy scalars/arrays as Python values and non-finite floats as the strings
+    "nan", "inf", "-inf" (strict JSON has no NaN or Infinity)."""
     if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
+        return {str(k): jsonable(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
+        return [jsonable(x) for x in v]
     if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, (np.floating, float)):
-        return float(v) if math.isfinite(v) else str(float(v))
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, np.bool_):
+        return jsonable(v.tolist())
+    if isinstance(v, (bool, np.bool_)):
         return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else str(float(v))
     return v
 
 

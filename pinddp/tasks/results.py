@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..solvers.result import SolverResult
-from .loader import Task, TaskResult, load_task
+from .loader import Task, TaskResult, jsonable, load_task
 
 __all__ = ["SavedResult", "save_result", "load_result", "load_init", "FORMAT"]
 
@@ -51,23 +51,6 @@ class SavedResult:
         if self.tables is None:
             raise InputError(f"{self.path}: saved without its task; give the task (e.g. --task TASK)")
         return load_task(self.tables, validate=validate)
-
-
-def _strict(v):
-    """v with numpy scalars/arrays as Python values and non-finite floats as strings."""
-    if isinstance(v, dict):
-        return {str(k): _strict(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_strict(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _strict(v.tolist())
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        return float(v) if math.isfinite(v) else str(float(v))
-    return v
 
 
 def _unstrict(v):
@@ -115,7 +98,7 @@ def save_result(path, result, task=None) -> pathlib.Path:
         meta.update(stop=raw.stop, al_rounds=raw.al_rounds)
     meta.update(format=FORMAT, history=list(result.history),
                 task_tables=None if task is None else task_tables(task))
-    arrays["meta"] = np.array(json.dumps(_strict(meta), allow_nan=False))
+    arrays["meta"] = np.array(json.dumps(jsonable(meta), allow_nan=False))
     out = pathlib.Path(path).expanduser()
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent if str(out.parent) else ".")
     try:
