@@ -32,13 +32,11 @@ class ProblemData:
             d = self.segments[0][3]
             self.xnext, self.Fx, self.Fu = d.xnext, d.Fx, d.Fu
             self.Lu, self.Lxu, self.Luu = d.Lu, d.Lxu, d.Luu
-        else:
-            self.xnext = np.zeros((T, nx))
-            self.Fx = np.zeros((T, ndx, ndx))
-            self.Fu = np.zeros((T, ndx, nu))
-            self.Lu = np.zeros((T, nu))
-            self.Lxu = np.zeros((T, ndx, nu))
-            self.Luu = np.zeros((T, nu, nu))
+        else:  # stacks over all running knots, filled from the segments by `collect`
+            shapes = {"xnext": (nx,), "Fx": (ndx, ndx), "Fu": (ndx, nu), "Lu": (nu,), "Lxu": (ndx, nu),
+                      "Luu": (nu, nu)}
+            for name, shape in shapes.items():
+                setattr(self, name, np.zeros((T, *shape)))
         self.cost = np.zeros(T + 1)
         self.Lx = np.zeros((T + 1, ndx))
         self.Lxx = np.zeros((T + 1, ndx, ndx))
