@@ -24,7 +24,7 @@ from .errors import InputError, TaskError, closest, names_list
 __all__ = ["as_float", "as_int", "as_number", "as_array", "as_vector", "as_rotation", "first_non_finite",
            "OBSTACLE_SHAPES", "obstacle_fields",
            "TaskTable", "is_number", "type_name", "table_vector", "table_rotation", "unique_name",
-           "option_value"]
+           "option_value", "kind_table"]
 
 
 def as_float(value, name: str, *, low: float | None = None, high: float | None = None,
@@ -282,6 +282,19 @@ class TaskTable:
         if v is None:
             return v
         return table_vector(v, self.key(name), n, allow_inf=allow_inf)
+
+
+def kind_table(value, where: str, noun: str, kinds: dict, keys_of) -> tuple["TaskTable", str]:
+    """(the checked table, its kind) of a table whose `kind` picks an entry of `kinds`;
+    keys_of(entry) gives the keys that kind allows. TaskError for a non-table or an
+    unknown kind, naming the valid kinds."""
+    if not isinstance(value, dict):
+        raise TaskError(f"{where} must be a table, got {type_name(value)}")
+    kind = value.get("kind")
+    if kind not in kinds:
+        raise TaskError(f"{where}.kind: unknown {noun} kind {kind!r}{closest(str(kind), kinds)}; "
+                        f"valid kinds: {names_list(kinds)}")
+    return TaskTable(value, f"{where} ({kind})", keys_of(kinds[kind])), kind
 
 
 def table_vector(v, where: str, n: int | None = None, allow_inf: bool = False) -> np.ndarray:

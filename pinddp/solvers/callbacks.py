@@ -63,6 +63,19 @@ class CallbackVerbose:
         print(self.line(record), file=out, flush=True)
 
 
+class _Column:
+    """A CallbackLogger attribute: one entry of every record as an array (`default` where
+    a record lacks it)."""
+
+    def __init__(self, key: str, default=0.0, dtype=float):
+        self.key, self.default, self.dtype = key, default, dtype
+
+    def __get__(self, logger, owner=None) -> np.ndarray:
+        if logger is None:
+            return self
+        return np.array([r.get(self.key, self.default) for r in logger.records], dtype=self.dtype)
+
+
 class CallbackLogger:
     """Record every iteration; after the solve, numpy arrays (one entry per iteration):
     iters, costs, stops, steps (0: rejected), regs, gaps (largest gap), violations (0
@@ -74,37 +87,11 @@ class CallbackLogger:
     def __call__(self, solver, record: dict) -> None:
         self.records.append(record)  # the AL completes its records after this call: keep the dict
 
-    def _column(self, key: str, default=0.0, dtype=float) -> np.ndarray:
-        return np.array([r.get(key, default) for r in self.records], dtype=dtype)
-
-    @property
-    def iters(self) -> np.ndarray:
-        return self._column("iter", 0, int)
-
-    @property
-    def costs(self) -> np.ndarray:
-        return self._column("cost", np.nan)
-
-    @property
-    def stops(self) -> np.ndarray:
-        return self._column("stop", np.nan)
-
-    @property
-    def steps(self) -> np.ndarray:
-        return self._column("step")
-
-    @property
-    def regs(self) -> np.ndarray:
-        return self._column("reg")
-
-    @property
-    def gaps(self) -> np.ndarray:
-        return self._column("max_gap")
-
-    @property
-    def violations(self) -> np.ndarray:
-        return self._column("max_violation")
-
-    @property
-    def rounds(self) -> np.ndarray:
-        return self._column("al_round", 0, int)
+    iters = _Column("iter", 0, int)
+    costs = _Column("cost", np.nan)
+    stops = _Column("stop", np.nan)
+    steps = _Column("step")
+    regs = _Column("reg")
+    gaps = _Column("max_gap")
+    violations = _Column("max_violation")
+    rounds = _Column("al_round", 0, int)

@@ -9,12 +9,12 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.constraints import ResidualEquality
-from ..errors import FrameNotFound, InputError, JointNotFound, TaskError, closest, names_list
+from ..errors import FrameNotFound, InputError, JointNotFound, TaskError
 from ..multibody.collision import Obstacle
 from ..multibody.limits import FrameBox, JointPositionLimits, JointVelocityLimits, TorqueLimits
 from ..multibody.obstacles import FrameSpheresObstacle, ObstacleAvoidance
 from ..multibody.residuals import FramePlacementResidual, FrameTranslationResidual
-from ..validation import TaskTable, table_rotation, unique_name
+from ..validation import TaskTable, kind_table, table_rotation, unique_name
 
 __all__ = ["build_constraints", "CONSTRAINT_KINDS"]
 
@@ -63,14 +63,8 @@ def build_constraints(robot, state, dynamics, specs, x0=None) -> tuple[list, lis
 
 def _table(i: int, spec, taken) -> tuple[TaskTable, str, str]:
     """(the checked table, its knots, its unique name) of [[constraint]] #i+1."""
-    where = f"[[constraint]] #{i + 1}"
-    if not isinstance(spec, dict):
-        raise TaskError(f"{where} must be a table, got {type(spec).__name__}")
-    kind = spec.get("kind")
-    if kind not in CONSTRAINT_KINDS:
-        raise TaskError(f"{where}.kind: unknown constraint kind {kind!r}{closest(str(kind), CONSTRAINT_KINDS)}; "
-                        f"valid kinds: {names_list(CONSTRAINT_KINDS)}")
-    t = TaskTable(spec, f"{where} ({kind})", _COMMON + CONSTRAINT_KINDS[kind])
+    t, kind = kind_table(spec, f"[[constraint]] #{i + 1}", "constraint", CONSTRAINT_KINDS,
+                         lambda keys: _COMMON + keys)
     knots = t.string("knots", _DEFAULT_KNOTS.get(kind, "all"), choices=_KNOTS)
     if kind == "torque_limits" and knots != "running":
         raise TaskError(f"{t.key('knots')}: torque limits act on the controls, which only running knots have; "

@@ -26,11 +26,11 @@ from __future__ import annotations
 import dataclasses
 
 from ..core.problem import ShootingProblem
-from ..errors import FrameNotFound, InputError, TaskError, closest, names_list
+from ..errors import FrameNotFound, InputError, TaskError
 from ..multibody.gaits import BipedGait, QuadrupedGait
 from ..multibody.robots import Robot
 from ..multibody.state import StateMultibody
-from ..validation import TaskTable, table_vector, type_name
+from ..validation import kind_table, table_vector
 
 __all__ = ["GAIT_KINDS", "GaitSpec", "parse_gait", "gait_horizon", "build_gait"]
 
@@ -67,14 +67,8 @@ class GaitSpec:
 def parse_gait(value, src: str) -> GaitSpec:
     """The [gait] table of task file `src`, checked (keys, types, signs, the number of feet)."""
     where = f"{src}: [gait]"
-    if not isinstance(value, dict):
-        raise TaskError(f"{where} must be a table, got {type_name(value)}")
-    kind = value.get("kind")
-    if kind not in GAIT_KINDS:
-        raise TaskError(f"{where}.kind must be one of {names_list(GAIT_KINDS)}, got {kind!r}"
-                        f"{closest(kind, GAIT_KINDS) if isinstance(kind, str) else ''}")
+    g, kind = kind_table(value, where, "gait", GAIT_KINDS, lambda entry: _COMMON + entry[2])
     cls, _, keys, halves = GAIT_KINDS[kind]
-    g = TaskTable(value, where, _COMMON + keys)
     feet = g.strings("feet")
     if len(feet) != cls.n_feet:
         order = "[LF, RF, LH, RH]" if cls.n_feet == 4 else "[right, left]"
