@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import functools
 
+import example_robot_data
 import numpy as np
 import pinocchio as pin
 
@@ -183,3 +184,32 @@ def direct_next(model, x, u, dt, integrator, inverse=False):
     k3 = k(plus(x, 0.5 * dt * k2))
     k4 = k(plus(x, dt * k3))
     return plus(x, dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4))
+
+
+# -- legged robots --------------------------------------------------------------------------
+ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
+TALOS_FEET = ("left_sole_link", "right_sole_link")
+
+
+@functools.lru_cache(maxsize=None)
+def _legged_state(name: str) -> StateMultibody:
+    return StateMultibody(example_robot_data.load(name).model)
+
+
+def legged(name: str, reference: str):
+    """(StateMultibody (loaded once), a fresh copy of its reference configuration)."""
+    state = _legged_state(name)
+    return state, state.model.referenceConfigurations[reference].copy()
+
+
+def fd_cost_hessians(am, X, U):
+    """Lxx and Luu blocks by finite differences of the action model's analytic gradient
+    [Lx Lu] (N, ndx + nu): (d/dx, d/du), each (N, ndx + nu, ndx | nu)."""
+    st = am.state
+
+    def grad(x, u):
+        dd = am.create_data(X.shape[0])
+        am.calc_diff(dd, x, u)
+        return np.concatenate([dd.Lx, dd.Lu], axis=1)
+
+    return fd_jacobian(grad, st, X, U=U), fd_jacobian(grad, st, X, U=U, wrt="u")

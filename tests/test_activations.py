@@ -5,7 +5,7 @@ the total cost; the explicit Quadratic() against the default path; bad input."""
 import numpy as np
 import pytest
 
-from _core_helpers import assert_jacobian, ee_frame, fd_jacobian, random_states, random_torques, robot
+from _core_helpers import assert_jacobian, ee_frame, fd_cost_hessians, fd_jacobian, random_states, random_torques, robot
 from pinddp import (ActionModel, ControlResidual, CostSum, ForwardDynamics, FramePlacementResidual,
                     InputError, Quadratic, QuadraticBarrier, StateMultibody, StateResidual,
                     WeightedQuadratic, WeightedQuadraticBarrier)
@@ -271,14 +271,7 @@ def test_piecewise_quadratic_terms_have_exact_hessians():
     am = ActionModel(dyn, costs, dt=DT)
     d = am.create_data(N)
     am.calc_diff(d, X, U)
-
-    def grad(x, u):
-        dd = am.create_data(N)
-        am.calc_diff(dd, x, u)
-        return np.concatenate([dd.Lx, dd.Lu], axis=1)
-
-    Hx = fd_jacobian(grad, st, X, U=U)
-    Hu = fd_jacobian(grad, st, X, U=U, wrt="u")
+    Hx, Hu = fd_cost_hessians(am, X, U)
     assert_jacobian(d.Lxx, Hx[:, : st.ndx], what="Lxx")
     assert_jacobian(d.Luu, Hu[:, st.ndx:], what="Luu")
     np.testing.assert_allclose(d.Lxu, Hu[:, : st.ndx], atol=1e-8)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin  # before crocoddyl
 import pytest
-import example_robot_data as erd
+from _core_helpers import ANYMAL_FEET, TALOS_FEET, legged
 
 from pinddp.core.action import ActionModel
 from pinddp.core.activations import QuadraticBarrier, WeightedQuadratic
@@ -20,27 +20,24 @@ from pinddp.multibody.contacts import Contact3D, Contact6D, ContactDynamics
 from pinddp.multibody.dynamics import Actuation
 from pinddp.multibody.residuals import (ControlResidual, FramePlacementResidual, FrameTranslationResidual,
                                        FrameVelocityResidual, StateResidual)
-from pinddp.multibody.state import StateMultibody
 from pinddp.solvers import SOLVERS
 
-ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
-TALOS_FEET = ("left_sole_link", "right_sole_link")
+
+
+def _standing(name, reference, contact, feet, gains):
+    """(state, standing q, contact dynamics with every foot in contact)."""
+    state, q = legged(name, reference)
+    return state, q, ContactDynamics(state, Actuation.floating_base(state), [contact(state, f, gains) for f in feet])
 
 
 @pytest.fixture(scope="module")
 def anymal():
-    model = erd.load("anymal").model
-    state = StateMultibody(model)
-    dyn = ContactDynamics(state, Actuation.floating_base(state), [Contact3D(state, f, (0, 50)) for f in ANYMAL_FEET])
-    return state, model.referenceConfigurations["standing"].copy(), dyn
+    return _standing("anymal", "standing", Contact3D, ANYMAL_FEET, (0, 50))
 
 
 @pytest.fixture(scope="module")
 def talos():
-    model = erd.load("talos_legs").model
-    state = StateMultibody(model)
-    dyn = ContactDynamics(state, Actuation.floating_base(state), [Contact6D(state, f, (0, 30)) for f in TALOS_FEET])
-    return state, model.referenceConfigurations["half_sitting"].copy(), dyn
+    return _standing("talos_legs", "half_sitting", Contact6D, TALOS_FEET, (0, 30))
 
 
 def residuals(state, dyn, kind):

@@ -8,6 +8,7 @@ import numpy as np
 import pinocchio as pin  # before crocoddyl
 import pytest
 import example_robot_data as erd
+from _core_helpers import ANYMAL_FEET, TALOS_FEET
 
 from pinddp.core.action import ActionModel
 from pinddp.core.activations import QuadraticBarrier, WeightedQuadratic
@@ -21,20 +22,6 @@ from pinddp.multibody.residuals import ControlResidual, StateResidual
 from pinddp.multibody.state import StateMultibody
 from pinddp.solvers.fddp import FDDP
 
-ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
-TALOS_FEET = ("left_sole_link", "right_sole_link")
-
-
-@pytest.fixture(scope="module")
-def anymal():
-    model = erd.load("anymal").model
-    return StateMultibody(model), model.referenceConfigurations["standing"].copy()
-
-
-@pytest.fixture(scope="module")
-def talos():
-    model = erd.load("talos_legs").model
-    return StateMultibody(model), model.referenceConfigurations["half_sitting"].copy()
 
 
 def test_floating_base_actuation(anymal):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from _core_helpers import (ARM_FRAME, ARM_Q0, ARM_TARGET, ROBOTS, all_residuals, assert_jacobian, ee_frame,
-                           fd_jacobian, random_states, random_torques, robot)
+                           fd_cost_hessians, fd_jacobian, random_states, random_torques, robot)
 from pinddp import (FDDP, ActionModel, CostSum, ForwardDynamics, FramePlacementResidual, InputError,
                     InverseDynamics, QuadraticBarrier, ShootingProblem, StateMultibody, WeightedQuadratic)
 from pinddp.multibody.residuals import ControlResidual, StateResidual
@@ -85,14 +85,7 @@ def test_quadratic_terms_have_exact_hessians():
     U = random_torques(st, X, rng)
     d = am.create_data(N)
     am.calc_diff(d, X, U)
-
-    def grad(x, u):
-        dd = am.create_data(N)
-        am.calc_diff(dd, x, u)
-        return np.concatenate([dd.Lx, dd.Lu], axis=1)
-
-    Hx = fd_jacobian(grad, st, X, U=U)
-    Hu = fd_jacobian(grad, st, X, U=U, wrt="u")
+    Hx, Hu = fd_cost_hessians(am, X, U)
     assert_jacobian(d.Lxx, Hx[:, : st.ndx], what="Lxx")
     assert_jacobian(d.Luu, Hu[:, st.ndx:], what="Luu")
     np.testing.assert_allclose(d.Lxu, Hu[:, : st.ndx], atol=1e-8)  # separate x and u costs: both exactly 0

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin  # before crocoddyl
 import pytest
-import example_robot_data as erd
+from _core_helpers import ANYMAL_FEET, TALOS_FEET
 
 from pinddp.core.action import ActionModel
 from pinddp.core.activations import WeightedQuadratic
@@ -17,24 +17,9 @@ from pinddp.multibody.contacts import Contact3D, ContactDynamics
 from pinddp.multibody.dynamics import Actuation
 from pinddp.multibody.impulses import Impulse3D, Impulse6D, ImpulseDynamics
 from pinddp.multibody.residuals import ControlResidual, FrameTranslationResidual, StateResidual
-from pinddp.multibody.state import StateMultibody
 from pinddp.solvers import SOLVERS
 
-ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
-TALOS_FEET = ("left_sole_link", "right_sole_link")
 FOOT_TARGET = (-0.3, 0.2, 0.01)
-
-
-@pytest.fixture(scope="module")
-def anymal():
-    model = erd.load("anymal").model
-    return StateMultibody(model), model.referenceConfigurations["standing"].copy()
-
-
-@pytest.fixture(scope="module")
-def talos():
-    model = erd.load("talos_legs").model
-    return StateMultibody(model), model.referenceConfigurations["half_sitting"].copy()
 
 
 def impulse_model(state, feet, six_d=False):
