@@ -35,6 +35,8 @@ import time
 
 import numpy as np
 
+from ..errors import InputError
+
 __all__ = [
     "available",
     "build_crocoddyl_problem",
@@ -73,22 +75,22 @@ def _rotation(model, x0, frame_id, rot):
         return np.eye(3)
     if isinstance(rot, str):
         if rot != "initial":
-            raise ValueError(f"rotation must be 'initial', None or a 3x3 list, got {rot!r}")
+            raise InputError(f"rotation must be 'initial', None or a 3x3 list, got {rot!r}")
         data = model.createData()
         pin.framesForwardKinematics(model, data, np.asarray(x0)[: model.nq])
         return data.oMf[frame_id].rotation.copy()
     R = np.asarray(rot, dtype=float)
     if R.shape != (3, 3):
-        raise ValueError(f"rotation must be 3x3, got shape {R.shape}")
+        raise InputError(f"rotation must be 3x3, got shape {R.shape}")
     return R
 
 
 def _frame_id(model, spec):
     name = spec.get("frame")
     if name is None:
-        raise ValueError(f"cost {spec.get('kind')!r} needs a 'frame'")
+        raise InputError(f"cost {spec.get('kind')!r} needs a 'frame'")
     if not model.existFrame(name):
-        raise ValueError(f"unknown frame {name!r}")
+        raise InputError(f"unknown frame {name!r}")
     return model.getFrameId(name)
 
 
@@ -125,7 +127,7 @@ def _make_residual(croc, state, model, x0, spec, nu, dynamics):
         return croc.ResidualModelControl(state, uref)
     if kind == "control_gravity":
         return croc.ResidualModelControlGrav(state, nu)
-    raise ValueError(
+    raise InputError(
         f"unknown cost kind {kind!r}; allowed: frame_placement, frame_translation, "
         "frame_rotation, frame_velocity, state, control, control_gravity"
     )
@@ -160,7 +162,7 @@ def _differential(croc, state, actuation, cost_sum, dynamics, constraints=None):
         return croc.DifferentialActionModelFreeInvDynamics(
             state, actuation, cost_sum, constraints
         )
-    raise ValueError(f"dynamics must be 'forward' or 'inverse', got {dynamics!r}")
+    raise InputError(f"dynamics must be 'forward' or 'inverse', got {dynamics!r}")
 
 
 def _integrate(croc, dam, dt, integrator):
@@ -168,14 +170,14 @@ def _integrate(croc, dam, dt, integrator):
         return croc.IntegratedActionModelEuler(dam, dt)
     if integrator == "rk4":
         return croc.IntegratedActionModelRK(dam, croc.RKType.four, dt)
-    raise ValueError(f"integrator must be 'euler' or 'rk4', got {integrator!r}")
+    raise InputError(f"integrator must be 'euler' or 'rk4', got {integrator!r}")
 
 
 def _build(model, x0, T, dt, costs, integrator, dynamics, constraints_factory=None, nthreads=1):
     croc = _import()
     x0 = np.asarray(x0, dtype=float).copy()
     if x0.shape != (model.nq + model.nv,):
-        raise ValueError(f"x0 must have nq + nv = {model.nq + model.nv} entries, got {x0.shape}")
+        raise InputError(f"x0 must have nq + nv = {model.nq + model.nv} entries, got {x0.shape}")
     state = croc.StateMultibody(model)
     actuation = croc.ActuationModelFull(state)
     nu = model.nv  # full actuation (forward: torques, inverse: accelerations)
@@ -306,7 +308,7 @@ def problem_calc(problem, xs, us):
     us = [np.asarray(u, float).copy() for u in us]
     T = problem.T
     if len(xs) != T + 1 or len(us) != T:
-        raise ValueError(f"need T + 1 = {T + 1} states and T = {T} controls")
+        raise InputError(f"need T + 1 = {T + 1} states and T = {T} controls")
     cost = problem.calc(xs, us)
     models = problem.runningModels
     datas = problem.runningDatas

@@ -204,7 +204,7 @@ class ShootingProblem:
         for m, a, b, d in data.segments:
             if a <= t < b:
                 return m.step(d, xs[a:b], us[a:b], t - a)
-        raise IndexError(t)
+        raise InputError(f"knot t = {t} outside the running knots 0 .. {self.T - 1}")
 
     def costs_after_steps(self, data: ProblemData, xs, us) -> float:
         """Total cost once `step` has run every knot of (xs, us)."""
