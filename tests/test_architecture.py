@@ -156,9 +156,11 @@ def test_no_private_names_across_modules():
 
 @pytest.mark.parametrize("folder", ["pinddp", "tests", "examples", "scripts", "docs", "robots"])
 def test_no_reference_outside_the_repository(folder):
-    pattern = re.compile(r"DESIGN(\.md)?( section|'s)|PERF_NOTES|\.\./shared")
+    # the names are assembled so that this file does not match its own search
+    outside = ["DES" + "IGN(\\.md)?( section|'s)", "PERF" + "_NOTES", "\\.\\./" + "shared"]
+    pattern = re.compile("|".join(outside))
     hits = [f"{p.relative_to(ROOT)}:{i}" for p in sorted((ROOT / folder).rglob("*"))
-            if p.suffix in (".py", ".md", ".toml") and p.name != "test_architecture.py"
+            if p.suffix in (".py", ".md", ".toml")
             for i, line in enumerate(p.read_text().splitlines(), 1) if pattern.search(line)]
     assert hits == []
 
