@@ -57,7 +57,7 @@ class Euler:
         self._next(data, state, X, dt)
 
     def _next(self, data, state, X, dt):
-        nq, nv = state.nq, state.nv
+        nq = state.nq
         vnext = data.xnext[:, nq:]
         np.multiply(data.dyn.a, dt, out=vnext)
         vnext += X[:, nq:]

@@ -200,7 +200,6 @@ class StateResidual(Residual):
                 Rq[t, : self.nv, :] = dd(model, qref, X[t, :nq], arg1)
 
     def add_gauss_newton(self, data, w, L):
-        nv = self.nv
         if not self.state.tangent_identity:
             return super().add_gauss_newton(data, w, L)
         L.Lx += w * data.r
