@@ -2,21 +2,29 @@
 
 The tables are checked with pinddp.validation (TaskTable, the obstacle schema, the naming
 rule shared with the [[cost]] tables); sizes come from the robot, so this runs when the
-problem is built (docs/design.md section 2).
+problem is built (docs/design.md section 2). The contact-force kinds (friction_cone,
+wrench_cone) belong to [gait] tasks: `contact_constraints` attaches them to the gait's
+contact knots.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from ..core.action import ActionModel
 from ..core.constraints import ResidualEquality
-from ..errors import FrameNotFound, InputError, JointNotFound, TaskError
+from ..core.problem import ShootingProblem
+from ..errors import FrameNotFound, InputError, JointNotFound, TaskError, closest, names_list
 from ..multibody.collision import Obstacle
+from ..multibody.contact_forces import DEFAULT_MU, FrictionConeConstraint
+from ..multibody.contact_residuals import FrictionConeResidual, ResidualBounds, WrenchConeResidual
+from ..multibody.contacts import ContactDynamics
+from ..multibody.impulses import ImpulseDynamics
 from ..multibody.limits import FrameBox, JointPositionLimits, JointVelocityLimits, TorqueLimits
 from ..multibody.obstacles import FrameSpheresObstacle, ObstacleAvoidance
 from ..multibody.residuals import FramePlacementResidual, FrameTranslationResidual
 from ..validation import TaskTable, kind_table, table_rotation, unique_name
 
-__all__ = ["build_constraints", "CONSTRAINT_KINDS"]
+__all__ = ["build_constraints", "contact_constraints", "CONSTRAINT_KINDS", "CONTACT_KINDS"]
 
 _COMMON = ("kind", "name", "knots")
 CONSTRAINT_KINDS = {
@@ -27,10 +35,13 @@ CONSTRAINT_KINDS = {
     "frame_box": ("frame", "lower", "upper"),
     "terminal_frame_translation": ("frame", "translation"),
     "terminal_frame_placement": ("frame", "translation", "rotation"),
+    "friction_cone": ("mu", "nf", "feet"),
+    "wrench_cone": ("mu", "box", "nf", "feet"),
 }
+CONTACT_KINDS = ("friction_cone", "wrench_cone")  # on contact forces: [gait] tasks only
 _KNOTS = ("all", "running", "terminal")
 _DEFAULT_KNOTS = {"torque_limits": "running", "terminal_frame_translation": "terminal",
-                  "terminal_frame_placement": "terminal"}
+                  "terminal_frame_placement": "terminal", "friction_cone": "running", "wrench_cone": "running"}
 _OBSTACLE_KEYS = ("shape", "center", "radius", "size", "length", "rotation")
 
 
@@ -69,6 +80,9 @@ def _table(i: int, spec, taken) -> tuple[TaskTable, str, str]:
     if kind == "torque_limits" and knots != "running":
         raise TaskError(f"{t.key('knots')}: torque limits act on the controls, which only running knots have; "
                         f"use knots = \"running\", got {knots!r}")
+    if kind in CONTACT_KINDS and knots != "running":
+        raise TaskError(f"{t.key('knots')}: {kind} constrains contact forces, which only running knots have "
+                        f"(the terminal knot has no controls); use knots = \"running\", got {knots!r}")
     if kind.startswith("terminal_") and knots != "terminal":
         raise TaskError(f"{t.key('knots')}: {kind} is a terminal equality; knots must be \"terminal\", got {knots!r}")
     given = t.string("name")
@@ -89,6 +103,9 @@ def _maker(t: TaskTable, robot, state, dyn, name, x0=None):
     """A function building the constraint of table t (called once per knot kind); the
     model is built once here too, so that its own checks run now."""
     kind, nu = t.value["kind"], dyn.nu
+    if kind in CONTACT_KINDS:
+        raise TaskError(f"{t.key('kind')}: {kind} constrains contact forces, which only the contact knots of a "
+                        f"[gait] task have; this task's dynamics are {dyn.kind!r} (no contacts)")
     if kind in ("joint_position_limits", "joint_velocity_limits", "torque_limits"):
         return _limits(t, state, dyn, name)
     if kind == "obstacle":
@@ -154,3 +171,81 @@ def _spheres(value, robot, where):
         offset = t.vector("offset", 3, default=[0.0, 0.0, 0.0])
         out.append((_frame(robot, t), t.number("radius", 0.0, nonnegative=True), offset))
     return out
+
+
+# -- contact-force constraints of a [gait] task ----------------------------------------------
+def contact_constraints(problem: ShootingProblem, specs) -> ShootingProblem:
+    """The gait `problem` with the [[constraint]] tables `specs` (friction_cone, wrench_cone)
+    attached to every contact knot (not impulse knots, not the terminal knot) of the named
+    feet: knots sharing a model still share one (its copy with the constraints).
+
+    friction_cone: mu > 0 (default 0.7); feet: foot frames (default all); without nf the
+    exact cone (FrictionConeConstraint, 1 row per foot), with nf (even, >= 4) the
+    inscribed pyramid of nf facets (inside the exact cone). wrench_cone: mu, box =
+    [length, width] of the sole [m] (default [0.1, 0.05], Crocoddyl's biped), nf (default
+    4; inscribed): Crocoddyl's WrenchCone on 6D contacts. Errors: TaskError naming the key."""
+    makers, names = [], set()
+    feet_in_contact = _feet_in_contact(problem)
+    for i, spec in enumerate(specs):
+        t, _, name = _table(i, spec, names)
+        names.add(name)
+        if t.value["kind"] not in CONTACT_KINDS:
+            raise TaskError(f"{t.key('kind')}: a [gait] task builds its own knots and takes only the "
+                            f"contact-force constraints {list(CONTACT_KINDS)}, got {t.value['kind']!r}")
+        makers.append(_cone_maker(t, problem, feet_in_contact, name))
+    copies, running = {}, []
+    for m in problem.running_models:
+        if id(m) not in copies:
+            extra = [c for make in makers for c in make(m)]
+            copies[id(m)] = m if not extra else ActionModel(
+                m.dynamics, m.costs, m.dt, m.integrator.name, constraints=[*m.constraints, *extra])
+        running.append(copies[id(m)])
+    return ShootingProblem(problem.x0, running, problem.terminal_model)
+
+
+def _contact_knot(m) -> bool:
+    return isinstance(m.dynamics, ContactDynamics) and not isinstance(m.dynamics, ImpulseDynamics)
+
+
+def _feet_in_contact(problem) -> dict:
+    """{foot frame name: contact size 3 | 6} of the feet in contact at some running knot."""
+    frames = problem.state.model.frames
+    return {frames[c.frame_id].name: c.nc for m in problem.running_models if _contact_knot(m)
+            for c in m.dynamics.contacts}
+
+
+def _cone_maker(t: TaskTable, problem, in_contact: dict, name: str):
+    """A function: knot model -> the cone constraints of table t on its contacts."""
+    kind = t.value["kind"]
+    mu = t.number("mu", DEFAULT_MU, positive=True)
+    nf = t.integer("nf", 4 if kind == "wrench_cone" else None, minimum=4)
+    if nf is not None and nf % 2:
+        raise TaskError(f"{t.key('nf')}: the number of cone facets must be even (>= 4), got {nf}")
+    box = t.vector("box", 2, default=[0.1, 0.05]) if kind == "wrench_cone" else None
+    if box is not None and (box <= 0).any():
+        raise TaskError(f"{t.key('box')}: the sole [length, width] must be > 0 [m], got {box.tolist()}")
+    feet = t.strings("feet", tuple(in_contact))
+    for foot in feet:
+        if foot not in in_contact:
+            raise TaskError(f"{t.key('feet')}: {foot!r}{closest(foot, in_contact)} is in contact at no knot "
+                            f"of this gait; feet in contact: {names_list(in_contact)}")
+        if kind == "wrench_cone" and in_contact[foot] != 6:
+            raise TaskError(f"{t.key('feet')}: a wrench cone needs a 6D (sole) contact; {foot!r} is a point "
+                            "contact: use kind = \"friction_cone\"")
+    state, nu, frames = problem.state, problem.nu, problem.state.model.frames
+
+    def build(dyn, contact, label):
+        if kind == "wrench_cone":
+            res = WrenchConeResidual(state, nu, dyn, contact, mu=mu, box=box, nf=nf, inner=True)
+            return ResidualBounds(res, name=label)
+        if nf is not None:
+            return ResidualBounds(FrictionConeResidual(state, nu, dyn, contact, mu=mu, nf=nf, inner=True),
+                                  name=label)
+        return FrictionConeConstraint(state, nu, dyn, contact, mu, name=label)
+
+    def make(m):
+        if not _contact_knot(m):
+            return []
+        chosen = [(c.name, frames[c.frame_id].name) for c in m.dynamics.contacts]
+        return [build(m.dynamics, c, f"{name}_{foot}") for c, foot in chosen if foot in feet]
+    return make

@@ -29,6 +29,7 @@ from ..core.action import ActionModel
 from ..core.costs import CostSum
 from ..core.problem import ShootingProblem
 from ..errors import InputError, TaskError, closest, names_list
+from ..multibody.contact_forces import force_arrays, max_cone_violation
 from ..multibody.dynamics import ForwardDynamics, InverseDynamics
 from ..multibody.residuals import (ControlGravityResidual, ControlResidual, FramePlacementResidual,
                                    FrameRotationResidual, FrameTranslationResidual, FrameVelocityResidual,
@@ -37,7 +38,7 @@ from ..multibody.robots import Robot, load_robot
 from ..multibody.state import StateMultibody
 from ..solvers import SOLVERS, SolverOptions
 from .catalogue import bundled_tasks
-from .constraints import build_constraints
+from .constraints import build_constraints, contact_constraints
 from .gaits import GaitSpec, build_gait
 from .schema import CostSpec, parse_task
 
@@ -106,7 +107,12 @@ class Task:
         """A fresh ShootingProblem (its models carry the constraints, if any)."""
         robot = self.robot
         if self.gait is not None:
-            return build_gait(self.gait, robot, self.x0)
+            problem = build_gait(self.gait, robot, self.x0)
+            try:  # the [[constraint]] tables of a gait: its contact-force constraints
+                specs = [dict(c) for c in self.constraints]
+                return contact_constraints(problem, specs) if specs else problem
+            except TaskError as exc:
+                raise TaskError(f"{self.source}: {exc}") from None
         state = StateMultibody(robot.model)
         x0 = self.x0
         dyn = ForwardDynamics(state) if self.dynamics == "forward" else InverseDynamics(state)
@@ -273,6 +279,10 @@ class TaskResult:
     multipliers: Any = None
     message: str = ""
     raw: Any = dataclasses.field(default=None, repr=False)
+    # the largest friction-cone violation [N] of the contact forces (None: no contacts) and the
+    # forces by foot (pinddp.multibody.contact_forces: max_cone_violation, force_arrays)
+    max_cone_violation: float | None = None
+    contact_forces: dict | None = dataclasses.field(default=None, repr=False)
 
     def to_json(self) -> dict:
         """The --json document (docs/design.md section 3)."""
@@ -282,6 +292,7 @@ class TaskResult:
             "iterations": int(self.iterations), "cost": float(self.cost),
             "max_gap": float(self.max_gap), "max_violation": float(self.max_violation),
             "solve_time_s": float(self.solve_time_s), "message": self.message,
+            "max_cone_violation": None if self.max_cone_violation is None else float(self.max_cone_violation),
             "history": [jsonable(h) for h in self.history],
         }
 
@@ -322,4 +333,6 @@ def solve_task(task, solver: str | None = None, max_iter: int | None = None,
         max_violation=float(getattr(res, "max_violation", 0.0)), solve_time_s=float(res.solve_time_s),
         xs=np.asarray(res.xs), us=np.asarray(res.us), history=list(res.history),
         multipliers=getattr(res, "multipliers", None), message=getattr(res, "message", ""), raw=res,
+        max_cone_violation=max_cone_violation(problem, res.xs, res.us),
+        contact_forces=force_arrays(problem, res.xs, res.us) or None,
     )

@@ -13,6 +13,11 @@ constraint, and `meta`: one strict-JSON string (no NaN/Infinity: non-finite floa
 status, iterations, cost, max_gap, max_violation, solve_time_s, message, stop, al_rounds),
 `history` and `task_tables` (the task's TOML tables, or null). The write is atomic: a temporary
 file in the same folder, renamed over the target.
+
+A task with contacts (a [gait]) adds `forces_FOOT` (T, 3|6) per foot frame: its contact
+force [N] (6D: force, torque [N m]; world axes) at the knots where it is in contact, NaN
+elsewhere, `impulses_FOOT` (T, 3|6) [N s] likewise at its impulse knots, and the scalar
+`max_cone_violation` [N] (pinddp.multibody.contact_forces).
 """
 from __future__ import annotations
 
@@ -33,7 +38,7 @@ __all__ = ["SavedResult", "save_result", "load_result", "load_init", "FORMAT"]
 
 FORMAT = "pinddp-result-1"
 _SCALARS = ("task", "robot", "solver", "converged", "status", "iterations", "cost", "max_gap",
-            "max_violation", "solve_time_s", "message", "stop", "al_rounds")
+            "max_violation", "solve_time_s", "message", "stop", "al_rounds", "max_cone_violation")
 _NON_FINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
 
 
@@ -93,6 +98,7 @@ def save_result(path, result, task=None) -> pathlib.Path:
         arrays.update(K=np.asarray(raw.K, dtype=float), k=np.asarray(raw.k, dtype=float))
     for name, lam in dict(result.multipliers or {}).items():
         arrays[f"multipliers_{name}"] = np.asarray(lam, dtype=float)
+    arrays.update(getattr(result, "contact_forces", None) or {})  # forces_FOOT, impulses_FOOT
     meta = {key: getattr(result, key, None) for key in _SCALARS}
     if raw is not None:
         meta.update(stop=raw.stop, al_rounds=raw.al_rounds)
@@ -119,6 +125,7 @@ def load_result(path) -> SavedResult:
                          "it holds " + ", ".join(sorted(arrays)))
     mult = {k[len("multipliers_"):]: v for k, v in arrays.items() if k.startswith("multipliers_")}
     xs, us = arrays["xs"], arrays["us"]
+    forces = {k: v for k, v in arrays.items() if k.startswith(("forces_", "impulses_"))}
     raw = SolverResult(
         xs=xs, us=us, K=arrays.get("K", np.zeros((0,))), k=arrays.get("k", np.zeros((0,))),
         cost=float(meta["cost"]), iterations=int(meta["iterations"]), converged=bool(meta["converged"]),
@@ -130,7 +137,8 @@ def load_result(path) -> SavedResult:
         task=meta.get("task") or "", robot=meta.get("robot") or "", solver=raw.solver,
         converged=raw.converged, status=raw.status, iterations=raw.iterations, cost=raw.cost,
         max_gap=raw.max_gap, max_violation=raw.max_violation, solve_time_s=raw.solve_time_s,
-        xs=xs, us=us, history=raw.history, multipliers=mult or None, message=raw.message, raw=raw)
+        xs=xs, us=us, history=raw.history, multipliers=mult or None, message=raw.message, raw=raw,
+        max_cone_violation=meta.get("max_cone_violation"), contact_forces=forces or None)
     return SavedResult(result=result, tables=meta.get("task_tables"), path=str(path))
 
 

@@ -74,8 +74,9 @@ def parse_task(doc: dict, src: str, name: str, base: pathlib.Path | None) -> dic
 
 
 def _gait_task(top: TaskTable, doc: dict, src: str, name: str, base: pathlib.Path | None) -> dict:
-    """A [gait] task (pinddp.tasks.gaits): the gait builds the knots and costs itself."""
-    extra = [k for k in ("problem", "cost", "constraint") if top.has(k)]
+    """A [gait] task (pinddp.tasks.gaits): the gait builds the knots and costs itself;
+    [[constraint]] tables: its contact-force constraints (pinddp.tasks.constraints)."""
+    extra = [k for k in ("problem", "cost") if top.has(k)]
     if extra:
         raise TaskError(f"{src}: a [gait] task builds its own knots and costs; remove {names_list(extra)}")
     if not top.has("robot"):
@@ -83,8 +84,9 @@ def _gait_task(top: TaskTable, doc: dict, src: str, name: str, base: pathlib.Pat
     fields = _robot(TaskTable(doc["robot"], f"{src}: [robot]", _ROBOT_KEYS), src, base)
     gait = parse_gait(doc["gait"], src)
     fields.update(T=gait_horizon(gait), dt=gait.dt, integrator="euler", dynamics="contact", costs=[],
-                  constraints=[], gait=gait)
-    fields.update(_solver(TaskTable(top.raw("solver", {}), f"{src}: [solver]", _SOLVER_KEYS), False))
+                  constraints=_constraint_tables(top.raw("constraint", []), src), gait=gait)
+    fields.update(_solver(TaskTable(top.raw("solver", {}), f"{src}: [solver]", _SOLVER_KEYS),
+                          bool(fields["constraints"])))
     fields.update(name=top.string("name", name), source=src, description=top.string("description", ""))
     return fields
 
