@@ -6,36 +6,46 @@
     pinddp robots [--long [NAME ...] | --show NAME]
     pinddp bench ...          # pinddp.bench, when installed
 
-Exit status: 0 converged, 3 solved but not converged (outputs still written), 2 bad
-input (one line on stderr: `pinddp: error: ...`).
+Exit status (docs/design.md section 3): 0 converged, 3 solved but not converged (outputs
+still written), 2 bad input (one line on stderr: `pinddp: error: ...`; output paths are
+checked before solving), 4 solved but an output could not be written (each failing one
+named on stderr, the others written), 130 interrupted (Ctrl-C: the outputs written with
+the best iterate so far, status "interrupted").
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import importlib.util
 import json
 import os
-import pathlib
 import re
+import signal
 import sys
+import threading
 import tomllib
 
 
 from . import __version__
 from .batch.cli import add_batch_arguments, run_batch_command
 from .errors import PinddpError, closest
+from .multibody.limit_report import format_limit_excess
 from .solvers.callbacks import CallbackVerbose
 from .tasks.catalogue import bundled_tasks, robot_info, task_template
 from .tasks.loader import load_task, solve_task
 from .validation import option_value
+from .tasks.outputs import atomic_path, check_output_path, strict
 from .tasks.results import load_init, load_result, save_result
 from .viz.html import GEOMETRIES, export_task_html
 from .viz.plot import HAVE_MATPLOTLIB, plot_solution
 
-__all__ = ["main", "EXIT_OK", "EXIT_NOT_CONVERGED", "EXIT_BAD_INPUT"]
+__all__ = ["main", "EXIT_OK", "EXIT_NOT_CONVERGED", "EXIT_BAD_INPUT", "EXIT_NOT_WRITTEN", "EXIT_INTERRUPTED"]
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 0, 2, 3
+EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_NOT_WRITTEN, EXIT_INTERRUPTED = 0, 2, 3, 4, 130
+EXIT_HELP = ("exit status: 0 converged, 3 not converged, 2 bad input (nothing solved), 4 solved but an "
+             "output could not be written (named on stderr; the others written), 130 interrupted "
+             "(Ctrl-C: the outputs written with the best iterate, status \"interrupted\")")
 
 
 class _BadInput(Exception):
@@ -54,7 +64,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"pinddp {__version__}")
     sub = p.add_subparsers(dest="command", metavar="{solve,render,robots,batch,bench}", parser_class=_Parser)
     s = sub.add_parser("solve", help="solve a task file or a bundled robot's task",
-                       description="Solve TASK (a task file, or a bundled robot name: see 'pinddp robots').")
+                       description="Solve TASK (a task file, or a bundled robot name: see 'pinddp robots').",
+                       epilog=EXIT_HELP)
     s.add_argument("task", metavar="TASK", help="task file path or bundled robot name")
     s.add_argument("--solver", choices=("ddp", "fddp"), help="override [solver].name")
     s.add_argument("--max-iter", type=option_value(int, 0), metavar="N",
@@ -103,49 +114,110 @@ def _unknown_option(extra: list, parser) -> str:
 
 
 # -- outputs -----------------------------------------------------------------------------------
-def _write_text(path: str, text: str) -> None:
-    if path == "-":
-        sys.stdout.write(text + "\n")
-        sys.stdout.flush()
-    else:
-        pathlib.Path(path).write_text(text + "\n")
+def _json_writer(doc: dict):
+    """The --json writer of `doc`, as strict JSON (pinddp.tasks.outputs.strict): to a path, or stdout."""
+    text = json.dumps(strict(doc), indent=1, allow_nan=False) + "\n"
+
+    def write(path):
+        if path == "-":
+            sys.stdout.write(text)
+            sys.stdout.flush()
+        else:
+            path.write_text(text, encoding="utf-8")
+    return write
+
+
+def _write_outputs(outputs) -> tuple[list, list]:
+    """Write each (option, path, write(path)) of `outputs` on its own, atomically (a
+    temporary file renamed over the target): one that fails is named, the others are still
+    written. Returns (the paths written, one line per failure)."""
+    written, failed = [], []
+    for option, path, write in outputs:
+        try:
+            if path == "-":
+                write(path)
+                continue
+            with atomic_path(path) as tmp:
+                write(tmp)
+            written.append(path)
+        except (OSError, PinddpError) as exc:
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+            failed.append(f"{option} {path!r}: not written ({reason}); the previous file, if any, is unchanged")
+    return written, failed
+
+
+def _check_outputs(args, options) -> None:
+    """Every output path of `options` writable, before anything is solved (InputError naming it)."""
+    for option in options:
+        path = getattr(args, option[2:])
+        if path == "-" and option != "--json":
+            raise _BadInput("only --json can write to stdout ('-')")
+        if path and path != "-":
+            check_output_path(path, option)
+
+
+class _Interrupt:
+    """Ctrl-C during `pinddp solve`: the first one stops the solve after the iteration
+    under way (this callback then raises KeyboardInterrupt, which the solver turns into
+    status "interrupted" at that iterate), a second one at once (the solver keeps the last
+    complete iterate); the outputs are written either way."""
+
+    def __init__(self):
+        self.requested = False
+
+    def __call__(self, solver, record) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+
+    def handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        # os.write: a print here could re-enter a print the signal interrupted
+        os.write(sys.stderr.fileno(), b"pinddp: interrupted: stopping after this iteration (Ctrl-C again: at once)\n")
+
+    @contextlib.contextmanager
+    def installed(self):
+        if threading.current_thread() is not threading.main_thread():  # signals reach the main thread only
+            yield self
+            return
+        previous = signal.signal(signal.SIGINT, self.handle)
+        try:
+            yield self
+        finally:
+            signal.signal(signal.SIGINT, previous)
 
 
 # -- commands ----------------------------------------------------------------------------------
-def _check_outputs(args, options) -> None:
-    for option in options:
-        path = getattr(args, option[2:])
-        if path and path != "-":
-            parent = pathlib.Path(path).expanduser().resolve().parent
-            if not parent.is_dir():
-                raise _BadInput(f"{option} {path}: directory {str(parent)!r} does not exist")
-        if path == "-" and option != "--json":
-            raise _BadInput("only --json can write to stdout ('-')")
-
-
 def _solve(args) -> int:
-    task = load_task(args.task)
     _check_outputs(args, ("--json", "--save", "--html", "--plot"))
     if args.plot and not HAVE_MATPLOTLIB:  # before the solve, not after
         raise _BadInput("--plot needs matplotlib: pip install pinddp[plot]")
+    task = load_task(args.task)
     xs, us = load_init(args.init, task) if args.init else (None, None)
     stream = sys.stderr if args.json == "-" else sys.stdout  # keep stdout pure JSON
-    callbacks = () if args.quiet else (CallbackVerbose(stream),)
-    result = solve_task(task, solver=args.solver, max_iter=args.max_iter, callbacks=callbacks, xs=xs, us=us)
-    if args.json:
-        _write_text(args.json, json.dumps(result.to_json(), indent=1))
-    if args.save:
-        save_result(args.save, result, task)
-    if args.html:
-        export_task_html(args.html, task, result, geometry=args.geometry)
-    if args.plot:
-        plot_solution(task, result, args.plot, title=f"{task.name}: {result.status}, cost {result.cost:.6g}")
-    written = [p for p in (args.json, args.save, args.html, args.plot) if p and p != "-"]
+    interrupt = _Interrupt()
+    callbacks = (*(() if args.quiet else (CallbackVerbose(stream),)), interrupt)
+    with interrupt.installed():  # through the writes too: a first Ctrl-C there lets them finish
+        result = solve_task(task, solver=args.solver, max_iter=args.max_iter, callbacks=callbacks, xs=xs, us=us)
+        title = f"{task.name}: {result.status}, cost {result.cost:.6g}"
+        written, failed = _write_outputs([o for o in (
+            ("--json", args.json, _json_writer(result.to_json())),
+            ("--save", args.save, lambda p: save_result(p, result, task)),
+            ("--html", args.html, lambda p: export_task_html(p, task, result, geometry=args.geometry)),
+            ("--plot", args.plot, lambda p: plot_solution(task, result, p, title=title))) if o[1]])
     # --quiet keeps this line, on stderr (stdout may be the JSON)
     print(f"{task.name}: {result.status} after {result.iterations} iterations, cost {result.cost:.8e}, "
           f"max gap {result.max_gap:.2e}, max violation {result.max_violation:.2e}, "
-          f"{result.solve_time_s:.3f} s ({result.solver})" + (f"; wrote {', '.join(written)}" if written else ""),
+          f"{result.solve_time_s:.3f} s ({result.solver}); {format_limit_excess(result.limit_excess)}"
+          + (f"; wrote {', '.join(written)}" if written else ""),
           file=sys.stderr if args.quiet else stream)
+    for line in failed:
+        _error(line)
+    if failed:
+        return EXIT_NOT_WRITTEN
+    if result.status == "interrupted":
+        return EXIT_INTERRUPTED
     return EXIT_OK if result.converged else EXIT_NOT_CONVERGED
 
 
@@ -159,14 +231,16 @@ def _render(args) -> int:
     saved = load_result(args.result)
     task, res = load_task(args.task) if args.task else saved.task(), saved.result
     load_init(args.result, task)  # the shapes fit the task (one clear line if not)
-    if args.html:
-        export_task_html(args.html, task, res, geometry=args.geometry)
-    if args.plot:
-        plot_solution(task, res, args.plot, title=f"{task.name}: {res.status}, cost {res.cost:.6g}")
-    written = ", ".join(p for p in (args.html, args.plot) if p)
-    print(f"{task.name}: wrote {written} from {args.result} ({res.status}, {res.iterations} iterations, "
-          f"cost {res.cost:.8e})", file=sys.stderr)
-    return EXIT_OK
+    title = f"{task.name}: {res.status}, cost {res.cost:.6g}"
+    written, failed = _write_outputs([o for o in (
+        ("--html", args.html, lambda p: export_task_html(p, task, res, geometry=args.geometry)),
+        ("--plot", args.plot, lambda p: plot_solution(task, res, p, title=title))) if o[1]])
+    if written:
+        print(f"{task.name}: wrote {', '.join(written)} from {args.result} ({res.status}, {res.iterations} "
+              f"iterations, cost {res.cost:.8e})", file=sys.stderr)
+    for line in failed:
+        _error(line)
+    return EXIT_NOT_WRITTEN if failed else EXIT_OK
 
 
 def _robots(args) -> int:
@@ -233,11 +307,18 @@ def main(argv=None) -> int:
     except OSError as exc:
         where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
         return _fail(f"{exc.strerror or exc}{where}")
+    except KeyboardInterrupt:  # outside a solve's iterations (loading, building): nothing to write
+        print("pinddp: interrupted (Ctrl-C); the outputs not written yet are left as they were", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _error(message: str) -> None:
+    line = " ".join(str(message).split())  # exactly one line
+    print(f"pinddp: error: {line}", file=sys.stderr)
 
 
 def _fail(message: str) -> int:
-    line = " ".join(str(message).split())  # exactly one line
-    print(f"pinddp: error: {line}", file=sys.stderr)
+    _error(message)
     return EXIT_BAD_INPUT
 
 

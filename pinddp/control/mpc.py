@@ -124,7 +124,11 @@ class MPC:
         return xs, us
 
     def solve(self, x, max_iter: int | None = None) -> Policy:
-        """Re-solve from the measured state x (nx,) and return the new feedback policy."""
+        """Re-solve from the measured state x (nx,) and return the new feedback policy.
+        Ctrl-C during the solve: the step is recorded with the solver's best iterate
+        (steps[-1].result.status == "interrupted", `policy()` its feedback), then the
+        KeyboardInterrupt is raised again, so that the control loop stops with `steps`
+        the executed part."""
         t0 = time.perf_counter()
         problem = self.problem
         problem.x0 = problem.state.check(x, "measured state x").copy()
@@ -133,6 +137,8 @@ class MPC:
         budget = max_iter if max_iter is not None else (self.max_iter if warm else self.first_max_iter)
         self.result = self.solver.solve(xs, us, max_iter=budget)
         self.steps.append(MPCStep(self.result, time.perf_counter() - t0, warm))
+        if self.result.status == "interrupted":
+            raise KeyboardInterrupt
         return self.policy()
 
     def policy(self) -> Policy:

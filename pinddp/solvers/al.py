@@ -23,13 +23,15 @@ Statuses (of STATUSES): "converged" (largest violation <= tol_violation and the 
 inner solve converged at the final tolerance), "max_iter" (the inner-iteration budget,
 shared by all rounds, ran out), "infeasible" (the largest violation stalled for
 `stall_rounds` rounds while the penalties grew), "max_rounds", or the inner solver's
-failure status ("non_finite"). A non-converged solve returns the best trajectory found
-(smallest violation, then smallest cost).
+failure status ("non_finite"), or "interrupted" (Ctrl-C: the round under way counts as
+one). A non-converged solve returns the best trajectory found (smallest violation, then
+smallest cost).
 """
 from __future__ import annotations
 
 import dataclasses
 import logging
+import threading
 import time
 from typing import Callable
 
@@ -38,7 +40,7 @@ import numpy as np
 from ..core.constraints import violation
 from ..errors import InputError, SolverError
 from ..validation import as_int
-from .base import SolverOptions
+from .base import SolverOptions, exclusive
 from .ddp import DDP
 from .fddp import FDDP
 from .penalty import PenaltyState
@@ -161,6 +163,7 @@ class AugmentedLagrangian:
         for data in [*self.inner.evaluation_data(), self.edata]:
             self.penalty.install(data)
         self.run: ALState | None = None  # the current solve, for `tag`
+        self.solving = threading.Lock()  # held by `solve` (pinddp.solvers.base.exclusive)
 
     def multipliers(self) -> dict:
         """name -> (T+1, nc): the current multipliers (PenaltyState.multipliers)."""
@@ -171,9 +174,18 @@ class AugmentedLagrangian:
         """Solve from the warm start (xs, us) (default: docs/design.md section 1's guess);
         max_iter: the budget of inner iterations over all rounds."""
         budget = as_int(self.options.max_iter if max_iter is None else max_iter, "max_iter", low=0)
+        with exclusive(self.solving):
+            return self.run_rounds(xs, us, budget)
+
+    def run_rounds(self, xs, us, budget: int) -> SolverResult:
+        """The AL rounds of one solve (solve holds the lock)."""
         run = self.start(*self.problem.warm_start(xs, us), int(budget))
         for rnd in range(1, self.al.max_rounds + 1):
-            if not self.round(run, rnd):
+            try:
+                if not self.round(run, rnd):
+                    break
+            except KeyboardInterrupt:  # outside an inner iteration (those return interrupted)
+                run.status, run.message = "interrupted", f"interrupted (Ctrl-C) in AL round {rnd}"
                 break
         else:
             run.status, run.message = "max_rounds", f"reached max_rounds = {self.al.max_rounds} AL rounds"
@@ -208,6 +220,14 @@ class AugmentedLagrangian:
             return False
         run.xs, run.us = res.xs, res.us
         ev, viol_c = self.update_multipliers(run, res)
+        if res.status == "interrupted":  # Ctrl-C: the best round so far (this one counted) is the result
+            run.status, run.message = "interrupted", f"{res.message}, AL round {rnd}"
+            return False
+        if not np.isfinite(ev["max_violation"]):  # NaN constraint values count as infinite violations
+            bad = next(c.name for m in self.penalty.models for i, c in enumerate(m.constraints)
+                       if not np.isfinite(viol_c[(id(m), i)]))
+            run.status, run.message = "non_finite", f"constraint {bad!r} has non-finite values (NaN or inf)"
+            return False
         feasible = ev["max_violation"] <= al.tol_violation
         if feasible and res.converged and run.th <= o.th_stop:
             run.status = "converged"

@@ -23,25 +23,41 @@ measure, so iteration counts compare one to one.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
+import threading
 import time
 from typing import Callable
 
 import numpy as np
 
 from ..core.backward import RiccatiBuffers, backward_pass
-from ..errors import InputError, closest, names_list
+from ..errors import InputError, SolverError, closest, names_list
 from ..validation import as_float, as_int
 from .result import SolverResult
 from .rollout import Rollout
 from .thresholds import REG_FLOOR, SPECULATE_BELOW
 
-__all__ = ["SolverOptions", "ShootingSolver", "SolveState", "Direction", "Step", "Timings"]
+__all__ = ["SolverOptions", "ShootingSolver", "SolveState", "Direction", "Step", "Timings", "exclusive"]
 
 log = logging.getLogger("pinddp.solver")
 
 clock = time.process_time  # the phases are timed in process CPU time (SolverResult.timings)
+
+
+@contextlib.contextmanager
+def exclusive(lock: threading.Lock):
+    """Hold a solver's `lock` for one solve. A solver object's buffers (data, Riccati,
+    iterate) belong to one solve at a time: a second thread calling solve() meanwhile
+    gets a SolverError instead of silently wrong results (docs/design.md section 7)."""
+    if not lock.acquire(blocking=False):
+        raise SolverError("this solver object is already solving in another thread; create one solver per "
+                          "thread (problems and models may be shared)")
+    try:
+        yield
+    finally:
+        lock.release()
 
 
 @dataclasses.dataclass
@@ -184,6 +200,7 @@ class ShootingSolver:
         self.trial_derivatives = False
         self.stale = False  # data holds a rejected trial's linearization, not the iterate's
         self.xs = self.us = None  # the current iterate during `solve`
+        self.solving = threading.Lock()  # held by `solve`: one solve per solver object at a time
 
     # -- hooks for subclasses ------------------------------------------------------------
     def prepare(self, xs, us):
@@ -225,13 +242,34 @@ class ShootingSolver:
 
     # -- the loop ------------------------------------------------------------------------
     def solve(self, xs=None, us=None, max_iter: int | None = None) -> SolverResult:
-        """Solve from the warm start (xs, us) (default: the default initial guess (docs/design.md section 1))."""
+        """Solve from the warm start (xs, us) (default: the default initial guess (docs/design.md section 1)).
+        Ctrl-C (KeyboardInterrupt) during an iteration ends the solve with status
+        "interrupted" at the last complete iterate (`interrupted`)."""
         max_iter = as_int(self.options.max_iter if max_iter is None else max_iter, "max_iter", low=0)
-        run = self.start(*self.problem.warm_start(xs, us), max_iter)
-        for it in range(1, max_iter + 1):
-            if not self.iterate(run, it):
-                break
-        return self.finish(run)
+        with exclusive(self.solving):
+            run = self.start(*self.problem.warm_start(xs, us), max_iter)
+            for it in range(1, max_iter + 1):
+                kept = (self.xs.copy(), self.us.copy(), self.data.fs.copy(), run.cost)  # ~us: an iteration is ms
+                try:
+                    if not self.iterate(run, it):
+                        break
+                except KeyboardInterrupt:
+                    self.interrupted(run, it, kept)
+                    break
+            return self.finish(run)
+
+    def interrupted(self, run: SolveState, it: int, kept: tuple) -> None:
+        """Status "interrupted" after a KeyboardInterrupt in iteration `it`. An iteration cut
+        short before its record may have left the iterate half moved: back to `kept` (xs,
+        us, gaps, cost before it); one that recorded itself (the interrupt came from a
+        callback) is complete and kept."""
+        if len(run.history) < it:
+            xs, us, fs, cost = kept
+            self.xs[:], self.us[:], self.data.fs[:] = xs, us, fs
+            run.cost = cost
+        self.stale = self.trial_derivatives = False  # the next solve linearizes afresh
+        run.status = "interrupted"
+        run.message = f"interrupted (Ctrl-C) in iteration {it}: the iterate after {len(run.history)} iterations"
 
     def start(self, xs, us, max_iter: int) -> SolveState:
         """Set up a solve at (xs, us): the iterate, the regularization, the first linearization."""

@@ -7,9 +7,10 @@ import numpy as np
 
 __all__ = ["SolverResult", "STATUSES"]
 
-# every solver's statuses: the shooting solvers' and the Augmented Lagrangian's (pinddp.solvers.al)
+# every solver's statuses: the shooting solvers' and the Augmented Lagrangian's (pinddp.solvers.al);
+# "interrupted": Ctrl-C (KeyboardInterrupt) stopped the solve, the result is its best iterate so far
 STATUSES = ("converged", "max_iter", "regularization_ceiling", "line_search_failed", "non_finite",
-            "infeasible", "max_rounds")
+            "infeasible", "max_rounds", "interrupted")
 
 
 @dataclasses.dataclass

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 import pathlib
 import tomllib
 from typing import Any, Callable, Sequence
@@ -31,6 +30,7 @@ from ..core.problem import ShootingProblem
 from ..errors import InputError, TaskError, closest, names_list
 from ..multibody.contact_forces import force_arrays, max_cone_violation
 from ..multibody.dynamics import ForwardDynamics, InverseDynamics
+from ..multibody.limit_report import limit_excess
 from ..multibody.residuals import (ControlGravityResidual, ControlResidual, FramePlacementResidual,
                                    FrameRotationResidual, FrameTranslationResidual, FrameVelocityResidual,
                                    StateResidual)
@@ -261,7 +261,8 @@ def load_task(task, validate: bool = True) -> Task:
 class TaskResult:
     """The outcome of `solve_task`. xs (T+1, nx), us (T, nu); cost: docs/design.md section 1 cost
     of (xs, us); max_violation: largest constraint violation (0 without constraints);
-    multipliers: the AL multipliers (None without constraints); raw: the solver's result."""
+    multipliers: the AL multipliers (None without constraints); raw: the solver's result;
+    limit_excess: the URDF-limit excess of (xs, us) (pinddp.multibody.limit_report.limit_excess)."""
 
     task: str
     robot: str
@@ -283,6 +284,7 @@ class TaskResult:
     # forces by foot (pinddp.multibody.contact_forces: max_cone_violation, force_arrays)
     max_cone_violation: float | None = None
     contact_forces: dict | None = dataclasses.field(default=None, repr=False)
+    limit_excess: dict | None = None
 
     def to_json(self) -> dict:
         """The --json document (docs/design.md section 3)."""
@@ -293,13 +295,14 @@ class TaskResult:
             "max_gap": float(self.max_gap), "max_violation": float(self.max_violation),
             "solve_time_s": float(self.solve_time_s), "message": self.message,
             "max_cone_violation": None if self.max_cone_violation is None else float(self.max_cone_violation),
+            **({} if self.limit_excess is None else {"limit_excess": jsonable(self.limit_excess)}),
             "history": [jsonable(h) for h in self.history],
         }
 
 
 def jsonable(v):
-    """v with numpy scalars/arrays as Python values and non-finite floats as the strings
-    "nan", "inf", "-inf" (strict JSON has no NaN or Infinity)."""
+    """v with numpy scalars/arrays as Python values; non-finite floats stay floats (the
+    writers make strict JSON of them: pinddp.tasks.outputs.strict, null plus a flag)."""
     if isinstance(v, dict):
         return {str(k): jsonable(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
@@ -311,7 +314,7 @@ def jsonable(v):
     if isinstance(v, (int, np.integer)):
         return int(v)
     if isinstance(v, (float, np.floating)):
-        return float(v) if math.isfinite(v) else str(float(v))
+        return float(v)
     return v
 
 
@@ -335,4 +338,5 @@ def solve_task(task, solver: str | None = None, max_iter: int | None = None,
         multipliers=getattr(res, "multipliers", None), message=getattr(res, "message", ""), raw=res,
         max_cone_violation=max_cone_violation(problem, res.xs, res.us),
         contact_forces=force_arrays(problem, res.xs, res.us) or None,
+        limit_excess=limit_excess(problem.state.model, problem.running_models[0].dynamics, res.xs, res.us),
     )

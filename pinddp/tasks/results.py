@@ -8,11 +8,11 @@
 
 The file is a numpy .npz (np.load(path) reads it, no pickle): arrays `xs` (T+1, nx),
 `us` (T, nu), `K` (T, nu, ndx), `k` (T, nu), one `multipliers_NAME` (T+1, nc) per
-constraint, and `meta`: one strict-JSON string (no NaN/Infinity: non-finite floats as
-"inf", "-inf", "nan") holding `format`, the scalar fields (task, robot, solver, converged,
+constraint, and `meta`: one strict-JSON string (no NaN/Infinity: a non-finite float is
+null, named in the "nonfinite" member of its object, pinddp.tasks.outputs.strict) holding `format`, the scalar fields (task, robot, solver, converged,
 status, iterations, cost, max_gap, max_violation, solve_time_s, message, stop, al_rounds),
-`history` and `task_tables` (the task's TOML tables, or null). The write is atomic: a temporary
-file in the same folder, renamed over the target.
+`history` and `task_tables` (the task's TOML tables, or null). The write is atomic
+(pinddp.tasks.outputs.atomic_path): a write cut short leaves the previous file in place.
 
 A task with contacts (a [gait]) adds `forces_FOOT` (T, 3|6) per foot frame: its contact
 force [N] (6D: force, torque [N m]; world axes) at the knots where it is in contact, NaN
@@ -24,22 +24,20 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import pathlib
-import tempfile
 
 import numpy as np
 
 from ..errors import InputError
 from ..solvers.result import SolverResult
-from .loader import Task, TaskResult, jsonable, load_task
+from .loader import Task, TaskResult, load_task
+from .outputs import atomic_path, dumps_strict, unstrict
 
 __all__ = ["SavedResult", "save_result", "load_result", "load_init", "FORMAT"]
 
 FORMAT = "pinddp-result-1"
 _SCALARS = ("task", "robot", "solver", "converged", "status", "iterations", "cost", "max_gap",
             "max_violation", "solve_time_s", "message", "stop", "al_rounds", "max_cone_violation")
-_NON_FINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
 
 
 @dataclasses.dataclass
@@ -56,16 +54,6 @@ class SavedResult:
         if self.tables is None:
             raise InputError(f"{self.path}: saved without its task; give the task (e.g. --task TASK)")
         return load_task(self.tables, validate=validate)
-
-
-def _unstrict(v):
-    if isinstance(v, dict):
-        return {k: _unstrict(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_unstrict(x) for x in v]
-    if isinstance(v, str) and v in _NON_FINITE:
-        return _NON_FINITE[v]
-    return v
 
 
 def task_tables(task) -> dict:
@@ -104,16 +92,10 @@ def save_result(path, result, task=None) -> pathlib.Path:
         meta.update(stop=raw.stop, al_rounds=raw.al_rounds)
     meta.update(format=FORMAT, history=list(result.history),
                 task_tables=None if task is None else task_tables(task))
-    arrays["meta"] = np.array(json.dumps(jsonable(meta), allow_nan=False))
+    arrays["meta"] = np.array(dumps_strict(meta))
     out = pathlib.Path(path).expanduser()
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent if str(out.parent) else ".")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
-        os.replace(tmp, out)
-    except BaseException:
-        pathlib.Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(out) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
     return out
 
 
@@ -129,7 +111,7 @@ def load_result(path) -> SavedResult:
     raw = SolverResult(
         xs=xs, us=us, K=arrays.get("K", np.zeros((0,))), k=arrays.get("k", np.zeros((0,))),
         cost=float(meta["cost"]), iterations=int(meta["iterations"]), converged=bool(meta["converged"]),
-        status=meta["status"], max_gap=float(meta["max_gap"]), stop=float(meta.get("stop") or math.nan),
+        status=meta["status"], max_gap=float(meta["max_gap"]), stop=math.nan if meta.get("stop") is None else float(meta["stop"]),
         solver=meta["solver"], history=meta["history"], solve_time_s=float(meta["solve_time_s"] or 0.0),
         message=meta.get("message") or "", max_violation=float(meta.get("max_violation") or 0.0),
         multipliers=mult, al_rounds=int(meta.get("al_rounds") or 0))
@@ -156,7 +138,7 @@ def _read(path):
     meta = None
     if "meta" in arrays:
         try:
-            meta = _unstrict(json.loads(str(arrays.pop("meta"))))
+            meta = unstrict(json.loads(str(arrays.pop("meta"))))
         except json.JSONDecodeError as exc:
             raise InputError(f"{path}: its 'meta' member is not valid JSON ({exc})") from None
     return arrays, meta
