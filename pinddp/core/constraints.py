@@ -29,8 +29,14 @@ __all__ = [
 
 
 def violation(constraint, g) -> np.ndarray:
-    """Per-entry violation of g (N, nc): |h| for equalities, max(0, -g) for inequalities."""
-    return np.abs(g) if constraint.equality else np.maximum(-g, 0.0)
+    """Per-entry violation of g (N, nc): |h| for equalities, max(0, -g) for inequalities.
+    A NaN entry (a constraint that could not be evaluated) is an infinite violation: the
+    largest violation then reports it as non-finite, never as 0 (max(0.0, nan) is 0.0)."""
+    v = np.abs(g) if constraint.equality else np.maximum(-g, 0.0)
+    nan = np.isnan(v)
+    if nan.any():
+        v[nan] = np.inf
+    return v
 
 
 class ConstraintData:

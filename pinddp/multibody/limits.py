@@ -10,8 +10,11 @@ a frame's world position inside a box (`FrameBox`), as Constraint models
   default +-effortLimit.
 - `FrameBox`: lower <= p_frame <= upper (world).
 
-Bounds that are infinite (or larger than 1e10 in magnitude, Pinocchio's "no limit"), and
-URDF effort/velocity limits that are <= 0 (missing in the URDF), are skipped.
+Bounds that are infinite (or larger than 1e10 in magnitude, Pinocchio's "no limit") are
+skipped. A URDF effort or velocity limit of 0 (what exporters write when there is none,
+e.g. the stock double_pendulum) is no bound to enforce: when a default (URDF) bound is
+asked for such a joint, the constraint refuses it naming the joint (give lower / upper,
+or leave the joint out with `joints`), rather than dropping it silently.
 """
 from __future__ import annotations
 
@@ -65,6 +68,7 @@ class JointPositionLimits(_Box):
     def __init__(self, state, nu, lower=None, upper=None, joints=None, name=None):
         super().__init__(state, nu, 0, name)
         model = state.model
+        defaults = lower is None or upper is None
         lower = _bounds(lower, model.nq, model.lowerPositionLimit, "lower")
         upper = _bounds(upper, model.nq, model.upperPositionLimit, "upper")
         ids = _joint_ids(model, joints)
@@ -74,8 +78,12 @@ class JointPositionLimits(_Box):
             if jm.nq != jm.nv:
                 continue
             for k in range(jm.nq):
-                qi.append(jm.idx_q + k)
-                self.vidx[jm.idx_q + k] = jm.idx_v + k
+                i = jm.idx_q + k
+                if defaults and model.lowerPositionLimit[i] == model.upperPositionLimit[i]:
+                    raise InputError(f"{self.name}: the URDF gives joint {model.names[j]!r} the position range "
+                                     f"[{model.lowerPositionLimit[i]:g}, {model.upperPositionLimit[i]:g}], i.e. none; {_GIVE_BOUNDS}")
+                qi.append(i)
+                self.vidx[i] = jm.idx_v + k
         self._set_rows(qi, lower, upper)
 
     def create_data(self, N):
@@ -90,6 +98,22 @@ class JointPositionLimits(_Box):
     calc_diff = calc
 
 
+def _urdf_default(model, limit, what: str, idx, name: str) -> np.ndarray:
+    """The URDF's velocity or effort limit (nv,) as a default bound; InputError naming
+    the first selected joint (velocity indices idx) whose URDF value is <= 0."""
+    limit = np.asarray(limit, dtype=float)
+    for i in idx:
+        if not limit[i] > 0:
+            joint = next(model.names[j] for j in range(1, model.njoints)
+                         if model.joints[j].idx_v <= i < model.joints[j].idx_v + model.joints[j].nv)
+            raise InputError(f"{name}: the URDF gives joint {joint!r} {what} limit {limit[i]:g}, i.e. none; "
+                             f"{_GIVE_BOUNDS}")
+    return limit
+
+
+_GIVE_BOUNDS = "give lower and upper for it, or leave it out with joints = [...]"
+
+
 class JointVelocityLimits(_Box):
     """lower <= v <= upper (nv vectors; default -velocityLimit, velocityLimit)."""
 
@@ -98,10 +122,12 @@ class JointVelocityLimits(_Box):
     def __init__(self, state, nu, lower=None, upper=None, joints=None, name=None):
         super().__init__(state, nu, 0, name)
         model = state.model
-        vmax = np.where(np.asarray(model.velocityLimit) > 0, model.velocityLimit, np.inf)
+        idx = _v_indices(model, joints)
+        vmax = None if (lower is not None and upper is not None) else \
+            _urdf_default(model, model.velocityLimit, "a velocity", idx, self.name)
         upper = _bounds(upper, model.nv, vmax, "upper")
-        lower = _bounds(lower, model.nv, -vmax, "lower")
-        self._set_rows(_v_indices(model, joints), lower, upper)
+        lower = _bounds(lower, model.nv, None if vmax is None else -vmax, "lower")
+        self._set_rows(idx, lower, upper)
 
     def create_data(self, N):
         d = super().create_data(N)
@@ -128,18 +154,21 @@ class TorqueLimits(_Box):
         super().__init__(state, dynamics.nu, 0, name)
         model = state.model
         self.inverse = dynamics.kind == "inverse"
-        eff = np.where(np.asarray(model.effortLimit) > 0, model.effortLimit, np.inf)
         if self.inverse:
-            n, default, vsel = model.nv, eff, _v_indices(model, joints)
+            n, vsel = model.nv, _v_indices(model, joints)
+            act, joint_idx = np.arange(n), vsel
         else:
             S = dynamics.actuation.S
             act = np.argmax(S, axis=0)  # the joint velocity index each control drives
-            n, default = dynamics.nu, eff[act]
-            keep = set(_v_indices(model, joints))
+            n, keep = dynamics.nu, set(_v_indices(model, joints))
             vsel = [i for i in range(n) if int(act[i]) in keep]
+            joint_idx = [int(act[i]) for i in vsel]
+        default = None
+        if lower is None or upper is None:
+            default = _urdf_default(model, model.effortLimit, "an effort", joint_idx, self.name)[act]
         self.uses_x = self.inverse
         upper = _bounds(upper, n, default, "upper")
-        lower = _bounds(lower, n, -default, "lower")
+        lower = _bounds(lower, n, None if default is None else -default, "lower")
         self._set_rows(vsel, lower, upper)
 
     def create_data(self, N):

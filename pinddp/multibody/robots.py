@@ -24,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 from example_robot_data.robots_loader import ROBOTS
 
+from .model_checks import captured_stderr, check_model, check_urdf_links, missing_meshes
 from ..errors import FrameNotFound, InputError, JointNotFound, RobotNotFound, closest, names_list
 from ..validation import as_vector
 
@@ -42,7 +43,9 @@ class Robot:
 
     model: pinocchio.Model (after locking joints); collision_model / visual_model:
     pinocchio.GeometryModel (may be empty); q0: (nq,) default configuration (read-only);
-    reference_configurations: SRDF name -> (nq,) configuration (a read-only mapping).
+    reference_configurations: SRDF name -> (nq,) configuration (a read-only mapping);
+    geometry_note: why collision_model / visual_model are empty when the URDF's meshes did
+    not load (names the missing mesh), else "".
     """
 
     name: str
@@ -53,6 +56,7 @@ class Robot:
     reference_configurations: dict
     locked_joints: tuple = ()
     source: str = ""
+    geometry_note: str = ""  # why the geometry is empty (e.g. a mesh not found), else ""
 
     def __reduce__(self):  # picklable (batch workers) although its mapping is a read-only proxy
         values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
@@ -128,25 +132,49 @@ def _load_example_robot(name: str):
             log.debug("no reference configurations in %s: %s", srdf, exc)
     q0 = np.array(wrapper.q0, dtype=float) if wrapper.q0 is not None else pin.neutral(wrapper.model)
     refs.setdefault(getattr(loader, "ref_posture", "default") or "default", q0.copy())
-    return wrapper.model, wrapper.collision_model, wrapper.visual_model, q0, refs, loader.df_path
+    return wrapper.model, wrapper.collision_model, wrapper.visual_model, q0, refs, loader.df_path, ""
 
 
 def _load_urdf(path: str, package_dirs: Sequence[str] = ()):
     p = pathlib.Path(path).expanduser()
     if not p.is_file():
         raise InputError(f"URDF file not found: {str(p)!r}")
-    dirs = [str(d) for d in package_dirs] + [str(p.parent), str(p.parent.parent)]
-    try:
-        model, collision, visual = pin.buildModelsFromUrdf(str(p), dirs)
-    except Exception as exc:
-        try:  # the meshes may be unreachable: the kinematics still load
-            model = pin.buildModelFromUrdf(str(p))
-            collision, visual = pin.GeometryModel(), pin.GeometryModel()
-            log.warning("URDF %s: geometry not loaded (%s)", p, exc)
-        except Exception as exc2:
-            raise InputError(f"cannot parse URDF {str(p)!r}: {exc2}") from None
+    check_urdf_links(str(p), p.name)  # before Pinocchio merges the links of fixed joints
+    dirs = [str(d) for d in package_dirs] + [str(p.resolve().parent), str(p.resolve().parent.parent)]
+    note = ""
+    with captured_stderr() as chatter:  # urdfdom / coal print to the C stderr
+        try:
+            model, collision, visual = pin.buildModelsFromUrdf(str(p), dirs)
+        except Exception as exc:
+            try:  # the meshes may be unreachable: the kinematics still load
+                model = pin.buildModelFromUrdf(str(p))
+                collision, visual = pin.GeometryModel(), pin.GeometryModel()
+                note = _geometry_note(p, dirs, exc)
+            except Exception as exc2:
+                model, parse_error = None, exc2
+    if model is None:
+        said = " ".join(chatter.lines()[:1]).removeprefix("Error:").strip()
+        raise InputError(f"cannot parse URDF {str(p)!r}: {_first_line(parse_error)}"
+                         + (f" (the URDF parser says: {said})" if said else "")) from None
+    if note:
+        log.warning("URDF %s: no collision or visual geometry: %s", p.name, note)
     q0 = pin.neutral(model)
-    return model, collision, visual, q0, {}, str(p)
+    return model, collision, visual, q0, {}, str(p), note
+
+
+def _first_line(exc) -> str:
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[0].rstrip(".") if lines else type(exc).__name__
+
+
+def _geometry_note(p: pathlib.Path, dirs, exc) -> str:
+    """Why a URDF's geometry did not load: the missing mesh files, with the folders searched."""
+    missing = missing_meshes(str(p), dirs)
+    if not missing:
+        return f"the geometry did not load: {_first_line(exc)}"
+    more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+    return (f"mesh {missing[0]!r}{more} not found under the package folders {dirs}; give the folder that "
+            f"holds the package with [robot].package_dirs (load_robot(package_dirs=...))")
 
 
 def load_robot(
@@ -201,10 +229,10 @@ def _load(name, urdf, package_dirs, locked_joints, lock_configuration) -> Robot:
     if name is not None:
         if not isinstance(name, str):
             raise RobotNotFound(f"robot name must be a string, got {name!r}")
-        model, collision, visual, q0, refs, source = _load_example_robot(name)
+        model, collision, visual, q0, refs, source, note = _load_example_robot(name)
         label = name
     else:
-        model, collision, visual, q0, refs, source = _load_urdf(urdf, package_dirs)
+        model, collision, visual, q0, refs, source, note = _load_urdf(urdf, package_dirs)
         label = pathlib.Path(urdf).stem
 
     locked = tuple(locked_joints or ())
@@ -226,14 +254,15 @@ def _load(name, urdf, package_dirs, locked_joints, lock_configuration) -> Robot:
         refs = {k: np.asarray(v)[keep] for k, v in refs.items()}
         q0 = q0[keep]
         model, (collision, visual) = reduced, reduced_geoms
-    return _shared_robot(label, model, collision, visual, q0, refs, locked, source)
+    check_model(model, label)  # after locking: a locked massless joint is no singularity
+    return _shared_robot(label, model, collision, visual, q0, refs, locked, source, note)
 
 
-def _shared_robot(label, model, collision, visual, q0, refs, locked, source) -> Robot:
+def _shared_robot(label, model, collision, visual, q0, refs, locked, source, note="") -> Robot:
     """A Robot whose arrays are read-only copies and whose configurations a read-only mapping."""
     q0 = _read_only(np.array(q0, float))
     refs = types.MappingProxyType({k: _read_only(np.array(v, float)) for k, v in refs.items()})
-    return Robot(label, model, collision, visual, q0, refs, tuple(locked), source)
+    return Robot(label, model, collision, visual, q0, refs, tuple(locked), source, note)
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
