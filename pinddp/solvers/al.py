@@ -23,8 +23,9 @@ Statuses (of STATUSES): "converged" (largest violation <= tol_violation and the 
 inner solve converged at the final tolerance), "max_iter" (the inner-iteration budget,
 shared by all rounds, ran out), "infeasible" (the largest violation stalled for
 `stall_rounds` rounds while the penalties grew), "max_rounds", or the inner solver's
-failure status ("non_finite"). A non-converged solve returns the best trajectory found
-(smallest violation, then smallest cost).
+failure status ("non_finite"), or "interrupted" (Ctrl-C: the round under way counts as
+one). A non-converged solve returns the best trajectory found (smallest violation, then
+smallest cost).
 """
 from __future__ import annotations
 
@@ -180,7 +181,11 @@ class AugmentedLagrangian:
         """The AL rounds of one solve (solve holds the lock)."""
         run = self.start(*self.problem.warm_start(xs, us), int(budget))
         for rnd in range(1, self.al.max_rounds + 1):
-            if not self.round(run, rnd):
+            try:
+                if not self.round(run, rnd):
+                    break
+            except KeyboardInterrupt:  # outside an inner iteration (those return interrupted)
+                run.status, run.message = "interrupted", f"interrupted (Ctrl-C) in AL round {rnd}"
                 break
         else:
             run.status, run.message = "max_rounds", f"reached max_rounds = {self.al.max_rounds} AL rounds"
@@ -215,6 +220,9 @@ class AugmentedLagrangian:
             return False
         run.xs, run.us = res.xs, res.us
         ev, viol_c = self.update_multipliers(run, res)
+        if res.status == "interrupted":  # Ctrl-C: the best round so far (this one counted) is the result
+            run.status, run.message = "interrupted", f"{res.message}, AL round {rnd}"
+            return False
         if not np.isfinite(ev["max_violation"]):  # NaN constraint values count as infinite violations
             bad = next(c.name for m in self.penalty.models for i, c in enumerate(m.constraints)
                        if not np.isfinite(viol_c[(id(m), i)]))

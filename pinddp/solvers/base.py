@@ -242,14 +242,34 @@ class ShootingSolver:
 
     # -- the loop ------------------------------------------------------------------------
     def solve(self, xs=None, us=None, max_iter: int | None = None) -> SolverResult:
-        """Solve from the warm start (xs, us) (default: the default initial guess (docs/design.md section 1))."""
+        """Solve from the warm start (xs, us) (default: the default initial guess (docs/design.md section 1)).
+        Ctrl-C (KeyboardInterrupt) during an iteration ends the solve with status
+        "interrupted" at the last complete iterate (`interrupted`)."""
         max_iter = as_int(self.options.max_iter if max_iter is None else max_iter, "max_iter", low=0)
         with exclusive(self.solving):
             run = self.start(*self.problem.warm_start(xs, us), max_iter)
             for it in range(1, max_iter + 1):
-                if not self.iterate(run, it):
+                kept = (self.xs.copy(), self.us.copy(), self.data.fs.copy(), run.cost)  # ~us: an iteration is ms
+                try:
+                    if not self.iterate(run, it):
+                        break
+                except KeyboardInterrupt:
+                    self.interrupted(run, it, kept)
                     break
             return self.finish(run)
+
+    def interrupted(self, run: SolveState, it: int, kept: tuple) -> None:
+        """Status "interrupted" after a KeyboardInterrupt in iteration `it`. An iteration cut
+        short before its record may have left the iterate half moved: back to `kept` (xs,
+        us, gaps, cost before it); one that recorded itself (the interrupt came from a
+        callback) is complete and kept."""
+        if len(run.history) < it:
+            xs, us, fs, cost = kept
+            self.xs[:], self.us[:], self.data.fs[:] = xs, us, fs
+            run.cost = cost
+        self.stale = self.trial_derivatives = False  # the next solve linearizes afresh
+        run.status = "interrupted"
+        run.message = f"interrupted (Ctrl-C) in iteration {it}: the iterate after {len(run.history)} iterations"
 
     def start(self, xs, us, max_iter: int) -> SolveState:
         """Set up a solve at (xs, us): the iterate, the regularization, the first linearization."""
