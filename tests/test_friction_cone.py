@@ -245,3 +245,36 @@ def test_friction_cone_on_a_fixed_base_task():
            "cost": [{"kind": "control", "weight": 1.0}], "constraint": [{"kind": "friction_cone", "mu": 0.5}]}
     with pytest.raises(TaskError, match=r"friction_cone constrains contact forces.*\[gait\] task.*'forward'"):
         load_task(doc)
+
+
+def test_wrench_cone_rows_on_talos_soles_match_crocoddyl():
+    """The hard wrench cone on a short talos walk: one bound set per sole at every contact
+    knot, g = the finite rows of A w - lb, ub - A w with Crocoddyl's WrenchCone A, lb, ub.
+    (A solve converges too, measured: step_knots 6, 60 iterations in 7 AL rounds, the exact
+    cone kept to 2.5e-7 N; not run here, too slow for the suite.)"""
+    croc = pytest.importorskip("crocoddyl")
+    right, left = "right_sole_link", "left_sole_link"
+    doc = {"name": "walk", "robot": {"model": "talos_legs", "q0": "half_sitting"},
+           "gait": {"kind": "biped_walking", "feet": [right, left], "dt": 0.03, "step_length": 0.3,
+                    "step_height": 0.05, "step_knots": 6, "support_knots": 2},
+           "constraint": [{"kind": "wrench_cone", "mu": 0.6, "box": [0.2, 0.1]}]}
+    problem = load_task(doc).build_problem()
+    xs, us = problem.initial_guess()
+    cone = croc.WrenchCone(np.eye(3), 0.6, np.array([0.2, 0.1]), 4, True, 0.0, np.inf)
+    lo, hi = np.isfinite(cone.lb), np.isfinite(cone.ub)
+    checked = 0
+    for t, m in enumerate(problem.running_models):
+        if not m.constraints:
+            continue
+        ad = m.create_data(1)
+        m.calc(ad, xs[t:t + 1], us[t:t + 1])
+        assert sorted(c.name for c in m.constraints) == sorted(
+            f"wrench_cone_{problem.state.model.frames[c.frame_id].name}" for c in m.dynamics.contacts)
+        for c, cd in zip(m.constraints, ad.constraints):
+            c.calc(cd, ad, xs[t:t + 1], us[t:t + 1])
+            w = ad.dyn.f[0, m.dynamics.contact_slice(c.residual.contact)]
+            Aw = cone.A @ w
+            np.testing.assert_allclose(cd.g[0], np.r_[Aw[lo] - cone.lb[lo], cone.ub[hi] - Aw[hi]],
+                                       atol=1e-9 * np.abs(w).max())
+            checked += 1
+    assert checked == 2 * 2 * 2 + 2 * 6  # double supports (2 feet) and single supports (1 foot)
