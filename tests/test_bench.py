@@ -1,11 +1,12 @@
-"""pinddp.bench.arms in quick mode: it runs, reports the same optimum as Crocoddyl, and the
-solver's timing split is reported."""
+"""pinddp.bench (arms and gaits sections) in quick mode: it runs, reports the same optimum as
+Crocoddyl, and the solver's timing split is reported."""
 import json
 
 import numpy as np
 import pytest
 
 from pinddp.bench import arms as bench
+from pinddp.bench import gaits as gait_bench
 from pinddp.solvers import FDDP
 
 
@@ -64,11 +65,50 @@ def test_bench_problem_is_the_crocoddyl_problem():
         assert p.calc(p.create_data(), xs, us) == pytest.approx(cost_c, rel=1e-12)
 
 
+def test_quick_gait_section(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert bench.main(["--quick", "--only", "anymal_trotting", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "Gaits" in text and "anymal_trotting" in text and "Arm reaching" not in text
+    rep = json.loads(out.read_text())
+    assert rep["problems"] == [] and rep["horizon_sweep"] == []
+    (row,) = rep["gaits"]
+    task = gait_bench.QUICK_GAITS["anymal_trotting"]
+    problem, _ = gait_bench.build(task, with_croc=False)
+    assert row["name"] == "anymal_trotting" and row["T"] == problem.T and row["impulse_knots"] == 2
+    p = row["pinddp"]
+    assert p["converged"] and p["iterations"] > 3
+    # the phase split is only checked to be there and to add up (no timing assertions)
+    split = p["split_s"]
+    assert set(split) == {"calc_diff", "backward", "rollout", "calc", "other", "total"}
+    assert all(np.isfinite(v) and v >= 0 for k, v in split.items() if k not in ("calc", "other"))
+    parts = sum(split[k] for k in ("calc_diff", "backward", "rollout", "calc", "other"))
+    assert parts == pytest.approx(split["total"], rel=0.05, abs=0.05 * split["total"])
+    if rep["crocoddyl"]:  # the same problem, the same guess: Crocoddyl's optimum
+        c = row["crocoddyl"]
+        assert c["converged"] and abs(p["iterations"] - c["iterations"]) <= 1
+        assert row["rel_cost_diff"] < 1e-9
+        assert row["max_dx"] <= 1e-6 * max(1.0, np.abs(problem.x0).max())
+
+
+def test_gait_guess_is_crocoddyls_quasi_static():
+    pytest.importorskip("crocoddyl")
+    problem, cproblem = gait_bench.build(gait_bench.QUICK_GAITS["talos_walking"])
+    xs, us = problem.initial_guess()
+    cus = gait_bench.crocoddyl_controls(problem, us)
+    ref = cproblem.quasiStatic(list(xs[:-1]))
+    assert [u.size for u in cus] == [m.nu for m in cproblem.runningModels]
+    for mine, theirs in zip(cus, ref):
+        np.testing.assert_allclose(mine, theirs, rtol=0, atol=1e-9 * max(1.0, np.abs(theirs).max(initial=0.0)))
+
+
 def test_bad_arguments():
     with pytest.raises(SystemExit):
         bench.main(["--only", "nosuchrobot"])
     with pytest.raises(SystemExit):
         bench.main(["--reps", "0"])
+    with pytest.raises(SystemExit):
+        bench.main(["--only", "anymal_galloping"])
 
 
 def test_phases_script_runs(capsys):

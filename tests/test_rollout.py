@@ -262,3 +262,50 @@ def test_a_solve_leaves_the_models_unchanged(integrator):
     FDDP(problem).solve()
     problem.rollout(np.tile(problem.quasi_static(), (problem.T, 1)))
     assert [_attributes(m) for m in models] == before
+
+
+def _contact_problem():
+    """anymal's gait knots without impacts: 4 feet down (2 knots sharing one model), then
+    4 swing knots of two feet (one model each, frame targets), a 4-feet terminal knot."""
+    from pinddp.core.problem import ShootingProblem
+    from pinddp.multibody.gaits import QuadrupedGait
+    from _core_helpers import ANYMAL_FEET, legged
+
+    state, _ = legged("anymal", "standing")
+    gen = QuadrupedGait(state, ANYMAL_FEET)
+    x0, pos, com = gen.start(gen.x0)
+    cache, feet = {}, list(ANYMAL_FEET)
+    swing = [gen.knot(cache, 1e-2, feet[:2], com, [(f, pos[f] + [0.01 * i, 0.0, 0.02]) for f in feet[2:]])
+             for i in range(4)]
+    return ShootingProblem(x0, [gen.knot(cache, 1e-2, feet)] * 2 + swing, gen.knot(cache, 1e-2, feet, terminal=True))
+
+
+@pytest.mark.parametrize("with_gaps", [False, True])
+def test_contact_knots_lean_equals_generic(with_gaps):
+    # ContactDynamics' own pass (pinddp.multibody.euler.ContactEulerRollout) computes what
+    # the generic stepper does, operation for operation; with derivatives it leaves what
+    # calc_diff computes
+    problem = _contact_problem()
+    rng = np.random.default_rng(7)
+    T, nu, ndx = problem.T, problem.nu, problem.state.ndx
+    xs, us = problem.initial_guess()
+    xs = problem.rollout(us + 0.5 * rng.standard_normal((T, nu)))
+    us = us + rng.standard_normal((T, nu))
+    K, k = 0.1 * rng.standard_normal((T, nu, ndx)), rng.standard_normal((T, nu))
+    gaps = 1e-3 * rng.standard_normal((T + 1, ndx)) if with_gaps else None
+    lean, generic = Rollout(problem, problem.create_data()), Rollout(problem, problem.create_data(), lean=False)
+    assert all(lean.lean) and not any(generic.lean)
+    for r in (lean, generic):
+        r(xs, us, K, k, 0.5, problem.x0, gaps)
+    np.testing.assert_array_equal(lean.us_try, generic.us_try)  # the same operations: bit for bit
+    np.testing.assert_array_equal(lean.xs_try, generic.xs_try)
+    data = lean.data
+    assert lean(xs, us, K, k, 1.0, problem.x0, None, derivatives=True)
+    X, U = lean.xs_try.copy(), lean.us_try.copy()
+    cost = problem.calc_diff(data, X, U, dynamics_ready=True)
+    fresh = problem.create_data()
+    assert cost == pytest.approx(problem.calc_diff(fresh, X, U), rel=1e-12)
+    for name in ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu"):
+        ref = getattr(fresh, name)
+        np.testing.assert_allclose(getattr(data, name), ref, rtol=1e-10, atol=1e-10 * max(1.0, np.abs(ref).max()),
+                                   err_msg=name)

@@ -23,7 +23,12 @@ The suite (see docs/benchmarks.md for the choice of targets):
   linearly in T);
 - when the AL loop (`pinddp.solvers.al`) and the task files tests/data/constrained_*.toml exist:
   the constrained tasks with pinddp's AL, and the joint-limit one against mim_solvers'
-  SolverCSQP.
+  SolverCSQP;
+- the gaits of Crocoddyl's legged-robot examples (anymal walking, trotting, pacing,
+  bounding, jumping; talos walking, jumping) from the examples' quasi-static guess
+  (pinddp.bench.gaits).
+
+`--only arms` / `--only gaits` runs one section; `--quick` a short version of each.
 
 pinddp's per-iteration time is split with the solver's own `result.timings`
 (derivatives `calc_diff`, backward pass, forward passes of the line search); for
@@ -38,11 +43,13 @@ import json
 import logging
 import pathlib
 import platform
-import statistics
 import sys
 import time
 
 import numpy as np
+
+from .gaits import GAIT_TASKS, format_gaits, run_gaits
+from .timing import calls, crocoddyl_available, median, time_crocoddyl, time_pinddp
 
 __all__ = ["ArmTask", "ARM_TASKS", "build_pinddp", "build_crocoddyl", "run", "main"]
 
@@ -149,68 +156,6 @@ def build_crocoddyl(task: ArmTask, robot=None, x0=None):
     return problem
 
 
-def crocoddyl_available() -> bool:
-    try:
-        import pinocchio  # noqa: F401  (before crocoddyl)
-        import crocoddyl  # noqa: F401
-    except Exception:
-        return False
-    return True
-
-
-# -- timing --------------------------------------------------------------------------------
-def _time_pinddp(problem, xs0, us0, max_iter):
-    """(cpu_s, wall_s, result) of one pinddp FDDP solve."""
-    from ..solvers import FDDP
-
-    solver = FDDP(problem, max_iter=max_iter)
-    c0, t0 = time.process_time(), time.perf_counter()
-    res = solver.solve(xs0, us0)
-    return time.process_time() - c0, time.perf_counter() - t0, res
-
-
-def _time_crocoddyl(problem, xs0, us0, max_iter):
-    import crocoddyl
-
-    solver = crocoddyl.SolverFDDP(problem)
-    xs, us = [x.copy() for x in xs0], [u.copy() for u in us0]
-    c0, t0 = time.process_time(), time.perf_counter()
-    converged = solver.solve(xs, us, max_iter, False)
-    cpu, elapsed = time.process_time() - c0, time.perf_counter() - t0
-    # solver.iter is the index of the iteration that converged (Crocoddyl 3 checks the
-    # stop measure after the line search, as pinddp does) or maxiter: counted like
-    # pinddp's `iterations` (iterations run, each a backward pass and a line search).
-    n = int(solver.iter) + (1 if converged else 0)
-    return cpu, elapsed, dict(cost=float(solver.cost), iterations=n, converged=bool(converged),
-                              us=np.array(solver.us), xs=np.array(solver.xs))
-
-
-def _calls(problem, cproblem, xs0, us0, reps=20):
-    """Median CPU times of one calc and one calc_diff at (xs0, us0), pinddp's then
-    Crocoddyl's (problem.calc / problem.calcDiff), interleaved: (p_calc, p_diff, c_calc, c_diff)."""
-    data = problem.create_data()
-    xl, ul = list(xs0), list(us0)
-    t = [[], [], [], []]
-    clock = time.process_time
-    for _ in range(reps):
-        t0 = clock()
-        problem.calc(data, xs0, us0)
-        t1 = clock()
-        problem.calc_diff(data, xs0, us0)
-        t2 = clock()
-        cproblem.calc(xl, ul)
-        t3 = clock()
-        cproblem.calcDiff(xl, ul)
-        t4 = clock()
-        for lst, dt in zip(t, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
-            lst.append(dt)
-    return tuple(statistics.median(v) for v in t)
-
-
-def _median(v):
-    return float(statistics.median(v)) if v else float("nan")
-
-
 def _bench_arm(task: ArmTask, reps: int, with_croc: bool, max_iter: int = 200) -> dict:
     robot, x0 = _robot_and_x0(task)
     problem = build_pinddp(task, robot, x0)
@@ -221,12 +166,12 @@ def _bench_arm(task: ArmTask, reps: int, with_croc: bool, max_iter: int = 200) -
         order = ("p", "c") if rep % 2 == 0 else ("c", "p")
         for who in order:
             if who == "p":
-                cpu, wall, res = _time_pinddp(problem, xs0, us0, max_iter)
+                cpu, wall, res = time_pinddp(problem, xs0, us0, max_iter)
                 tp.append(cpu)
                 wp.append(wall)
                 results.append(res)
             elif cproblem is not None:
-                cpu, wall, r = _time_crocoddyl(cproblem, list(xs0), list(us0), max_iter)
+                cpu, wall, r = time_crocoddyl(cproblem, list(xs0), list(us0), max_iter)
                 tc.append(cpu)
                 wc.append(wall)
                 cres.append(r)
@@ -234,31 +179,31 @@ def _bench_arm(task: ArmTask, reps: int, with_croc: bool, max_iter: int = 200) -
     n = max(res.iterations, 1)
     tim = res.timings
     # the solver's own CPU-time split, median over the repetitions
-    parts = {k: _median([r.timings[k] for r in results]) for k in ("calc_diff", "backward", "forward", "other")}
+    parts = {k: median([r.timings[k] for r in results]) for k in ("calc_diff", "backward", "forward", "other")}
     out = dict(
         name=task.name, robot=task.robot, T=task.T, nq=robot.model.nq, nv=robot.model.nv,
         pinddp=dict(
-            time_s=_median(tp), times_s=tp, wall_s=_median(wp), iterations=res.iterations,
-            converged=res.converged, cost=res.cost, per_iter_s=_median(tp) / n,
+            time_s=median(tp), times_s=tp, wall_s=median(wp), iterations=res.iterations,
+            converged=res.converged, cost=res.cost, per_iter_s=median(tp) / n,
             split_per_iter_s={k: v / n for k, v in parts.items()},
             forward_passes_per_iter=tim["n_forward"] / n,
         ),
     )
     if cproblem is not None:
         c = cres[-1]
-        p_calc, p_diff, calc_s, calcdiff_s = _calls(problem, cproblem, xs0, us0)
+        p_calc, p_diff, calc_s, calcdiff_s = calls(problem, cproblem, xs0, us0)
         out["pinddp"].update(calc_s=p_calc, calc_diff_s=p_diff)
         out["crocoddyl"] = dict(
-            time_s=_median(tc), times_s=tc, wall_s=_median(wc), iterations=c["iterations"],
+            time_s=median(tc), times_s=tc, wall_s=median(wc), iterations=c["iterations"],
             converged=c["converged"],
-            cost=c["cost"], per_iter_s=_median(tc) / max(c["iterations"], 1),
+            cost=c["cost"], per_iter_s=median(tc) / max(c["iterations"], 1),
             calc_s=calc_s, calcDiff_s=calcdiff_s, nthreads=1,
         )
         out["ratio"] = out["pinddp"]["time_s"] / out["crocoddyl"]["time_s"]
         out["ratio_wall"] = out["pinddp"]["wall_s"] / out["crocoddyl"]["wall_s"]
         out["ratio_per_iter"] = out["pinddp"]["per_iter_s"] / out["crocoddyl"]["per_iter_s"]
         out["rel_cost_diff"] = abs(res.cost - c["cost"]) / max(abs(c["cost"]), 1e-300)
-        out["max_du"] = float(np.abs(res.us - c["us"]).max())
+        out["max_du"] = float(np.abs(res.us - np.array(c["us"])).max())
     return out
 
 
@@ -290,12 +235,12 @@ def _bench_constrained(path: pathlib.Path, reps: int, with_croc: bool) -> dict |
             cr = _csqp(task, problem)
             ctimes.append(cr["time_s"])
     out = dict(name=path.stem, robot=task.robot.name, T=problem.T, constraints=kinds,
-               pinddp=dict(time_s=_median(times), times_s=times, iterations=int(res.iterations),
+               pinddp=dict(time_s=median(times), times_s=times, iterations=int(res.iterations),
                            converged=bool(res.converged), cost=float(res.cost),
                            max_violation=float(getattr(res, "max_violation", 0.0)),
                            solver=getattr(res, "solver", "")))
     if cr is not None:
-        out["csqp"] = dict(time_s=_median(ctimes), times_s=ctimes, iterations=cr["iterations"],
+        out["csqp"] = dict(time_s=median(ctimes), times_s=ctimes, iterations=cr["iterations"],
                            converged=cr["converged"], cost=cr["cost"], max_violation=cr["max_violation"])
         out["ratio"] = out["pinddp"]["time_s"] / out["csqp"]["time_s"]
         out["rel_cost_diff"] = abs(res.cost - cr["cost"]) / max(abs(cr["cost"]), 1e-300)
@@ -315,28 +260,42 @@ def _csqp(task, problem):
 
 
 # -- the run -------------------------------------------------------------------------------
+SECTIONS = ("arms", "gaits")  # --only names of whole sections
+
+
+def _selection(only):
+    """(arm names, sweep, constrained, gait names or None for all) chosen by --only."""
+    if not only:
+        return list(ARM_TASKS), True, True, None
+    only = set(only)
+    arms = "arms" in only
+    gaits = None if "gaits" in only else [g for g in GAIT_TASKS if g in only]
+    return ([a for a in ARM_TASKS if arms or a in only], arms or "sweep" in only,
+            arms or "constrained" in only, gaits)
+
+
 def run(reps: int = 5, quick: bool = False, only=None, with_croc: bool | None = None) -> dict:
-    """Run the suite; returns the report (the --json content)."""
+    """Run the suite (`only`: problem or section names, see `main`); returns the report
+    (the --json content)."""
     with_croc = crocoddyl_available() if with_croc is None else with_croc
-    arms = ["talos_arm"] if quick else list(ARM_TASKS)
-    horizons = (50,) if quick else HORIZONS
-    if only:
-        arms = [a for a in arms if a in only]
+    arms, sweep, constrained, gaits = _selection(only)
+    if quick:
+        arms = [a for a in arms if a == "talos_arm"]
+    horizons = ((50,) if quick else HORIZONS) if sweep else ()
     report = dict(
         reps=reps, quick=quick, crocoddyl=with_croc, crocoddyl_nthreads=1 if with_croc else None,
         python=platform.python_version(), machine=platform.machine(),
-        problems=[], horizon_sweep=[], constrained=[],
+        problems=[], horizon_sweep=[], constrained=[], gaits=[],
     )
     for name in arms:
         report["problems"].append(_bench_arm(ARM_TASKS[name], reps, with_croc))
-    if not only or "sweep" in only:
-        for T in horizons:
-            if T == 100 and not quick and "talos_arm" in arms:
-                r = report["problems"][arms.index("talos_arm")]
-            else:
-                r = _bench_arm(ARM_TASKS["talos_arm"].with_horizon(T), reps, with_croc)
-            report["horizon_sweep"].append(r)
-    if not quick and (not only or "constrained" in only):
+    for T in horizons:
+        if T == 100 and not quick and "talos_arm" in arms:
+            r = report["problems"][arms.index("talos_arm")]
+        else:
+            r = _bench_arm(ARM_TASKS["talos_arm"].with_horizon(T), reps, with_croc)
+        report["horizon_sweep"].append(r)
+    if not quick and constrained:
         for path in _constrained_files():
             try:
                 r = _bench_constrained(path, reps, with_croc)
@@ -345,6 +304,8 @@ def run(reps: int = 5, quick: bool = False, only=None, with_croc: bool | None = 
                 r = dict(name=path.stem, error=str(exc))
             if r is not None:
                 report["constrained"].append(r)
+    if gaits is None or gaits:
+        report["gaits"] = run_gaits(reps, quick, gaits, with_croc)
     return report
 
 
@@ -385,7 +346,8 @@ def format_report(rep: dict) -> str:
                 f"{1e3 * r['pinddp']['calc_diff_s']:.2f} / {1e3 * r['crocoddyl']['calcDiff_s']:.2f} ms "
                 f"({r['pinddp']['calc_diff_s'] / r['crocoddyl']['calcDiff_s']:.2f})" for r in rows))
 
-    table(rep["problems"], "Arm reaching (T = 100, dt = 0.01)")
+    if rep["problems"]:
+        table(rep["problems"], "Arm reaching (T = 100, dt = 0.01)")
     if rep["horizon_sweep"]:
         table(rep["horizon_sweep"], "Horizon sweep, talos_arm")
         base = rep["horizon_sweep"][0]
@@ -410,6 +372,8 @@ def format_report(rep: dict) -> str:
                       f"max violation {c['max_violation']:.1e} | ratio {r['ratio']:.2f}, "
                       f"rel. cost diff {r['rel_cost_diff']:.1e}")
             lines.append(s)
+    if rep.get("gaits"):
+        lines.append(format_gaits(rep["gaits"], rep["reps"]))
     return "\n".join(lines)
 
 
@@ -419,13 +383,14 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="small suite, one repetition (for tests)")
     ap.add_argument("--json", metavar="FILE", help="write the report as JSON ('-' for stdout)")
     ap.add_argument("--only", nargs="+", metavar="NAME",
-                    help=f"a subset: {', '.join(ARM_TASKS)}, sweep, constrained")
+                    help=f"a subset: the sections {', '.join(SECTIONS)}, or {', '.join(ARM_TASKS)}, sweep, "
+                         f"constrained, {', '.join(GAIT_TASKS)}")
     ap.add_argument("--no-crocoddyl", action="store_true", help="pinddp only")
     args = ap.parse_args(argv)
     reps = args.reps if args.reps is not None else (1 if args.quick else 5)
     if reps < 1:
         ap.error(f"--reps must be >= 1, got {reps}")
-    valid = {*ARM_TASKS, "sweep", "constrained"}
+    valid = {*SECTIONS, *ARM_TASKS, "sweep", "constrained", *GAIT_TASKS}
     if args.only and not set(args.only) <= valid:
         ap.error(f"--only: unknown {sorted(set(args.only) - valid)}; valid: {', '.join(sorted(valid))}")
     rep = run(reps, args.quick, args.only, False if args.no_crocoddyl else None)

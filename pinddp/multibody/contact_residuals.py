@@ -108,14 +108,38 @@ class ContactForceResidual(Residual):
         np.matmul(f, self.A.T, out=data.r)
         data.r -= self._offset
 
+    def create_data(self, N):
+        """Rq, Rv, Ru are views of one Jacobian R (N, nr, ndx + nu), filled by one product
+        with the dynamics' df and read whole by the Gauss-Newton terms."""
+        data = super().create_data(N)
+        nv = self.nv
+        data.R = np.zeros((N, self.nr, 2 * nv + self.nu))
+        data.Rq, data.Rv, data.Ru = data.R[:, :, :nv], data.R[:, :, nv:2 * nv], data.R[:, :, 2 * nv:]
+        return data
+
     def calc_diff(self, data, kin, X, U):
         dyn = self._dynamics(kin)
         self.calc(data, kin, X, U)
-        nv = self.nv
-        dfx = dyn.df_dx[:, self.cols]
-        np.matmul(self.A, dfx[:, :, :nv], out=data.Rq)
-        np.matmul(self.A, dfx[:, :, nv:], out=data.Rv)
-        np.matmul(self.A, dyn.df_du[:, self.cols], out=data.Ru)
+        np.matmul(self.A, dyn.df[:, self.cols], out=data.R)
+
+    def add_gauss_newton(self, data, w: float, L):
+        self.add_activation_gauss_newton(data, w, data.r, np.ones_like(data.r), L)
+
+    def add_activation_gauss_newton(self, data, w: float, Ar, Arr, L):
+        """The Gauss-Newton terms (see Residual) from the whole Jacobian R at once: one
+        product R^T diag(w Arr) R (N, ndx + nu, ndx + nu) split into Lxx, Lxu, Luu.
+        Nothing to add where the activation is flat (a cone's barrier inside the cone)."""
+        if not (Arr.any() or Ar.any()):
+            return
+        R, ndx = data.R, 2 * self.nv
+        g = np.einsum("nri,nr->ni", R, w * Ar)
+        H = np.matmul(np.ascontiguousarray(R.transpose(0, 2, 1)), (w * Arr)[:, :, None] * R)
+        L.Lx += g[:, :ndx]
+        L.Lxx += H[:, :ndx, :ndx]
+        if L.Lu is not None:
+            L.Lu += g[:, ndx:]
+            L.Lxu += H[:, :ndx, ndx:]
+            L.Luu += H[:, ndx:, ndx:]
 
 
 def friction_cone(mu: float = 0.7, nf: int = 4, rotation=None, inner: bool = False,

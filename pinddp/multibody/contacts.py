@@ -29,6 +29,7 @@ import pinocchio as pin
 from ..errors import FrameNotFound, InputError, closest, names_list
 from ..validation import as_rotation, as_vector
 from .dynamics import Actuation, DynamicsData
+from .euler import ContactEulerRollout
 from .state import StateMultibody
 
 __all__ = ["Contact3D", "Contact6D", "ContactDynamics", "ContactData", "frame_index", "contact_jacobian"]
@@ -142,14 +143,17 @@ def contact_jacobian(model, pdata, contacts) -> np.ndarray:
 
 class ContactData(DynamicsData):
     """DynamicsData plus the contact forces: f (N, nc) stacked in the model's contact order,
-    df_dx (N, nc, ndx) = [df/dq, df/dv], df_du (N, nc, nu); tau (N, nv) the applied torques."""
+    df (N, nc, ndx + nu) = [df/dq, df/dv, df/du] and its views df_dx (N, nc, ndx), df_du
+    (N, nc, nu) (one buffer: a force residual's Jacobian is one product with it); tau
+    (N, nv) the applied torques."""
 
     def __init__(self, model: "ContactDynamics", N: int):
         super().__init__(model, N)
         ndx, nu, nc = model.state.ndx, model.nu, model.nc
         self.f = np.zeros((N, nc))
-        self.df_dx = np.zeros((N, nc, ndx))
-        self.df_du = np.zeros((N, nc, nu))
+        self.df = np.zeros((N, nc, ndx + nu))
+        self.df_dx = self.df[:, :, :ndx]
+        self.df_du = self.df[:, :, ndx:]
         self.cds = pin.StdVec_RigidConstraintData()
         for cm in model.constraint_models:
             self.cds.append(cm.createData())
@@ -198,30 +202,40 @@ class ContactDynamics:
     def evaluate(self, data: ContactData, X, U, derivatives: bool, on_knot=None, rows=None):
         """Fill data.a, data.f (and with derivatives da_dx, da_du, df_dx, df_du) for
         X (N, nx), U (N, nu); `rows` (a range) restricts the work to those knots."""
-        model, pdata, nq, nv = self.state.model, data.pin, self.state.nq, self.state.nv
-        cms, cds, prox, S = self.constraint_models, data.cds, data.prox, self.actuation.S
-        cdyn, cder = pin.constraintDynamics, pin.computeConstraintDynamicsDerivatives
+        nq, knot = self.state.nq, self.knot
         for t in rows or range(X.shape[0]):
             q, v = X[t, :nq], X[t, nq:]
-            tau = data.tau[t]
-            np.matmul(S, U[t], out=tau)
-            data.a[t] = cdyn(model, pdata, q, v, tau, cms, cds, prox)
-            data.f[t] = pdata.lambda_c
-            if derivatives:
-                cder(model, pdata, cms, cds, prox)
-                data.da_dx[t, :, :nv] = pdata.ddq_dq
-                data.da_dx[t, :, nv:] = pdata.ddq_dv
-                np.matmul(pdata.ddq_dtau, S, out=data.da_du[t])
-                data.df_dx[t, :, :nv] = pdata.dlambda_dq
-                data.df_dx[t, :, nv:] = pdata.dlambda_dv
-                np.matmul(pdata.dlambda_dtau, S, out=data.df_du[t])
+            knot(data, t, q, v, U[t], derivatives)
             if on_knot is not None:  # joint placements; the derivatives leave Jacobians and LOCAL velocities
-                on_knot(t, q, v, pdata, derivatives, True, derivatives)
+                on_knot(t, q, v, data.pin, derivatives, True, derivatives)
         return data
 
+    def knot(self, data: ContactData, t: int, q, v, u, derivatives: bool) -> None:
+        """Knot t of data at q (nq,), v (nv,), u (nu,): tau, a, f (and with derivatives
+        their Jacobians); leaves the joint placements in data.pin (with derivatives also
+        the joint Jacobians and LOCAL velocities)."""
+        model, pdata, nv, S = self.state.model, data.pin, self.state.nv, self.actuation.S
+        cms, cds, prox = self.constraint_models, data.cds, data.prox
+        tau = data.tau[t]
+        np.matmul(S, u, out=tau)
+        data.a[t] = pin.constraintDynamics(model, pdata, q, v, tau, cms, cds, prox)
+        data.f[t] = pdata.lambda_c
+        if derivatives:
+            pin.computeConstraintDynamicsDerivatives(model, pdata, cms, cds, prox)
+            data.da_dx[t, :, :nv] = pdata.ddq_dq
+            data.da_dx[t, :, nv:] = pdata.ddq_dv
+            np.matmul(pdata.ddq_dtau, S, out=data.da_du[t])
+            data.df_dx[t, :, :nv] = pdata.dlambda_dq
+            data.df_dx[t, :, nv:] = pdata.dlambda_dv
+            np.matmul(pdata.dlambda_dtau, S, out=data.df_du[t])
+
     def euler_rollout(self, integ, kin, W, U, dt: float):
-        """None: no fast forward pass (the generic `stepper` steps these knots)."""
-        return None
+        """The forward pass of a run of these knots under symplectic Euler
+        (pinddp.multibody.euler.ContactEulerRollout), or None when the costs read more
+        than frame placements (the generic `stepper` steps the knots then)."""
+        if not kin.placements_only:
+            return None
+        return ContactEulerRollout(self, integ, kin, W, U, dt)
 
     def quasi_static(self, x) -> np.ndarray:
         """Crocoddyl's quasiStatic: the first nu entries of the minimum-norm (u, f) with

@@ -29,7 +29,7 @@ import pinocchio as pin
 
 from ..core.linalg import dposv
 
-__all__ = ["EulerRollout", "accelerations", "BATCH_ABA"]
+__all__ = ["EulerRollout", "ContactEulerRollout", "accelerations", "BATCH_ABA"]
 
 # pin.abaInParallel on a batch of one knot: ABA for 1.8 us from Python where pin.aba costs
 # 5.9 (its binding is slow) and CRBA + nonLinearEffects + a LAPACK solve 2.9 in 4 calls
@@ -194,6 +194,46 @@ class EulerRollout:
                 qn[:] = integrate(pmodel, q, dq)
             for f, H, _J in frames:
                 H[:] = update(pmodel, pdata, f).homogeneous
+
+
+class ContactEulerRollout:
+    """The forward pass of one run of n knots of a `ContactDynamics` under symplectic Euler:
+    per knot what the generic pass computes (u = us + alpha k + K (x (-) xs), the
+    constrained dynamics `ContactDynamics.knot`, v+ = v + dt a, q+ = q (+) dt v+, the
+    gap's share), the same operations in the same order, with the per-knot views and
+    lookups made once. The frames' placements are read off the joint placements that
+    constraintDynamics leaves (no second kinematics pass). W, U: see `EulerRollout`."""
+
+    def __init__(self, dynamics, integ, kin, W, U, dt: float):
+        self.dynamics, self.state, self.integ, self.dt = dynamics, dynamics.state, integ, dt
+        nq, nx = self.state.nq, self.state.nx
+        self.dx = np.empty(self.state.ndx)
+        self.knots = [(W[i, :nq], W[i, nq:nx], U[i], W[i + 1, :nx], integ.xnext[i],
+                       [(f, kin.H[f][i], kin.J[f][i]) for f in kin.placement_frames])
+                      for i in range(U.shape[0])]
+
+    def run(self, xs, us, K, k, alpha: float, gaps, derivatives: bool) -> None:
+        """Fill W's rows 1..n and U (see `EulerRollout.run`); leave the accelerations,
+        forces, next states (without the gaps) and frame placements in the data (with
+        derivatives: the dynamics derivatives and the frames' LOCAL Jacobians too)."""
+        st, dyn, data, dt = self.state, self.dynamics, self.integ.dyn, self.dt
+        model, pdata, nq, nv = st.model, data.pin, st.nq, st.nv
+        dx, dxv = self.dx, self.dx[nv:]
+        dot, add, subtract, difference, integrate = np.dot, np.add, np.subtract, pin.difference, pin.integrate
+        update, jac, knot, local = pin.updateFramePlacement, pin.getFrameJacobian, dyn.knot, pin.ReferenceFrame.LOCAL
+        ubar = us + alpha * k
+        for i, (q, v, u, xt, xn, frames) in enumerate(self.knots):
+            dx[:nv] = difference(model, xs[i, :nq], q)
+            subtract(v, xs[i, nq:], out=dxv)
+            add(ubar[i], dot(K[i], dx), out=u)
+            knot(data, i, q, v, u, derivatives)
+            for f, H, J in frames:
+                H[:] = update(model, pdata, f).homogeneous
+                if derivatives:
+                    J[:] = jac(model, pdata, f, local)
+            vn = add(v, dt * data.a[i], out=xn[nq:])
+            xn[:nq] = integrate(model, q, dt * vn)
+            xt[:] = xn if gaps is None else st.integrate(xn, gaps[i])
 
 
 def _step_matrix(state, n: int, dt: float):

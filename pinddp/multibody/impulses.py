@@ -57,6 +57,10 @@ class ImpulseDynamics(ContactDynamics):
         super().__init__(state, actuation, impulses)
         self.r_coeff = as_float(r_coeff, "r_coeff", low=0.0, high=1.0)
 
+    def euler_rollout(self, integ, kin, W, U, dt: float):
+        """None: an impact is not a time step (the impulse integrator steps it)."""
+        return None
+
     def evaluate(self, data: ContactData, X, U, derivatives: bool, on_knot=None, rows=None):
         """Fill data.a = v+ - v and data.f (and with derivatives da_dx, df_dx) for X (N, nx);
         U is ignored."""
