@@ -27,6 +27,8 @@ pacing call (`firstStep`); here that is the explicit `first_step` argument.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 
@@ -43,7 +45,7 @@ from .impulses import Impulse3D, Impulse6D, ImpulseDynamics
 from .residuals import ControlResidual, FramePlacementResidual, FrameTranslationResidual, StateResidual
 from .state import StateMultibody
 
-__all__ = ["QuadrupedGait", "BipedGait", "reference_state"]
+__all__ = ["QuadrupedGait", "BipedGait", "Phase", "phases_horizon", "reference_state"]
 
 MU = 0.7  # friction coefficient of the cones (Crocoddyl's generators)
 
@@ -55,6 +57,34 @@ def reference_state(state: StateMultibody, name: str) -> np.ndarray:
         raise InputError(f"{state.model.name} has no reference configuration {name!r}; "
                          f"it has: {names_list(refs) if refs else 'none'}")
     return np.r_[refs[name], np.zeros(state.nv)]
+
+
+@dataclasses.dataclass(frozen=True)
+class Phase:
+    """One phase of a hand-written contact sequence (`_Gait.phases`).
+
+    knots: its knots (>= 1); contacts: the feet (frame names) on the ground; swing:
+    {foot in the air: displacement (3,) [m]} reached at the phase's last knot (a foot in
+    the air without one steps in place); height: the apex [m] of the swing profile; com:
+    the CoM reference's displacement (3,) [m] over the phase (None: in a phase with feet in
+    the air the mean of all feet's displacements, as the generators; in a support phase
+    no CoM cost)."""
+
+    knots: int
+    contacts: tuple
+    swing: dict = dataclasses.field(default_factory=dict)
+    height: float = 0.0
+    com: np.ndarray | None = None
+
+
+def phases_horizon(phases, feet) -> int:
+    """The running knots T of `_Gait.phases`: every phase's knots, one impulse knot per
+    touch-down between phases, minus the terminal knot when the last phase is a support
+    phase (with feet in the air, their touch-down is the terminal knot)."""
+    T = sum(p.knots for p in phases)
+    for now, nxt in zip(phases, phases[1:]):
+        T += any(f not in now.contacts and f in nxt.contacts for f in feet)
+    return T - (set(feet) <= set(phases[-1].contacts))
 
 
 class _Gait:
@@ -129,11 +159,13 @@ class _Gait:
                   activation=WeightedQuadratic(self.impulse_weights))
         return ActionModel(dyn, costs, integrator="impulse", terminal=terminal)
 
-    def step(self, cache, com, feet_pos, length, height, dt, knots, swing) -> list:
-        """`knots` swing knots of the feet `swing` and their impulse knot. com (3,) and
-        feet_pos {foot: (3,)} are advanced in place for the next step."""
-        support = [f for f in self.feet if f not in swing]
-        share = len(swing) / self.n_feet
+    def swing(self, cache, com, feet_pos, moves, height, dt, knots, com_move=None) -> tuple:
+        """`knots` knots on the feet not in `moves` ({foot: displacement (3,) [m]}), each
+        moving foot tracked from feet_pos[foot] to feet_pos[foot] + displacement on the step
+        profile of apex `height` [m]; the CoM reference moves by com_move (3,) (None: the
+        mean of all feet's displacements). com and feet_pos are advanced in place.
+        Returns (models, the last knot's foot targets [(foot, (3,))])."""
+        support = [f for f in self.feet if f not in moves]
         half = knots / 2
         models, targets = [], []
         for k in range(knots):
@@ -143,14 +175,76 @@ class _Gait:
                 dz = height
             else:
                 dz = height * (1 - (k - half) / half)
-            dx = length * (k + 1) / knots
-            targets = [(f, feet_pos[f] + np.array([dx, 0.0, dz])) for f in swing]
-            models.append(self.knot(cache, dt, support, com + np.array([dx * share, 0.0, 0.0]), targets))
-        models.append(self.impulse_knot(swing, targets))
-        com += [length * share, 0.0, 0.0]
-        for f in swing:
-            feet_pos[f] += [length, 0.0, 0.0]
-        return models
+            offsets = {f: np.asarray(d) * (k + 1) / knots for f, d in moves.items()}
+            targets = [(f, feet_pos[f] + (offsets[f] + np.array([0.0, 0.0, dz]))) for f in moves]
+            dc = sum(offsets.values(), np.zeros(3)) / self.n_feet if com_move is None else com_move * (k + 1) / knots
+            models.append(self.knot(cache, dt, support, com + dc, targets))
+        com += sum(moves.values(), np.zeros(3)) / self.n_feet if com_move is None else com_move
+        for f, d in moves.items():
+            feet_pos[f] += d
+        return models, targets
+
+    def step(self, cache, com, feet_pos, length, height, dt, knots, swing) -> list:
+        """`knots` swing knots of the feet `swing` (each moved by `length` [m] along x) and
+        their impulse knot. com (3,) and feet_pos {foot: (3,)} are advanced in place."""
+        moves = {f: np.array([length, 0.0, 0.0]) for f in swing}
+        models, targets = self.swing(cache, com, feet_pos, moves, height, dt, knots)
+        return models + [self.impulse_knot(swing, targets)]
+
+    def phases(self, x0, phases, dt) -> ShootingProblem:
+        """A hand-written contact sequence: `phases` (Phase list) of knots of dt [s] from x0,
+        with the generators' knots, costs and weights. Where feet in the air at the end of a
+        phase are on the ground in the next one, their impulse knot follows (targets of the
+        phase's last knot); at the end of the last phase the feet in the air touch down and
+        that impulse knot is the terminal knot, else the last phase's last knot is."""
+        dt = _dt(dt)
+        phases = [self._checked(i, p) for i, p in enumerate(list(phases))]
+        if not phases:
+            raise InputError("phases must hold at least one Phase")
+        x0, pos, com = self.start(x0)
+        cache, running = {}, []
+        for i, ph in enumerate(phases):
+            air = [f for f in self.feet if f not in ph.contacts]
+            landing = air if i + 1 == len(phases) else [f for f in air if f in phases[i + 1].contacts]
+            if air:
+                moves = {f: ph.swing.get(f, np.zeros(3)) for f in air}
+                models, targets = self.swing(cache, com, pos, moves, ph.height, dt, ph.knots, ph.com)
+                running += models
+            else:
+                running += self._support(cache, com, ph, dt)
+            if landing:
+                running.append(self.impulse_knot(landing, [(f, t) for f, t in targets if f in landing]))
+        last = running.pop()
+        if air:
+            terminal = ActionModel(last.dynamics, last.costs, integrator="impulse", terminal=True)
+        else:
+            terminal = self.knot(cache, dt, list(self.feet), None if phases[-1].com is None else com, terminal=True)
+        return ShootingProblem(x0, running, terminal)
+
+    def _support(self, cache, com, ph, dt) -> list:
+        """The knots of a support phase (all feet down): one shared knot without a CoM
+        move, else the CoM reference moved linearly by ph.com (com advanced in place)."""
+        if ph.com is None:
+            return [self.knot(cache, dt, list(self.feet))] * ph.knots
+        start = com.copy()
+        com += ph.com
+        return [self.knot(cache, dt, list(self.feet), start + ph.com * (k + 1) / ph.knots) for k in range(ph.knots)]
+
+    def _checked(self, i, p) -> Phase:
+        """Phase #i+1 with its names and numbers checked (InputError)."""
+        where = f"phase #{i + 1}"
+        if not isinstance(p, Phase):
+            raise InputError(f"{where} must be a Phase, got {type(p).__name__}")
+        unknown = [f for f in [*p.contacts, *p.swing] if f not in self.feet]
+        if unknown:
+            raise InputError(f"{where} names {unknown[0]!r}, not one of the feet {list(self.feet)}")
+        down = [f for f in p.swing if f in p.contacts]
+        if down:
+            raise InputError(f"{where}: swing foot {down[0]!r} is in contact; a swing target is for a foot in the air")
+        swing = {f: as_vector(d, f"{where} swing {f}", 3) for f, d in p.swing.items()}
+        com = None if p.com is None else as_vector(p.com, f"{where} com", 3)
+        return Phase(as_int(p.knots, f"{where} knots", low=1), tuple(p.contacts), swing,
+                     as_float(p.height, f"{where} height", low=0.0), com)
 
     def start(self, x0):
         """x0 checked, the feet's world positions {foot: (3,)} at x0 and the CoM

@@ -17,6 +17,9 @@
     # "standing" for quadrupeds, "half_sitting" for bipeds), first_step (default true:
     # halve the first steps, as Crocoddyl's generators do on their first call)
 
+kind = "phases": a contact sequence written by hand in [[phase]] tables (pinddp.tasks.phases).
+`next_gait` builds the gait again from another state (chaining solves, first_step off).
+
 The structure is checked by `parse_gait`; the robot-dependent checks (a floating base, the
 foot frames, the reference configuration) by `build_gait`, with TaskError /
 FrameNotFound messages that start with where the problem is.
@@ -27,12 +30,13 @@ import dataclasses
 
 from ..core.problem import ShootingProblem
 from ..errors import FrameNotFound, InputError, TaskError
-from ..multibody.gaits import BipedGait, QuadrupedGait
+from ..multibody.gaits import BipedGait, QuadrupedGait, phases_horizon
 from ..multibody.robots import Robot
 from ..multibody.state import StateMultibody
-from ..validation import kind_table, table_vector
+from ..validation import TaskTable, kind_table, table_vector
+from .phases import PHASE_GAIT_KEYS, PHASES, parse_phases, phase_builder
 
-__all__ = ["GAIT_KINDS", "GaitSpec", "parse_gait", "gait_horizon", "build_gait"]
+__all__ = ["GAIT_KINDS", "GaitSpec", "parse_gait", "gait_horizon", "build_gait", "next_gait"]
 
 _STEP = ("step_length", "step_height", "step_knots", "support_knots")
 _JUMP = ("jump_height", "jump_length", "ground_knots", "flying_knots")
@@ -52,8 +56,9 @@ _KNOTS = ("step_knots", "support_knots", "ground_knots", "flying_knots")
 
 @dataclasses.dataclass(frozen=True)
 class GaitSpec:
-    """A validated [gait] table: kind, feet (frame names), dt [s], params (the kind's keys),
-    reference (posture name or None: the builder's default), first_step, where (for messages)."""
+    """A validated [gait] table: kind, feet (frame names), dt [s], params (the kind's keys;
+    kind "phases": {"phases": the Phases}), reference (posture name or None: the builder's
+    default), first_step, where (for messages)."""
 
     kind: str
     feet: tuple
@@ -64,10 +69,16 @@ class GaitSpec:
     where: str
 
 
-def parse_gait(value, src: str) -> GaitSpec:
-    """The [gait] table of task file `src`, checked (keys, types, signs, the number of feet)."""
+def parse_gait(value, src: str, phases=None) -> GaitSpec:
+    """The [gait] table of task file `src`, checked (keys, types, signs, the number of feet);
+    phases: the [[phase]] tables (kind = "phases" only)."""
     where = f"{src}: [gait]"
-    g, kind = kind_table(value, where, "gait", GAIT_KINDS, lambda entry: _COMMON + entry[2])
+    if isinstance(value, dict) and value.get("kind") == PHASES:
+        return _phase_gait(TaskTable(value, f"{where} ({PHASES})", PHASE_GAIT_KEYS), phases, src)
+    if phases is not None and isinstance(value, dict):
+        raise TaskError(f"{src}: [[phase]] tables need [gait] kind = {PHASES!r}, got kind = {value.get('kind')!r}")
+    kinds = {**GAIT_KINDS, PHASES: None}  # "phases" named among the valid kinds
+    g, kind = kind_table(value, where, "gait", kinds, lambda entry: _COMMON + entry[2])
     cls, _, keys, halves = GAIT_KINDS[kind]
     feet = g.strings("feet")
     if len(feet) != cls.n_feet:
@@ -90,9 +101,20 @@ def parse_gait(value, src: str) -> GaitSpec:
                     reference=g.string("reference"), first_step=bool(g.boolean("first_step", True)), where=where)
 
 
+def _phase_gait(g: TaskTable, tables, src: str) -> GaitSpec:
+    feet = g.strings("feet")
+    phase_builder(feet, g.where)
+    height = g.number("step_height", 0.0, nonnegative=True)
+    return GaitSpec(kind=PHASES, feet=tuple(feet), dt=g.number("dt", required=True, positive=True),
+                    params={"phases": parse_phases(tables, feet, height, src)}, reference=g.string("reference"),
+                    first_step=False, where=f"{src}: [gait]")
+
+
 def gait_horizon(spec: GaitSpec) -> int:
     """The number of running knots T of the gait (pinddp.multibody.gaits builds them)."""
     p = spec.params
+    if spec.kind == PHASES:
+        return phases_horizon(p["phases"], spec.feet)
     if spec.kind in ("jumping", "biped_jumping"):
         G, F = p["ground_knots"], p["flying_knots"]
         return 2 * G + 2 * F if spec.kind == "jumping" else G + 2 * F + G // 2
@@ -109,19 +131,33 @@ def build_gait(spec: GaitSpec, robot: Robot, x0) -> ShootingProblem:
         root = model.joints[1].shortname() if model.njoints > 1 else "none"
         raise TaskError(f"{spec.where}: a gait needs a floating-base robot (a free-flyer root joint); "
                         f"{robot.name!r} is fixed-base (root joint: {root})")
-    cls, method, keys, halves = GAIT_KINDS[spec.kind]
+    cls = phase_builder(spec.feet, spec.where) if spec.kind == PHASES else GAIT_KINDS[spec.kind][0]
     try:
         gen = cls(StateMultibody(model), spec.feet, spec.reference)
     except FrameNotFound as exc:
         raise FrameNotFound(f"{spec.where}.feet: {exc}") from None
     except InputError as exc:
         raise TaskError(f"{spec.where}: {exc}") from None
-    args = [spec.params[k] for k in keys]
-    extra = {"first_step": spec.first_step} if halves else {}
     try:
-        return getattr(gen, method)(x0, *_ordered(spec, args), **extra)
+        return _built(spec, gen, x0)
     except InputError as exc:
         raise TaskError(f"{spec.where}: {exc}") from None
+
+
+def next_gait(spec: GaitSpec, robot: Robot, x) -> ShootingProblem:
+    """The gait's problem again from the state x (nx,), e.g. the last state xs[-1] of the
+    previous solve, with first_step off: the second call of one Crocoddyl generator object,
+    as Crocoddyl's gait examples chain their phases (x0 = the previous solver's xs[-1])."""
+    return build_gait(dataclasses.replace(spec, first_step=False), robot, x)
+
+
+def _built(spec: GaitSpec, gen, x0) -> ShootingProblem:
+    if spec.kind == PHASES:
+        return gen.phases(x0, spec.params["phases"], spec.dt)
+    _, method, keys, halves = GAIT_KINDS[spec.kind]
+    args = [spec.params[k] for k in keys]
+    extra = {"first_step": spec.first_step} if halves else {}
+    return getattr(gen, method)(x0, *_ordered(spec, args), **extra)
 
 
 def _ordered(spec: GaitSpec, args):

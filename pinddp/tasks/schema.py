@@ -32,7 +32,7 @@ COST_KINDS = {
     "control_gravity": ((), ()),
 }
 _COMMON_COST_KEYS = ("kind", "name", "weight", "terminal_weight")
-_TOP_KEYS = ("name", "description", "robot", "problem", "cost", "constraint", "solver", "gait")
+_TOP_KEYS = ("name", "description", "robot", "problem", "cost", "constraint", "solver", "gait", "phase")
 _ROBOT_KEYS = ("model", "urdf", "package_dirs", "locked_joints", "q0")
 _PROBLEM_KEYS = ("T", "dt", "integrator", "dynamics")
 _SOLVER_KEYS = ("name", "max_iter", "second_order", "th_stop", "al")
@@ -57,6 +57,8 @@ def parse_task(doc: dict, src: str, name: str, base: pathlib.Path | None) -> dic
     top = TaskTable(doc, src, _TOP_KEYS)
     if top.has("gait"):
         return _gait_task(top, doc, src, name, base)
+    if top.has("phase"):
+        raise TaskError(f"{src}: [[phase]] tables need a [gait] table with kind = \"phases\"")
     for section in ("robot", "problem"):
         if not top.has(section):
             raise TaskError(f"{src}: missing table [{section}]")
@@ -82,7 +84,7 @@ def _gait_task(top: TaskTable, doc: dict, src: str, name: str, base: pathlib.Pat
     if not top.has("robot"):
         raise TaskError(f"{src}: missing table [robot]")
     fields = _robot(TaskTable(doc["robot"], f"{src}: [robot]", _ROBOT_KEYS), src, base)
-    gait = parse_gait(doc["gait"], src)
+    gait = parse_gait(doc["gait"], src, top.raw("phase"))
     fields.update(T=gait_horizon(gait), dt=gait.dt, integrator="euler", dynamics="contact", costs=[],
                   constraints=_constraint_tables(top.raw("constraint", []), src), gait=gait)
     fields.update(_solver(TaskTable(top.raw("solver", {}), f"{src}: [solver]", _SOLVER_KEYS),
