@@ -186,7 +186,7 @@ def test_index_rows_are_strict_json_and_a_torn_last_line_is_dropped(tmp_path):
     assert index.read_text().count("\n") == 2 and index.read_text().endswith("\n")
     for line in index.read_text().splitlines():  # no NaN / Infinity constants anywhere
         json.loads(line, parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
-    assert json.loads(strict_json_row({"v": [float("nan")]})) == {"v": [None]}
+    assert json.loads(strict_json_row({"v": [float("nan")]})) == {"v": [None], "nonfinite": {"v": {"0": "nan"}}}
 
 
 def test_atomic_write_leaves_the_old_file_or_the_new_one(tmp_path):

@@ -10,6 +10,7 @@ import pathlib
 import signal
 import subprocess
 import sys
+import time
 import tomllib
 
 import numpy as np
@@ -169,3 +170,44 @@ def test_mpc_interrupted_keeps_the_executed_steps():
     assert mpc.steps[-1].result.status == "interrupted"
     assert all(s.result.status != "interrupted" for s in mpc.steps[:-1])
     assert mpc.policy().u0.shape == (problem.nu,)  # the interrupted solve's best iterate
+
+
+BATCH_SPEC = """
+base = "talos_arm"
+[set]
+"problem.T" = 150
+"solver.max_iter" = 50
+[sweep]
+kind = "random_targets"
+n = 8
+seed = 1
+"""
+
+
+def test_a_batch_interrupted_keeps_its_rows_and_lists_the_rest(tmp_path):
+    spec, out = tmp_path / "spec.toml", tmp_path / "out"
+    spec.write_text(BATCH_SPEC)
+    # its own process group, signalled as a terminal's Ctrl-C is: the workers see SIGINT too
+    proc = subprocess.Popen([sys.executable, "-m", "pinddp", "batch", str(spec), "--out", str(out),
+                             "--workers", "2"], env=ENV, cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    index = out / "index.jsonl"
+    try:
+        while not (index.is_file() and index.read_text().count("\n") >= 1):
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=TIMEOUT)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "--resume finishes them" in err
+    rows = [strict_json(line) for line in index.read_text().splitlines()]
+    done = {r["id"] for r in rows}
+    assert rows and all(r["status"] != "interrupted" for r in rows)
+    for r in rows:  # each row names files that exist and load
+        with np.load(out / r["trajectory"]) as z:
+            assert z["xs"].shape[0] == 151 and np.isfinite(z["xs"]).all()
+    meta = strict_json((out / "batch.json").read_text())
+    assert meta["interrupted"] is True
+    assert sorted(meta["unfinished"]) == sorted({f"{i:05d}" for i in range(8)} - done)

@@ -2,7 +2,7 @@
 
 Exit status as `pinddp solve`: 0 every solve converged, 3 some did not (or failed), 2 bad
 input (one line on stderr, printed by pinddp.cli), 130 interrupted (Ctrl-C) with every
-finished solve on disk. docs/batch.md.
+finished solve on disk and the others listed as "unfinished" in DIR/batch.json. docs/batch.md.
 """
 from __future__ import annotations
 
@@ -54,4 +54,7 @@ def run_batch_command(args) -> int:
             client.close()
     if not args.quiet:
         print(summary_line(summary), file=sys.stderr)
+        if summary.interrupted:
+            print(f"pinddp batch: interrupted: the solves without a row are listed as \"unfinished\" in "
+                  f"{summary.out_dir}/batch.json; --resume finishes them", file=sys.stderr)
     return summary.exit_status

@@ -1,5 +1,5 @@
-"""The batch's files: written atomically (a temporary file in the same folder, then
-`os.replace`), so a reader (or a resumed batch) sees each file whole or not at all.
+"""The batch's files: written atomically (pinddp.tasks.outputs: a temporary file in the same
+folder, then `os.replace`), so a reader (or a resumed batch) sees each file whole or not at all.
 
 index.jsonl is the one file that grows: each row is one complete line given to a single
 `write` on an O_APPEND descriptor and fsync'ed; a crash can leave at most a partial last
@@ -9,34 +9,15 @@ from __future__ import annotations
 
 import io
 import json
-import math
 import os
 import pathlib
-import tempfile
 
 import numpy as np
 
+from ..tasks.outputs import atomic_write_bytes, atomic_write_text, strict
+
 __all__ = ["atomic_write_bytes", "atomic_write_text", "save_trajectory", "append_row",
            "read_index", "repair_index", "strict_json_row"]
-
-
-def atomic_write_bytes(path: pathlib.Path, data: bytes) -> None:
-    """Write `data` to `path` whole: temp file beside it, fsync, rename over."""
-    path = pathlib.Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        pathlib.Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_text(path: pathlib.Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def save_trajectory(path: pathlib.Path, xs: np.ndarray, us: np.ndarray) -> None:
@@ -46,28 +27,11 @@ def save_trajectory(path: pathlib.Path, xs: np.ndarray, us: np.ndarray) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _finite(value):
-    """`value` with every non-finite float inside it replaced by None."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return value
-
-
 def strict_json_row(row: dict) -> str:
-    """One JSON line without NaN/Infinity: a non-finite float becomes null, and a top-level
-    one is named in row["nonfinite"] (e.g. {"cost": null, "nonfinite": {"cost": "nan"}})."""
-    out, flags = {}, {}
-    for key, value in row.items():
-        if isinstance(value, float) and not math.isfinite(value):
-            flags[key] = str(value)  # "nan", "inf" or "-inf"
-        out[key] = _finite(value)
-    if flags:
-        out["nonfinite"] = flags
-    return json.dumps(out, allow_nan=False, separators=(",", ":"))
+    """One JSON line without NaN/Infinity: a non-finite float becomes null, named in the
+    "nonfinite" member of its object (pinddp.tasks.outputs.strict), e.g.
+    {"cost": null, "nonfinite": {"cost": "nan"}}."""
+    return json.dumps(strict(row), allow_nan=False, separators=(",", ":"))
 
 
 def append_row(path: pathlib.Path, row: dict) -> None:

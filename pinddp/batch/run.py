@@ -166,10 +166,18 @@ class _Output:
                              "give the same spec, or another --out")
         for sub in ("tasks", "trajectories"):
             (self.dir / sub).mkdir(parents=True, exist_ok=True)
+        self.meta, self.ids = meta, [j.id for j in spec.jobs]
         atomic_write_text(old, json.dumps(meta, indent=1) + "\n")
-        ids = {j.id for j in spec.jobs}
-        self.rows = {r["id"]: r for r in rows if r.get("id") in ids}
+        self.rows = {r["id"]: r for r in rows if r.get("id") in set(self.ids)}
         self.source = spec.source
+
+    def mark_unfinished(self) -> list:
+        """After Ctrl-C: batch.json says interrupted and lists the ids without a row (what
+        --resume will solve); returns them."""
+        unfinished = [i for i in self.ids if i not in self.rows]
+        meta = dict(self.meta, interrupted=True, unfinished=unfinished)
+        atomic_write_text(self.dir / "batch.json", json.dumps(meta, indent=1) + "\n")
+        return unfinished
 
     def record(self, job: Job, result: dict) -> dict:
         """Write the task file, the trajectory, then the index row (so a row only names
@@ -232,6 +240,8 @@ class _Loop:
             if job is not None and job.id not in self.out.rows:
                 self.retry(job, exc)
             return
+        if result.get("status") == "interrupted":  # its worker saw the Ctrl-C too: stop, no row
+            raise KeyboardInterrupt
         if result["id"] not in self.out.rows:  # (a result can arrive twice after a renewal)
             jobs = {j.id: j for j in self.pending.values()}
             job = job if job is not None else jobs.get(result["id"])
@@ -284,7 +294,8 @@ def run_batch(spec, out_dir, executor=None, *, workers: int | None = None, resum
     None: `workers` local processes (default: os.cpu_count()). resume: skip the ids already
     in DIR/index.jsonl. retries: resubmissions of a job whose worker was lost. on_row:
     called as on_row(row, summary) after each row is written. Ctrl-C (KeyboardInterrupt)
-    stops the batch: the summary says interrupted, and every finished solve is on disk.
+    stops the batch: the summary says interrupted, every finished solve is on disk, and
+    DIR/batch.json lists the rest as "unfinished" (solves cut short write no row).
     """
     spec = load_spec(spec)
     out = _Output(out_dir, spec, resume)
@@ -307,6 +318,7 @@ def run_batch(spec, out_dir, executor=None, *, workers: int | None = None, resum
     except KeyboardInterrupt:
         summary.interrupted = True
         loop.cancel()
+        out.mark_unfinished()
     finally:
         summary.elapsed_s = time.perf_counter() - t0
         if own:
