@@ -25,8 +25,6 @@ from pinddp.tasks.loader import load_task, solve_task
 
 from _core_helpers import ANYMAL_FEET, legged
 
-crocoddyl = pytest.importorskip("crocoddyl")
-from crocoddyl.utils.quadruped import SimpleQuadrupedalGaitProblem  # noqa: E402
 
 LF, RF, LH, RH = ANYMAL_FEET
 TALOS_SOLES = ("right_sole_link", "left_sole_link")  # the biped gaits' order: right, left
@@ -54,6 +52,13 @@ def phase_doc(phases, **gait):
 
 def trot_doc(**gait):
     return {"name": "t", "robot": {"model": "anymal", "q0": "standing"}, "gait": {**TROT, **gait}}
+
+
+@pytest.fixture(scope="module")
+def croc():
+    """Crocoddyl, the oracle (the tests that use it skip without it)."""
+    pytest.importorskip("crocoddyl.utils.quadruped")  # loads crocoddyl.utils.quadruped
+    return pytest.importorskip("crocoddyl")
 
 
 @pytest.fixture(scope="module")
@@ -101,10 +106,10 @@ def test_hand_written_biped_walk_is_biped_walking(biped):
     assert rel(p.calc(p.create_data(), xs, us), q.calc(q.create_data(), xs, us)) <= 1e-12
 
 
-def crocoddyl_side_step(model, x0, lateral, height, dt, knots, support):
+def crocoddyl_side_step(croc, model, x0, lateral, height, dt, knots, support):
     """The bundled side step built from Crocoddyl's own knot primitives: support, RF + LH
     step by `lateral` along y, support, LF + RH step, the terminal support knot."""
-    gen = SimpleQuadrupedalGaitProblem(model, *ANYMAL_FEET)
+    gen = croc.utils.quadruped.SimpleQuadrupedalGaitProblem(model, *ANYMAL_FEET)
     ids = {f: model.getFrameId(f) for f in ANYMAL_FEET}
     data = model.createData()
     pin.framesForwardKinematics(model, data, x0[:model.nq])
@@ -125,30 +130,31 @@ def crocoddyl_side_step(model, x0, lateral, height, dt, knots, support):
         for f in pair:
             pos[f][1] += lateral
         models += [stand] * support
-    return crocoddyl.ShootingProblem(x0, models[:-support], stand)
+    return croc.ShootingProblem(x0, models[:-support], stand)
 
 
-def test_bundled_side_step_matches_crocoddyl_primitives():
+def test_bundled_side_step_matches_crocoddyl_primitives(croc):
     """A gait the generators do not make (lateral steps): the same problem as Crocoddyl's
     knot primitives give, the same FDDP optimum."""
     task = load_task("anymal_side_step")
     problem = task.build_problem()
     phases = task.gait.params["phases"]
-    cproblem = crocoddyl_side_step(task.robot.model, task.x0, phases[1].swing[RF][1], phases[1].height,
+    cproblem = crocoddyl_side_step(croc, task.robot.model, task.x0, phases[1].swing[RF][1], phases[1].height,
                                    task.gait.dt, phases[1].knots, phases[0].knots)
     assert problem.T == cproblem.T == task.T
     xs, us = problem.initial_guess()
     cus = cproblem.quasiStatic(list(xs[:-1]))
     assert rel(problem.calc(problem.create_data(), xs, us), cproblem.calc(list(xs), cus)) <= 1e-9
     result = solve_task(task)
-    solver = crocoddyl.SolverFDDP(cproblem)
+    solver = croc.SolverFDDP(cproblem)
     solver.th_stop = 1e-9
     assert solver.solve(list(xs), cus, 100, False) and result.converged
     assert rel(result.cost, solver.cost) <= 1e-9, (result.cost, solver.cost)
     assert np.abs(result.xs - np.array(solver.xs)).max() <= 1e-5 * np.abs(result.xs).max()
-    # (the iterations differ, 12 against Crocoddyl's 8 + 1: from the second iteration on the
-    # backward pass, which symmetrizes V only after a failed pass, takes another path; with
-    # V always symmetrized, as Crocoddyl does, it is 9 iterations and the same iterates)
+    # (iterations not compared: on this problem they moved with round-off-level changes of
+    # the derivatives, 12 then 9 = Crocoddyl's 8 + 1; the backward pass symmetrizes V only
+    # after a failed pass, and with V symmetrized on every pass, as Crocoddyl does, the
+    # iterates follow Crocoddyl's)
     y = [pin.centerOfMass(task.robot.model, task.robot.model.createData(), x[:task.robot.model.nq])[1]
          for x in (result.xs[0], result.xs[-1])]
     assert y[1] - y[0] > 0.05  # it stepped sideways
@@ -167,12 +173,12 @@ def test_support_com_shift_and_a_step_in_place_converge(quadruped):
     assert result.converged
 
 
-def test_chained_trots_match_crocoddyl():
+def test_chained_trots_match_crocoddyl(croc):
     """Two trotting solves, the second from the first's last state with first_step off
     (next_gait), as Crocoddyl's examples chain them: one generator object, x0 = xs[-1]."""
     task = load_task(trot_doc())
     model = task.robot.model
-    gen = SimpleQuadrupedalGaitProblem(model, *ANYMAL_FEET)
+    gen = croc.utils.quadruped.SimpleQuadrupedalGaitProblem(model, *ANYMAL_FEET)
     args = (TROT["step_length"], TROT["step_height"], TROT["dt"], TROT["step_knots"], TROT["support_knots"])
     x0, problem = task.x0, task.build_problem()
     for cycle in range(2):
@@ -180,7 +186,7 @@ def test_chained_trots_match_crocoddyl():
         xs, us = problem.initial_guess()
         cus = cproblem.quasiStatic(list(xs[:-1]))
         result = FDDP(problem, th_stop=1e-9).solve(xs, us, max_iter=100)
-        solver = crocoddyl.SolverFDDP(cproblem)
+        solver = croc.SolverFDDP(cproblem)
         solver.th_stop = 1e-9
         assert solver.solve(list(xs), cus, 100, False) and result.converged, cycle
         assert rel(result.cost, solver.cost) <= 1e-6, (cycle, result.cost, solver.cost)
@@ -190,14 +196,14 @@ def test_chained_trots_match_crocoddyl():
     np.testing.assert_array_equal(problem.x0, x0)
 
 
-def test_default_guess_of_a_gait_task_is_crocoddyls_quasi_static(quadruped):
+def test_default_guess_of_a_gait_task_is_crocoddyls_quasi_static(croc, quadruped):
     """xs = [x0] * (T+1); us[t] = Crocoddyl's problem.quasiStatic of knot t's contacts;
     a zero row at each impulse knot (no controls)."""
     model = quadruped.state.model
     task = load_task(trot_doc())
     result = solve_task(task, max_iter=0)
     np.testing.assert_array_equal(result.xs, np.tile(task.x0, (task.T + 1, 1)))
-    cproblem = SimpleQuadrupedalGaitProblem(model, *ANYMAL_FEET).createTrottingProblem(
+    cproblem = croc.utils.quadruped.SimpleQuadrupedalGaitProblem(model, *ANYMAL_FEET).createTrottingProblem(
         task.x0, 0.15, 0.1, 1e-2, 10, 2)
     cus = cproblem.quasiStatic([task.x0] * task.T)
     impulses = [t for t, m in enumerate(cproblem.runningModels) if m.nu == 0]
@@ -209,14 +215,14 @@ def test_default_guess_of_a_gait_task_is_crocoddyls_quasi_static(quadruped):
             np.testing.assert_allclose(result.us[t], cus[t], rtol=0, atol=1e-9 * np.abs(cus[t]).max())
 
 
-def test_ddp_on_a_gait_matches_crocoddyls_ddp():
+def test_ddp_on_a_gait_matches_crocoddyls_ddp(croc):
     task = load_task(trot_doc())
     problem = task.build_problem()
     xs, us = problem.initial_guess()
     result = DDP(problem, SolverOptions(th_stop=1e-9)).solve(xs, us, max_iter=100)
-    cproblem = SimpleQuadrupedalGaitProblem(task.robot.model, *ANYMAL_FEET).createTrottingProblem(
+    cproblem = croc.utils.quadruped.SimpleQuadrupedalGaitProblem(task.robot.model, *ANYMAL_FEET).createTrottingProblem(
         task.x0, 0.15, 0.1, 1e-2, 10, 2)
-    solver = crocoddyl.SolverDDP(cproblem)
+    solver = croc.SolverDDP(cproblem)
     solver.th_stop = 1e-9
     assert solver.solve(list(xs), cproblem.quasiStatic(list(xs[:-1])), 100, False) and result.converged
     assert rel(result.cost, solver.cost) <= 1e-9, (result.cost, solver.cost)
