@@ -24,9 +24,10 @@ import umsgpack
 from ..errors import FrameNotFound, InputError, closest, names_list
 from ..multibody.collision import Obstacle
 from ..validation import as_float, as_vector
-from .report import report_html, task_report
-from .scene import (camera, frame_points, ground, ground_commands, marker_commands, obstacle_commands,
-                    problem_markers, robot_commands)
+from .report import cone_ratio, contact_tracks, report_html, task_report
+from .scene import (FOOT_COLORS, camera, cone_colors, floor_commands, foot_path_commands, force_arrow_commands,
+                    frame_points, ground, ground_commands, marker_commands, obstacle_commands, problem_markers,
+                    robot_commands)
 
 __all__ = ["GEOMETRIES", "export_html", "export_task_html"]
 
@@ -46,6 +47,12 @@ html, body { margin: 0; height: 100%; font-family: sans-serif; }
 #pinddp-root { display: flex; height: 100vh; }
 #pinddp-view { position: relative; flex: 1 1 auto; min-width: 0; overflow: hidden; }
 #meshcat-pane { width: 100%; height: 100vh; overflow: hidden; }
+#pinddp-legend { position: absolute; left: 6px; bottom: 22px; padding: 4px 6px; font-size: 11px;
+                 background: rgba(255, 255, 255, 0.85); border-radius: 3px; pointer-events: none; }
+#pinddp-legend .pinddp-cone-bar { display: inline-block; width: 60px; height: 9px; vertical-align: middle;
+                 background: linear-gradient(to right, #00ff00, #ffff00, #ff0000); }
+#pinddp-legend .pinddp-swatch { display: inline-block; width: 10px; height: 3px; margin: 0 2px 2px 4px;
+                 vertical-align: middle; outline: 1px solid #666; }
 #pinddp-hint { position: absolute; left: 6px; bottom: 4px; font-size: 11px; color: #ddd;
                pointer-events: none; }
 #pinddp-report { flex: 0 0 450px; height: 100vh; overflow-y: auto; box-sizing: border-box;
@@ -118,7 +125,7 @@ def _neutralize_urls(text: str) -> str:
     return _URL_RE.sub(lambda m: m.group(1) + r":\/\/", text)
 
 
-def _page(title, commands, config, panel):
+def _page(title, commands, config, panel, legend=None):
     main_js = (pathlib.Path(meshcat.viewer_assets_path()) / "dist" / "main.min.js").read_text(encoding="utf-8")
     scene = ",\n".join('"' + base64.b64encode(umsgpack.packb(c.lower())).decode("ascii") + '"' for c in commands)
     config_js = json.dumps(config).replace("</", "<\\/")
@@ -131,7 +138,7 @@ def _page(title, commands, config, panel):
 <style>{_CSS}</style></head>
 <body>
 <div id="pinddp-root">
-<div id="pinddp-view"><div id="meshcat-pane"></div><div id="pinddp-hint">{hint}</div></div>
+<div id="pinddp-view"><div id="meshcat-pane"></div>{legend or ""}<div id="pinddp-hint">{hint}</div></div>
 {report}
 </div>
 <div id="pinddp-status" hidden data-loaded="0" data-errors="-1"></div>
@@ -225,7 +232,8 @@ def _frame_path(model, qs, path_frame):
 
 
 def export_html(path, model, visual_model, qs, dt, *, target=None, obstacles=(), path_frame=None,
-                report=None, title="pinddp", geometry="visual", collision_model=None) -> pathlib.Path:
+                report=None, title="pinddp", geometry="visual", collision_model=None,
+                contacts=None) -> pathlib.Path:
     """Write the trajectory `qs` as one self-contained HTML page and return its path.
 
     model: pinocchio.Model; visual_model: its VISUAL pinocchio.GeometryModel.
@@ -244,7 +252,13 @@ def export_html(path, model, visual_model, qs, dt, *, target=None, obstacles=(),
     report: optional dict drawn beside the view (pinddp.viz.report.task_report makes one):
       "history" (list of per-iteration dicts with keys among cost, stop, max_gap,
       max_violation, al_round), "q" (N, nq) with "q_lower"/"q_upper" (nq,), "tau" (N-1, nu)
-      with "tau_limit" (nu,), "summary" (dict).
+      with "tau_limit" (nu,), "summary" (dict), "contacts" (as below: its plots).
+    contacts: the contact forces along qs (N = T + 1 rows), pinddp.viz.report.contact_tracks
+      of a legged robot's solve: the page then draws the floor as a plate at z = 0, each
+      foot frame's path, and per knot an arrow at each foot in contact, its force [N]
+      scaled to metres (the legend says how), coloured green (on the cone's axis) through
+      yellow to red (on or outside the friction cone); none at impulse knots and at the
+      last configuration (no knot).
     Open the page with `#t=SECONDS` appended to show the robot paused at that time.
     The floor grid lies at z = 0 (lower if the robot goes below) under the scene; the camera
     frames the robot's frames and the markers, so every geometry option gives the same view.
@@ -258,19 +272,26 @@ def export_html(path, model, visual_model, qs, dt, *, target=None, obstacles=(),
     panel = None if report is None else report_html(report, model, dt, title)
 
     fps = 1.0 / dt  # key times are knot indices; three.js divides them by fps
-    commands = robot_commands(model, drawn, qs, fps, decimated=geometry == "decimated")
+    legged = None if contacts is None else _legged(model, qs, contacts)
     path_points = _frame_path(model, qs, path_frame)
     extra = [ob.center for ob in obstacles] + ([] if target is None else [target.translation])
+    extra += [] if legged is None else list(legged["tips"])
     points = list(frame_points(model, qs)) + extra + ([] if path_points is None else list(path_points))
-    grid = ground(points)
+    grid = ground(points, None if legged is None else legged["floor"])
     view = camera(points, grid)
     size = min(max(view["radius"] * 0.25, 0.05), 0.2)
+    commands, clips, legend = [], {}, None
+    if legged is not None:
+        commands, clips = force_arrow_commands(legged["feet"], legged["vectors"], legged["colors"], fps, size)
+        commands += floor_commands(grid) + foot_path_commands(legged["feet"])
+        legend = _legend(legged)
+    commands += robot_commands(model, drawn, qs, fps, decimated=geometry == "decimated", extra_clips=clips)
     commands += ground_commands(grid) + obstacle_commands(obstacles) + marker_commands(target, path_points, size)
 
     config = {"camera": view, "ground": grid, "duration": (len(qs) - 1) * dt, "dt": dt}
     out = pathlib.Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(_page(str(title), commands, config, panel), encoding="utf-8")
+    out.write_text(_page(str(title), commands, config, panel, legend), encoding="utf-8")
     log.info("wrote %s (%.1f MB, %d scene commands)", out, out.stat().st_size / 1e6, len(commands))
     return out
 
@@ -279,8 +300,69 @@ def export_task_html(path, task, result, geometry="visual") -> pathlib.Path:
     """`export_html` of a solved task: the trajectory of `result` (a pinddp.tasks.TaskResult)
     with what the task's problem asks to be drawn (target, its frame's path, obstacles:
     pinddp.viz.scene.problem_markers) and the report of pinddp.viz.report.task_report;
+    with contacts (a gait) their forces (pinddp.viz.report.contact_tracks) and the feet's
+    paths instead of the target (the swing-foot costs have many);
     geometry: one of GEOMETRIES (the robot's collision model for "collision")."""
     robot, problem = task.robot, task.build_problem()
-    return export_html(path, robot.model, robot.visual_model, result.xs, task.dt,
-                       **problem_markers(problem), report=task_report(problem, result),
-                       title=f"pinddp: {task.name}", geometry=geometry, collision_model=robot.collision_model)
+    markers, report = problem_markers(problem), task_report(problem, result)
+    contacts = contact_tracks(problem, result.xs, result.us)
+    if contacts is not None:
+        markers.update(target=None, path_frame=None)
+        report["contacts"] = contacts
+    return export_html(path, robot.model, robot.visual_model, result.xs, task.dt, **markers, report=report,
+                       title=f"pinddp: {task.name}", geometry=geometry, collision_model=robot.collision_model,
+                       contacts=contacts)
+
+
+# ----------------------------------------------------------------------------- legged robots
+
+_ARROW_STEP = 0.1  # [m] the legend's arrow length
+
+
+def _legged(model, qs, contacts):
+    """What export_html draws of `contacts` (contact_tracks) along qs (N, nq): "feet" {frame:
+    (N, 3) world path}, "vectors" {frame: (N, 3) [m] the arrow, NaN: none}, "colors" {frame:
+    (N, 3) RGB}, "tips" (k, 3) arrow ends, "floor" z [m], "newtons" per _ARROW_STEP, "mus"."""
+    if not isinstance(contacts, dict) or not {"frames", "force", "mu"} <= set(contacts):
+        raise InputError("contacts must be a dict with keys frames, force, mu (pinddp.viz.report.contact_tracks)")
+    N, frames = len(qs), list(contacts["frames"])
+    force = {f: np.array(contacts["force"][f], dtype=float).reshape(-1, 3) for f in frames}
+    bad = [f for f in frames if len(force[f]) != N - 1]
+    if bad:
+        raise InputError(f"contacts: the forces of {names_list(bad)} must have N - 1 = {N - 1} rows (one per knot), "
+                         f"got {len(force[bad[0]])}")
+    feet = {f: _frame_path(model, qs, f) for f in frames}
+    for f in frames:  # the last configuration is no knot: no forces
+        force[f] = np.vstack([force[f], np.full((1, 3), np.nan)])
+    mu = {f: np.append(np.asarray(contacts["mu"][f], dtype=float), np.nan) for f in frames}
+    norms = [np.linalg.norm(v, axis=1) for v in force.values()]
+    biggest = max((float(np.nanmax(n)) for n in norms if np.isfinite(n).any()), default=0.0)
+    heights = frame_points(model, qs)[:, 2]
+    in_contact = np.concatenate([feet[f][np.isfinite(force[f][:, 0]), 2] for f in frames] + [[0.0]])
+    floor = 0.0 if in_contact.min() > -0.01 else float(in_contact.min())  # flat ground at z = 0
+    # the largest force about the robot's height long (at least), at a round number of N per 0.1 m
+    newtons = _round_up(biggest * _ARROW_STEP / max(heights.max() - floor, 0.1)) if biggest > 0 else 100.0
+    vectors = {f: force[f] * (_ARROW_STEP / newtons) for f in frames}
+    tips = np.vstack([feet[f] + np.nan_to_num(vectors[f]) for f in frames])
+    colors = {f: cone_colors(cone_ratio(force[f], mu[f])) for f in frames}
+    mus = sorted({float(m) for v in mu.values() for m in v if np.isfinite(m)})
+    return {"feet": feet, "vectors": vectors, "colors": colors, "tips": tips, "floor": floor,
+            "newtons": newtons, "mus": mus}
+
+
+def _round_up(x):
+    """The smallest 1, 2 or 5 times a power of ten >= x > 0."""
+    base = 10.0 ** np.floor(np.log10(x))
+    return float(next(m * base for m in (1, 2, 5, 10) if m * base >= x * (1 - 1e-12)))
+
+
+def _legend(legged):
+    """The view's legend of the contact arrows and the foot paths (HTML)."""
+    swatches = "".join(f'<span class="pinddp-swatch" style="background:#{FOOT_COLORS[i % len(FOOT_COLORS)]:06x}">'
+                       f'</span>{html.escape(f)} ' for i, f in enumerate(legged["feet"]))
+    mu = ", ".join(f"{m:g}" for m in legged["mus"]) or "-"
+    return (f'<div id="pinddp-legend" data-newtons-per-decimetre="{legged["newtons"]:g}">'
+            f'<b>Contact forces</b>: arrow {_ARROW_STEP:g} m = {legged["newtons"]:g} N<br>'
+            f'<span class="pinddp-cone-bar"></span> ||f<sub>t</sub>|| / (&mu; f<sub>n</sub>): 0 &rarr; 1 '
+            f'(red: on or outside the cone), &mu; = {mu}<br>'
+            f'no arrow at touch-downs (impulse knots)<br>foot paths: {swatches}</div>')

@@ -14,8 +14,9 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InputError
+from ..multibody.contact_forces import DEFAULT_MU, cone_violation, knot_forces, knot_mu
 
-__all__ = ["report_html", "task_report"]
+__all__ = ["report_html", "task_report", "contact_tracks", "cone_ratio", "contact_plots"]
 
 # History keys whose zero is an answer, not a missing value: said in words, not plotted.
 _ZERO_MEANS = {"max_gap": "feasible throughout", "max_violation": "constraints satisfied throughout"}
@@ -96,10 +97,10 @@ def _round_labels(vlines, px, x0, x1, left, right, top, bottom):
     return out
 
 
-def _svg_plot(title, series, *, log_y=False, x_label="", hlines=(), vlines=(), w=405, h=170):
+def _svg_plot(title, series, *, log_y=False, x_label="", hlines=(), vlines=(), w=405, h=170, note_skipped=True):
     """One line plot as inline SVG. series: [(label, x, y, color)]; hlines: [(y, color)];
     vlines: [(x, label)]. Non-finite (and, on a log axis, non-positive) samples are skipped
-    and break the line."""
+    and break the line, said in a note unless note_skipped is False (NaN meaning "none")."""
     ml, mr, mt, mb = 50, 10, 22, 30
     pw, ph = w - ml - mr, h - mt - mb
     h0 = h
@@ -113,6 +114,7 @@ def _svg_plot(title, series, *, log_y=False, x_label="", hlines=(), vlines=(), w
     pts = [[(float(x), ty(y)) for x, y in zip(xs, ys) if _num(x) is not None] for _, xs, ys, _ in series]
     raw = [_num(y) for _, xs, ys, _ in series for x, y in zip(xs, ys) if _num(x) is not None]
     note = _skipped_note(sum(v is None for v in raw), sum(v is not None and v <= 0 for v in raw), log_y)
+    note = note if note_skipped else ""
     h += 12 if note else 0  # the note gets its own line under the axis label
     yv = [y for s in pts for _, y in s if y is not None] + [v for v in (ty(y) for y, _ in hlines) if v is not None]
     xv = [x for s in pts for x, _ in s]
@@ -227,6 +229,8 @@ def report_html(report, model, dt, title):
                     continue
                 parts.append(_svg_plot(f"{label} (log)", [("", it, ys, _COLORS[0])], log_y=True,
                                        x_label="iteration", vlines=vlines))
+    if report.get("contacts"):  # legged robots: before the (many) joint plots
+        parts += contact_plots(report["contacts"], dt)
     q = _report_array(report, "q", 2)
     if q is not None:
         lo = _report_array(report, "q_lower", 1, q.shape[1])
@@ -263,3 +267,69 @@ def _cell(v):
     if x is not None:
         return f"{x:.6g}"
     return str(v)
+
+
+# ----------------------------------------------------------------------------- contacts
+
+
+def contact_tracks(problem, xs, us):
+    """The contact forces of (xs (T+1, nx), us (T, nu)) by foot frame, for the page's arrows
+    and plots (pinddp.multibody.contact_forces.knot_forces), or None without any contact:
+    {"frames": [foot frame names, in order of first contact], "force": {frame: (T, 3) [N]},
+    "impulse": {frame: (T, 3) [N s]}, "mu": {frame: (T,)}, "impulse_knots": (T,) bool}.
+    World axes, the force the ground applies (6D contacts: its force part); NaN rows where
+    the frame has no such force. mu: the knot's cone coefficient for that contact
+    (contact_forces.knot_mu), else the first any knot sets, else DEFAULT_MU."""
+    models, forces, T = problem.running_models, knot_forces(problem, xs, us), problem.T
+    if not any(forces):
+        return None
+    found = (knot_mu(m, n) for m, kf in zip(models, forces) for n in kf)
+    fallback = next((v for v in found if v is not None), DEFAULT_MU)
+    out = {"frames": [], "force": {}, "impulse": {}, "mu": {},
+           "impulse_knots": np.array([kf.impulse for kf in forces])}
+    for t, (m, kf) in enumerate(zip(models, forces)):
+        for name, f in kf.items():
+            frame = kf.frames[name]
+            if frame not in out["frames"]:
+                out["frames"].append(frame)
+                for key, shape in (("force", (T, 3)), ("impulse", (T, 3)), ("mu", (T,))):
+                    out[key][frame] = np.full(shape, np.nan)
+            out["impulse" if kf.impulse else "force"][frame][t] = f[:3]
+            if not kf.impulse:
+                mu = knot_mu(m, name)
+                out["mu"][frame][t] = fallback if mu is None else mu
+    return out
+
+
+def cone_ratio(force, mu) -> np.ndarray:
+    """||f_t|| / (mu f_n) of forces (N, 3) [N] (normal: world z, flat ground) with mu (N,):
+    0 on the normal, 1 on the cone, > 1 outside it, inf where f_n <= 0 (pulling), NaN
+    where the force is NaN (no contact)."""
+    f = np.asarray(force, dtype=float).reshape(-1, 3)
+    fn, ft = f[:, 2], np.hypot(f[:, 0], f[:, 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = ft / (np.asarray(mu, dtype=float) * fn)
+    return np.where(np.isnan(fn), np.nan, np.where(fn > 0, ratio, np.inf))
+
+
+def contact_plots(contacts, dt):
+    """The report's section on `contacts` (contact_tracks): per foot frame, its normal force
+    f_n, tangential norm ||f_t|| and the cone's bound mu f_n [N] over t = knot * dt [s], its
+    touch-downs (impulse knots) marked; above them the largest cone violation."""
+    T = len(contacts["impulse_knots"])
+    t = np.arange(T) * dt
+    worst = max((cone_violation(f, mu) for frame in contacts["frames"]
+                 for f, mu in zip(contacts["force"][frame], contacts["mu"][frame]) if np.isfinite(mu)), default=0.0)
+    mus = sorted({float(m) for frame in contacts["frames"] for m in contacts["mu"][frame] if np.isfinite(m)})
+    inside = "inside the cone throughout" if worst == 0.0 else f"largest violation {worst:.3g} N"
+    parts = ["<h2>Contact forces [N] and friction cones</h2>",
+             f'<p class="pinddp-note">||f_t|| &le; &mu; f_n, &mu; = {", ".join(f"{m:g}" for m in mus) or "-"}: '
+             f'{inside}; dashed: touch-downs (impulse knots, no force drawn)</p>']
+    for frame in contacts["frames"]:
+        f, mu = contacts["force"][frame], contacts["mu"][frame]
+        fn, ft = f[:, 2], np.hypot(f[:, 0], f[:, 1])
+        touchdowns = [(t[k], "touchdown") for k in np.nonzero(np.isfinite(contacts["impulse"][frame][:, 0]))[0]]
+        series = [("f_n", t, fn, _COLORS[0]), ("|f_t|", t, ft, _COLORS[4]), ("mu f_n", t, mu * fn, _COLORS[1])]
+        parts.append(_svg_plot(f"{frame}", series, x_label="t [s]", vlines=touchdowns, h=150, note_skipped=False)
+                     .replace('<svg class="pinddp-plot"', '<svg class="pinddp-plot pinddp-contact"', 1))
+    return parts

@@ -27,7 +27,8 @@ except ImportError:  # pragma: no cover
     coal = None
 
 __all__ = ["ROOT", "GRID_COLOR", "robot_commands", "obstacle_commands", "marker_commands", "ground_commands",
-           "ground", "grid_corners", "frame_points", "camera", "problem_markers"]
+           "ground", "grid_corners", "frame_points", "camera", "problem_markers", "FOOT_COLORS", "floor_commands",
+           "foot_path_commands", "arrow_tracks", "force_arrow_commands", "cone_colors"]
 
 log = logging.getLogger(__name__)
 
@@ -211,9 +212,11 @@ def _se3_matrix(M: pin.SE3) -> np.ndarray:
     return np.asarray(M.homogeneous, float)
 
 
-def robot_commands(model, visual_model, qs, fps, decimated=False):
+def robot_commands(model, visual_model, qs, fps, decimated=False, extra_clips=None):
     """SetObject + initial SetTransform per geometry, and one animation clip per geometry.
-    qs: (N, nq); fps: animation frames per second (1 / dt); decimated: see _geometry_parts."""
+    qs: (N, nq); fps: animation frames per second (1 / dt); decimated: see _geometry_parts;
+    extra_clips: {path: AnimationClip} of other objects (set before), played with the robot
+    (MeshCat plays one animation)."""
     data, gdata = model.createData(), pin.GeometryData(visual_model)
     n = len(visual_model.geometryObjects)
     pos = np.zeros((len(qs), n, 3))
@@ -244,6 +247,7 @@ def robot_commands(model, visual_model, qs, fps, decimated=False):
             "position": mca.AnimationTrack("position", "vector3", frames, pos[:, i].tolist()),
             "quaternion": mca.AnimationTrack("quaternion", "quaternion", frames, quat[:, i].tolist()),
         })
+    clips.update(extra_clips or {})
     if clips and len(qs) > 1:  # one configuration: the SetTransforms say it all
         commands.append(mcc.SetAnimation(mca.Animation(clips, default_framerate=fps), play=True))
     return commands
@@ -303,17 +307,18 @@ def _nice_step(span, lines=12):
     return float(base * next(m for m in (1, 2, 5, 10) if m * base >= raw))
 
 
-def ground(points):
-    """The floor grid under `points` (k, 3) [m]: {"z": height (0, or lower if something is
-    below 0), "cell": line spacing, "x": (lo, hi), "y": (lo, hi)}: the points' horizontal
-    extent widened by a margin and rounded out to whole cells."""
+def ground(points, floor=None):
+    """The floor grid under `points` (k, 3) [m]: {"z": height (`floor` if given, else 0 or
+    lower if something is below 0), "cell": line spacing, "x": (lo, hi), "y": (lo, hi)}:
+    the points' horizontal extent widened by a margin and rounded out to whole cells."""
     pts = np.asarray(points, float).reshape(-1, 3)
     lo, hi = pts[:, :2].min(axis=0), pts[:, :2].max(axis=0)
     margin = max(0.25 * float(np.max(hi - lo)), 0.2)
     cell = _nice_step(float(np.max(hi - lo)) + 2 * margin)
     lo, hi = np.floor((lo - margin) / cell) * cell, np.ceil((hi + margin) / cell) * cell
     lo, hi = lo.round(12) + 0.0, hi.round(12) + 0.0  # 0.30000000000000004 -> 0.3
-    return {"z": min(0.0, float(pts[:, 2].min())), "cell": cell,
+    z = min(0.0, float(pts[:, 2].min())) if floor is None else float(floor)
+    return {"z": z, "cell": cell,
             "x": (float(lo[0]), float(hi[0])), "y": (float(lo[1]), float(hi[1]))}
 
 
@@ -360,3 +365,102 @@ def camera(points, grid=None):
         min_distance = float(depth.max()) + 0.1 * radius + 0.05
     return {"target": target.tolist(), "radius": radius, "direction": _VIEW_DIRECTION.tolist(),
             "min_distance": min_distance}
+
+
+# ----------------------------------------------------------------------------- legged robots
+
+# Foot path colours (RGB hex), apart from the arrows' green-yellow-red and the grid's blue.
+FOOT_COLORS = (0xFF4FD8, 0x00E5FF, 0xB388FF, 0xFFFFFF, 0xFF9E40, 0x7CFFCB)
+_FLOOR_COLOR, _FLOOR_OPACITY = 0x33445A, 0.55
+_Y = np.array([0.0, 1.0, 0.0])
+
+
+def floor_commands(grid):
+    """A flat, half-transparent plate under the `ground` grid: the ground legged robots stand on."""
+    (x0, x1), (y0, y1) = grid["x"], grid["y"]
+    plate = _Mesh(mcg.Box([x1 - x0, y1 - y0, 2e-3]),
+                  mcg.MeshLambertMaterial(color=_FLOOR_COLOR, opacity=_FLOOR_OPACITY))
+    T = _translate([(x0 + x1) / 2, (y0 + y1) / 2, grid["z"] - 3e-3])  # top 2 mm under the floor
+    return [mcc.SetObject(plate, path=ROOT.append("floor")), mcc.SetTransform(T, ROOT.append("floor"))]
+
+
+def foot_path_commands(paths):
+    """One line per foot through its world positions: paths {frame name: (N, 3) [m]}."""
+    commands = []
+    for i, (name, points) in enumerate(paths.items()):
+        line = mcg.Line(mcg.PointsGeometry(np.asarray(points, np.float32).T),
+                        mcg.LineBasicMaterial(color=FOOT_COLORS[i % len(FOOT_COLORS)], linewidth=2.0))
+        commands.append(mcc.SetObject(line, path=ROOT.append("feet").append(name)))
+    return commands
+
+
+def arrow_tracks(points, vectors, colors, head):
+    """The animation tracks of one arrow along (N,) frames: points (N, 3) [m] its tail,
+    vectors (N, 3) [m] its length and direction (NaN rows: hidden), colors (N, 3) RGB in
+    [0, 1]. The arrow's group
+    turns its +y onto the vector; the shaft (a unit cylinder along y) is stretched to the
+    length less the head, the head (a cone `head` [m] long) sits on it, shrunk on short
+    arrows. A hidden frame holds the last shown arrow (before any, the first): no arrow
+    slides between knots toward a hidden pose. Returns {part: {track name: (jstype,
+    values)}} for parts "", "shaft", "head", and "color" {"material.color": ...} of both
+    parts' meshes."""
+    vectors = np.asarray(vectors, dtype=float)
+    shown = np.all(np.isfinite(vectors), axis=1)
+    visible = shown & (np.linalg.norm(np.nan_to_num(vectors), axis=1) > 0)
+    held = np.maximum.accumulate(np.where(shown, np.arange(len(shown)), -1))
+    held = np.where(held >= 0, held, int(np.argmax(shown)))
+    points, vectors = np.asarray(points, dtype=float)[held], np.nan_to_num(vectors[held])
+    colors = np.asarray(colors, dtype=float)[held]
+    length = np.linalg.norm(vectors, axis=1)
+    quat, hl = [], np.minimum(length, head)
+    for v, L in zip(vectors, length):
+        q = pin.Quaternion.FromTwoVectors(_Y, v / L) if L > 0 else pin.Quaternion.Identity()
+        quat.append(q.coeffs().tolist())  # x y z w, as three.js
+    stem = np.maximum(length - hl, 1e-6)  # a zero scale would make the matrix singular
+    k = np.maximum(hl / head, 1e-6)
+    return {"": {"position": ("vector3", points.tolist()),
+                 "quaternion": ("quaternion", quat), "visible": ("boolean", visible.tolist())},
+            "shaft": {"scale": ("vector3", [[1.0, s, 1.0] for s in stem])},
+            "head": {"position": ("vector3", [[0.0, s, 0.0] for s in stem]),
+                     "scale": ("vector3", [[c, c, c] for c in k])},
+            "color": {"material.color": ("color", colors.tolist())}}
+
+
+def force_arrow_commands(points, vectors, colors, fps, size):
+    """Animated arrows, one per foot: points / vectors {frame name: (N, 3) [m]} (see
+    arrow_tracks), colors {frame name: (N, 3) RGB in [0, 1]}; fps: frames per second;
+    size [m]: the scene's marker size (the arrows' thickness and head length follow it).
+    Returns (commands, {path: AnimationClip}) for the page's one SetAnimation."""
+    commands, clips, frames = [], {}, list(range(len(next(iter(points.values()), []))))
+    head, radius = 0.25 * size, 0.04 * size
+    for name in points:
+        path = ROOT.append("forces").append(name)
+        parts = {"shaft": mcg.Cylinder(1.0, radius), "head": mcg.Cylinder(head, radiusTop=0.0, radiusBottom=2.5 * radius)}
+        offsets = {"shaft": 0.5, "head": head / 2}  # three.js cylinders are centred: put their base at 0
+        tracks = arrow_tracks(points[name], vectors[name], colors[name], head)
+        for part, geometry in parts.items():
+            # drawn over the robot (no depth test; transparent objects come after the opaque
+            # ones): the forces point up the legs, which would hide them
+            material = mcg.MeshBasicMaterial(color=0x00FF00, transparent=True, opacity=0.95, depthTest=False)
+            mesh = _Mesh(geometry, material, _translate([0.0, offsets[part], 0.0]))
+            commands.append(mcc.SetObject(mesh, path=path.append(part)))
+            clips[path.append(part).append("<object>")] = _clip(tracks["color"], frames, fps)
+            clips[path.append(part)] = _clip(tracks[part], frames, fps)
+        clips[path] = _clip(tracks[""], frames, fps)
+    return commands, clips
+
+
+def _clip(tracks, frames, fps):
+    return mca.AnimationClip(fps=fps, tracks={name: mca.AnimationTrack(name, jstype, frames, values)
+                                              for name, (jstype, values) in tracks.items()})
+
+
+def cone_colors(ratio) -> np.ndarray:
+    """(N, 3) RGB in [0, 1] of cone ratios ||f_t|| / (mu f_n) (N,): green at 0 (on the
+    cone's axis), yellow at 0.5, red at 1 and beyond (on or outside the cone; inf: a
+    pulling contact); NaN (no force) grey."""
+    r = np.asarray(ratio, dtype=float)
+    c = np.clip(np.nan_to_num(r, nan=0.0, posinf=1.0), 0.0, 1.0)
+    rgb = np.stack([np.minimum(2 * c, 1.0), np.minimum(2 * (1 - c), 1.0), np.zeros_like(c)], axis=1)
+    rgb[np.isnan(r)] = 0.5
+    return rgb
