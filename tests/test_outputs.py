@@ -121,8 +121,14 @@ def test_atomic_path_keeps_the_previous_file_when_the_writer_fails(tmp_path):
             tmp.write_text("half")
             raise RuntimeError("cut short")
     assert target.read_text() == "previous" and [p.name for p in tmp_path.iterdir()] == ["out.html"]
-    atomic_write_text(target, "new")
+    target.chmod(0o640)
+    atomic_write_text(target, "new")  # the mode of the file it replaces, not mkstemp's 0600
     assert target.read_text() == "new" and [p.name for p in tmp_path.iterdir()] == ["out.html"]
+    assert target.stat().st_mode & 0o777 == 0o640
+    umask = os.umask(0o022)
+    os.umask(umask)
+    atomic_write_text(tmp_path / "fresh.json", "{}")  # a new file: as open() would make it
+    assert (tmp_path / "fresh.json").stat().st_mode & 0o777 == 0o666 & ~umask
 
 
 def test_check_output_path_names_the_option_and_the_path(tmp_path):

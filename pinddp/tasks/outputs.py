@@ -31,6 +31,8 @@ __all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "check_outp
            "strict", "unstrict", "dumps_strict", "NONFINITE"]
 
 NONFINITE = "nonfinite"  # the member that names the nulls standing for non-finite floats
+_UMASK = os.umask(0o022)  # read once (os.umask can only be read by setting it), put back
+os.umask(_UMASK)
 _FLOATS = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
 
 
@@ -42,6 +44,8 @@ def atomic_path(path):
     fd, name = tempfile.mkstemp(prefix=f".{out.name}.tmp-", suffix=out.suffix, dir=out.parent)
     os.close(fd)
     tmp = pathlib.Path(name)
+    # mkstemp makes it private (0600): give it the target's mode, or a new file's
+    os.chmod(tmp, out.stat().st_mode & 0o7777 if out.is_file() else 0o666 & ~_UMASK)
     try:
         yield tmp
         with open(tmp, "rb+") as fh:  # the data on disk before the rename makes it visible
