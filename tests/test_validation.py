@@ -567,7 +567,7 @@ def test_one_naming_rule_for_costs_and_constraints():
         unique_name("obstacle", "obstacle", {"obstacle"}, "t", "constraint")
     task = {"robot": {"model": "double_pendulum"}, "problem": {"T": 3, "dt": 0.01},
             "cost": [{"kind": "control", "weight": 1.0}],
-            "constraint": [{"kind": "joint_velocity_limits", "name": "v"},
+            "constraint": [{"kind": "joint_velocity_limits", "name": "v", "lower": [-1, -1], "upper": [1, 1]},
                            {"kind": "joint_position_limits", "name": "v"}]}
     with raises(pinddp.TaskError, "[[constraint]] #2 (joint_position_limits).name: the name 'v' is used by "
                                   "another constraint"):

@@ -24,7 +24,7 @@ from .request import KinematicsRequest
 
 __all__ = [
     "Constraint", "ConstraintData", "ResidualConstraint", "ResidualEquality", "PythonConstraint",
-    "violation",
+    "violation", "start_infeasibility",
 ]
 
 
@@ -37,6 +37,28 @@ def violation(constraint, g) -> np.ndarray:
     if nan.any():
         v[nan] = np.inf
     return v
+
+
+def start_infeasibility(problem, tol: float = 1e-6) -> str:
+    """Why no solve can satisfy problem's constraints, known before solving, or "":
+    the first inequality of knot 0 that depends on the state only (joint limits, obstacles,
+    frame boxes) and that x0 violates by more than tol. x0 is fixed, so such a violation
+    stays whatever the controls (a solve would only find it out after its AL rounds)."""
+    model = problem.running_models[0]
+    hard = [(i, c) for i, c in enumerate(model.constraints) if not (c.equality or c.uses_u)]
+    if not hard:
+        return ""
+    X, U = np.asarray(problem.x0, dtype=float)[None, :], np.zeros((1, model.nu))
+    ad = model.create_data(1)
+    model.calc(ad, X, U)  # the kinematics the constraints read
+    for i, c in hard:
+        c.calc(ad.constraints[i], ad, X, U)
+        g = ad.constraints[i].g[0]
+        if g.size and not np.nanmin(g) >= -tol:
+            row = int(np.argmin(np.where(np.isnan(g), -np.inf, g)))
+            return (f"constraint {c.name!r} cannot hold at the start state x0, which is fixed (no solve can "
+                    f"satisfy it): {c.describe(row, float(g[row]))}")
+    return ""
 
 
 class ConstraintData:
@@ -71,6 +93,11 @@ class Constraint:
 
     def calc_diff(self, data, ad, X, U=None):  # pragma: no cover - interface
         raise NotImplementedError
+
+    def describe(self, row: int, g: float) -> str:
+        """What a violated value g of row `row` means, for messages (subclasses name the
+        joint, geometry, ... and the amount)."""
+        return f"row {row} has g = {g:.6g}, {'|g|' if self.equality else '-g'} = {abs(g):.3g} too large"
 
     def __repr__(self):
         return f"{type(self).__name__}({self.name!r}, nc={self.nc})"

@@ -64,10 +64,16 @@ class ProblemData:
 MAX_BYTES = 4 << 30  # the solver's per-knot buffers must fit in a few GiB
 
 
-def _check_size(T: int, ndx: int, nu: int) -> None:
+def _check_size(T: int, ndx: int, nu: int, constrained: bool = False) -> None:
     """InputError when the stacked buffers of T knots (derivatives, Riccati) would need
     more than MAX_BYTES: a typo such as T = 1e9 fails here, not in the allocator."""
-    per_knot = 8 * (6 * ndx * ndx + 4 * ndx * nu + 3 * nu * nu + 8 * (ndx + nu))
+    # Measured (tracemalloc peak of build + a 2-iteration solve, T = 2500 minus T = 500):
+    # FDDP ur5 (ndx 12, nu 6) 28.0 kB/knot, panda (14, 7) 35.8, tiago_dual (28, 14) 124.8,
+    # double_pendulum (4, 2) 6.6; with the URDF joint/torque limits (the AL's two more
+    # problem datas and the constraint stacks) ur5 60.0, panda 78.7, tiago_dual 290.5.
+    # Fitted: words * 2.1 (x 5 constrained) + 4.6 kB, words = the buffers' 8-byte entries.
+    words = 6 * ndx * ndx + 4 * ndx * nu + 3 * nu * nu + 8 * (ndx + nu)
+    per_knot = int(8 * words * (5.0 if constrained else 2.1)) + 4600
     need = per_knot * (T + 1)
     if need > MAX_BYTES:
         raise InputError(f"the horizon T = {T} needs about {need / 2**30:.3g} GiB of solver buffers "
@@ -82,7 +88,8 @@ class ShootingProblem:
         if T is not None:
             T = as_int(T, "the horizon T (number of running knots)", low=1)
             if isinstance(terminal, ActionModel) and isinstance(running, ActionModel):
-                _check_size(T, terminal.state.ndx, running.nu)  # before a list of T models
+                _check_size(T, terminal.state.ndx, running.nu,  # before a list of T models
+                            bool(running.constraints or terminal.constraints))
         if isinstance(running, ActionModel):
             if T is None:
                 raise InputError("give the horizon T with a single running model")

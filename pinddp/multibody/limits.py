@@ -39,6 +39,16 @@ def _finite(b):
     return np.isfinite(b) & (np.abs(b) < _NO_LIMIT)
 
 
+def _bound_text(box, row: int, g: float, what: str) -> str:
+    """'<what> is <value>, <amount> below its lower bound <bound>' for row `row` of a box
+    constraint (rows, sign, lower, upper as _Box sets them) whose value there is g < 0."""
+    i, lower = int(box.rows[row]), box.sign[row] > 0
+    bound = box.lower[i] if lower else box.upper[i]
+    value = bound + g if lower else bound - g
+    side = "below its lower" if lower else "above its upper"
+    return f"{what} is {value:.6g}, {-g:.3g} {side} bound {bound:.6g}"
+
+
 class _Box(Constraint):
     """lower <= y(x, u) <= upper on selected entries of a vector y, as rows
     g = [y_i - lower_i ; upper_i - y_i] (finite bounds only)."""
@@ -58,6 +68,13 @@ class _Box(Constraint):
     def _values(self, data, y):
         np.multiply(y[:, self.rows], self.sign, out=data.g)
         data.g += self.offset
+
+    def entry_name(self, i: int) -> str:
+        """What entry i of y is, for messages."""
+        return f"entry {i}"
+
+    def describe(self, row, g):
+        return _bound_text(self, row, g, self.entry_name(int(self.rows[row])))
 
 
 class JointPositionLimits(_Box):
@@ -86,6 +103,9 @@ class JointPositionLimits(_Box):
                 self.vidx[i] = jm.idx_v + k
         self._set_rows(qi, lower, upper)
 
+    def entry_name(self, i):
+        return f"joint {_joint_of(self.state.model, i, True)!r} position q[{i}]"
+
     def create_data(self, N):
         d = super().create_data(N)
         for r, (i, s) in enumerate(zip(self.rows, self.sign)):
@@ -104,8 +124,7 @@ def _urdf_default(model, limit, what: str, idx, name: str) -> np.ndarray:
     limit = np.asarray(limit, dtype=float)
     for i in idx:
         if not limit[i] > 0:
-            joint = next(model.names[j] for j in range(1, model.njoints)
-                         if model.joints[j].idx_v <= i < model.joints[j].idx_v + model.joints[j].nv)
+            joint = _joint_of(model, i, False)
             raise InputError(f"{name}: the URDF gives joint {joint!r} {what} limit {limit[i]:g}, i.e. none; "
                              f"{_GIVE_BOUNDS}")
     return limit
@@ -128,6 +147,9 @@ class JointVelocityLimits(_Box):
         upper = _bounds(upper, model.nv, vmax, "upper")
         lower = _bounds(lower, model.nv, None if vmax is None else -vmax, "lower")
         self._set_rows(idx, lower, upper)
+
+    def entry_name(self, i):
+        return f"joint {_joint_of(self.state.model, i, False)!r} velocity v[{i}]"
 
     def create_data(self, N):
         d = super().create_data(N)
@@ -191,6 +213,16 @@ class TorqueLimits(_Box):
             np.multiply(ad.dyn.dtau_du[:, self.rows, :], s, out=data.Gu)
 
 
+def _joint_of(model, i: int, configuration: bool) -> str:
+    """The name of the joint owning configuration (or velocity) index i."""
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        start, n = (jm.idx_q, jm.nq) if configuration else (jm.idx_v, jm.nv)
+        if start <= i < start + n:
+            return model.names[j]
+    return f"#{i}"
+
+
 def _joint_ids(model, joints):
     if joints is None:
         return list(range(1, model.njoints))
@@ -231,6 +263,10 @@ class FrameBox(Constraint):
         req = KinematicsRequest()
         req.placement.add(self.frame_id)
         return req
+
+    def describe(self, row, g):
+        frame = self.state.model.frames[self.frame_id].name
+        return _bound_text(self, row, g, f"frame {frame!r} world {'xyz'[int(self.rows[row])]} [m]")
 
     def calc(self, data, ad, X, U=None):
         p = ad.kin.H[self.frame_id][:, :3, 3]

@@ -56,7 +56,9 @@ class ObstacleAvoidance(Constraint):
                     raise InputError(f"no collision geometry {n!r}{closest(n, names)}; valid: {names_list(names)}")
             objs = [g for g in objs if g.name in set(geometries)]
         if not objs:
-            raise InputError("the robot has no collision geometry to keep away from the obstacle")
+            raise InputError("the robot's collision model has no geometry to keep away from the obstacle; give "
+                             "spheres attached to frames instead (FrameSpheresObstacle, an obstacle table's "
+                             "spheres = [{frame, radius}])")
         super().__init__(state, nu, len(objs), name)
         self.obstacle, self.margin = _check_obstacle(obstacle), as_float(margin, "margin")
         self.geoms = objs
@@ -88,6 +90,10 @@ class ObstacleAvoidance(Constraint):
         req = KinematicsRequest()
         req.placement.update(self.frames)
         return req
+
+    def describe(self, row, g):
+        return _depth_text(f"collision geometry {self.geometry_names[row]!r}", g + self.margin, self.margin,
+                           self.obstacle)
 
     def create_data(self, N):
         d = super().create_data(N)
@@ -147,6 +153,14 @@ class ObstacleAvoidance(Constraint):
         data.Gx[:, :, :nv] = _point_gradient(H, J, data.P, data.n)
 
 
+def _depth_text(what: str, d: float, margin: float, ob: Obstacle) -> str:
+    """'<what> is 0.03 m inside the sphere obstacle at [...]' (d: signed distance [m])."""
+    where = f"the {ob.shape} obstacle at [{', '.join(f'{v:g}' for v in ob.center)}]"
+    if d < 0:
+        return f"{what} is {-d:.4g} m inside {where} (penetration depth {-d:.4g} m)"
+    return f"{what} is {d:.4g} m from {where}, closer than the margin {margin:g} m"
+
+
 def _check_obstacle(obstacle) -> Obstacle:
     if not isinstance(obstacle, Obstacle):
         raise InputError(f"obstacle must be a pinddp.multibody.collision.Obstacle, got {type(obstacle).__name__}")
@@ -192,6 +206,11 @@ class FrameSpheresObstacle(Constraint):
         req = KinematicsRequest()
         req.placement.update(self.frames)
         return req
+
+    def describe(self, row, g):
+        frame = self.state.model.frames[self.frames[row]].name
+        return _depth_text(f"the sphere (radius {self.radii[row]:g} m) on frame {frame!r}", g + self.margin,
+                           self.margin, self.obstacle)
 
     def _centres(self, kin):
         return [kin.H[f][:, :3, :3] @ o + kin.H[f][:, :3, 3] for f, o in zip(self.frames, self.offsets)]

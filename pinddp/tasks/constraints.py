@@ -158,6 +158,8 @@ def _obstacle(t: TaskTable, robot, state, nu, name):
         spheres = _spheres(t.raw("spheres"), robot, t.key("spheres"))
         return lambda: FrameSpheresObstacle(state, nu, spheres, ob, margin, name)
     geoms = list(t.strings("geometries")) if t.has("geometries") else None
+    if robot.geometry_note and not robot.collision_model.ngeoms:  # say why the geometry is missing
+        raise TaskError(f"{t.where}: the robot's collision geometry did not load: {robot.geometry_note}")
     ObstacleAvoidance(state, nu, robot.collision_model, ob, margin, geoms, name)
     return lambda: ObstacleAvoidance(state, nu, robot.collision_model, ob, margin, geoms, name)
 

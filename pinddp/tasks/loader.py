@@ -25,6 +25,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from ..core.action import ActionModel
+from ..core.constraints import start_infeasibility
 from ..core.costs import CostSum
 from ..core.problem import ShootingProblem
 from ..errors import InputError, TaskError, closest, names_list
@@ -36,7 +37,7 @@ from ..multibody.residuals import (ControlGravityResidual, ControlResidual, Fram
                                    StateResidual)
 from ..multibody.robots import Robot, load_robot
 from ..multibody.state import StateMultibody
-from ..solvers import SOLVERS, SolverOptions
+from ..solvers import SOLVERS, ALOptions, SolverOptions
 from .catalogue import bundled_tasks
 from .constraints import build_constraints, contact_constraints
 from .gaits import GaitSpec, build_gait
@@ -122,7 +123,11 @@ class Task:
         c_run, c_term = self._constraints(robot, state, dyn, x0)
         run = ActionModel(dyn, running, self.dt, self.integrator, constraints=c_run)
         term = ActionModel(dyn, terminal, terminal=True, constraints=c_term)
-        return ShootingProblem(x0, run, term, self.T)
+        problem = ShootingProblem(x0, run, term, self.T)
+        why = start_infeasibility(problem, self.al_options.get("tol_violation", ALOptions.tol_violation))
+        if why:  # x0 is fixed: refused now rather than after the AL rounds find it out
+            raise TaskError(f"{self.source}: {why}")
+        return problem
 
     def _constraints(self, robot, state, dyn, x0):
         if not self.constraints:
