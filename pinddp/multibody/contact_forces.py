@@ -155,20 +155,23 @@ class FrictionConeConstraint(ResidualConstraint):
         self.contact = contact
         super().__init__(ContactForceResidual(state, nu, dynamics, contact, rows=rows), 1, name)
 
-    def _values(self, data, r):
-        s = np.sqrt(r[:, 0] ** 2 + r[:, 1] ** 2 + self.eps ** 2)
-        data.g[:, 0] = self.mu * r[:, 2] - s
-        return s
-
     def calc(self, data, ad, X, U=None):
-        self.residual.calc(data.res, ad.kin, X, U)
-        self._values(data, data.res.r)
+        self._cone(data, ad, X, U, False)
 
     def calc_diff(self, data, ad, X, U=None):
+        self._cone(data, ad, X, U, True)
+
+    def _cone(self, data, ad, X, U, derivatives: bool) -> None:
+        """g (N, 1) and with derivatives Gx (N, 1, ndx), Gu (N, 1, nu) by the chain rule
+        through the local force components r = (f_t1, f_t2, f_n) (N, 3)."""
         rd = data.res
-        self.residual.calc_diff(rd, ad.kin, X, U)
-        s = self._values(data, rd.r)
-        dg = np.stack([-rd.r[:, 0] / s, -rd.r[:, 1] / s, np.full(s.shape, self.mu)], axis=1)[:, None, :]
+        (self.residual.calc_diff if derivatives else self.residual.calc)(rd, ad.kin, X, U)
+        r = rd.r
+        s = np.sqrt(r[:, 0] ** 2 + r[:, 1] ** 2 + self.eps ** 2)
+        data.g[:, 0] = self.mu * r[:, 2] - s
+        if not derivatives:
+            return
+        dg = np.stack([-r[:, 0] / s, -r[:, 1] / s, np.full(s.shape, self.mu)], axis=1)[:, None, :]
         nv = self.state.nv
         np.matmul(dg, rd.Rq, out=data.Gx[:, :, :nv])
         np.matmul(dg, rd.Rv, out=data.Gx[:, :, nv:])
