@@ -156,6 +156,8 @@ def _load_urdf(path: str, package_dirs: Sequence[str] = ()):
         said = " ".join(chatter.lines()[:1]).removeprefix("Error:").strip()
         raise InputError(f"cannot parse URDF {str(p)!r}: {_first_line(parse_error)}"
                          + (f" (the URDF parser says: {said})" if said else "")) from None
+    if chatter.text:  # what the parser printed on a load that worked
+        log.debug("URDF %s: the parser printed: %s", p.name, " | ".join(chatter.lines()))
     if note:
         log.warning("URDF %s: no collision or visual geometry: %s", p.name, note)
     q0 = pin.neutral(model)
