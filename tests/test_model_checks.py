@@ -114,9 +114,10 @@ def test_truncated_urdf_one_line_and_no_cpp_chatter(tmp_path, capfd):
     assert err == "" and out == ""  # urdfdom printed nothing to the terminal
 
 
-def test_missing_mesh_named_and_package_dirs_suggested(tmp_path):
+def test_missing_mesh_named_and_package_dirs_suggested(tmp_path, capfd):
     urdf = variant(tmp_path, "missing_mesh", "meshes/link1.stl", "meshes/no_such_link.stl")
     robot = load_task(task_file(tmp_path, urdf)).robot  # the kinematics still load
+    assert capfd.readouterr().err == ""  # no C++ warning on the terminal (the log names the mesh)
     assert robot.collision_model.ngeoms == 0
     assert "no_such_link.stl" in robot.geometry_note and "package_dirs" in robot.geometry_note
     obstacle = '[[constraint]]\nkind = "obstacle"\nshape = "sphere"\ncenter = [0.0, 1.0, 1.0]\nradius = 0.1\n'
