@@ -11,10 +11,10 @@ import html
 import math
 
 import numpy as np
-import pinocchio as pin
 
 from ..errors import InputError
 from ..multibody.contact_forces import DEFAULT_MU, cone_violation, knot_forces, knot_mu
+from ..multibody.limit_report import LIMIT_KINDS, describe_excess, joint_torques, limit_excess
 
 __all__ = ["report_html", "task_report", "contact_tracks", "cone_ratio", "contact_plots"]
 
@@ -35,18 +35,17 @@ def _num(value):
 def task_report(problem, result) -> dict:
     """The report dict of export_html for a solved ShootingProblem on a StateMultibody:
     result (a pinddp.tasks.TaskResult) gives xs (T+1, nx), us (T, nu), the history and the
-    summary (its JSON document without the history). Torques [N m] (T, nv): S u under
-    forward or contact dynamics, RNEA(q, v, u) along the trajectory under inverse dynamics."""
+    summary (its JSON document without the history, and one row per kind of the URDF-limit
+    excess, recomputed here: a loaded result has none). Torques [N m] (T, nv):
+    pinddp.multibody.limit_report.joint_torques."""
     model = problem.state.model
     nq = model.nq
     xs, us = np.asarray(result.xs), np.asarray(result.us)
     dynamics = problem.running_models[0].dynamics
-    if dynamics.kind in ("forward", "contact"):  # contact: a gait (zero u at its impulse knots)
-        tau = us @ dynamics.actuation.S.T
-    else:
-        data = model.createData()
-        tau = np.array([pin.rnea(model, data, xs[t, :nq], xs[t, nq:], us[t]) for t in range(len(us))])
-    summary = {k: v for k, v in result.to_json().items() if k != "history"}
+    tau = joint_torques(model, dynamics, xs, us)
+    summary = {k: v for k, v in result.to_json().items() if k not in ("history", "limit_excess")}
+    excess = limit_excess(model, dynamics, xs, us)
+    summary.update({f"URDF {kind} limit excess": describe_excess(excess[kind]) for kind in LIMIT_KINDS})
     if "status" in summary:  # "status converged" says what "converged True" says
         summary.pop("converged", None)
     return {"history": result.history, "q": xs[:, :nq], "q_lower": np.array(model.lowerPositionLimit),
