@@ -25,6 +25,8 @@ import dataclasses
 import json
 import math
 import pathlib
+import zipfile
+import zlib
 
 import numpy as np
 
@@ -131,7 +133,9 @@ def _read(path):
             arrays = {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise InputError(f"result file not found: {str(path)!r}") from None
-    except (OSError, ValueError) as exc:
+    # a truncated or corrupted zip: BadZipFile, EOFError, zlib.error, NotImplementedError (a garbled
+    # compression method), none of them an OSError / ValueError
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError) as exc:
         raise InputError(f"{path}: not a readable .npz file ({exc})") from None
     if "xs" not in arrays or "us" not in arrays:
         raise InputError(f"{path}: no 'xs' and 'us' arrays; it holds {', '.join(sorted(arrays)) or 'nothing'}")
