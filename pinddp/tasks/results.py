@@ -9,9 +9,10 @@
 The file is a numpy .npz (np.load(path) reads it, no pickle): arrays `xs` (T+1, nx),
 `us` (T, nu), `K` (T, nu, ndx), `k` (T, nu), one `multipliers_NAME` (T+1, nc) per
 constraint, and `meta`: one strict-JSON string (no NaN/Infinity: a non-finite float is
-null, named in the "nonfinite" member of its object, pinddp.tasks.outputs.strict) holding `format`, the scalar fields (task, robot, solver, converged,
-status, iterations, cost, max_gap, max_violation, solve_time_s, message, stop, al_rounds),
-`history` and `task_tables` (the task's TOML tables, or null). The write is atomic
+null, named in the "nonfinite" member of its object, pinddp.tasks.outputs.strict) holding
+`format`, the scalar fields (task, robot, solver, converged, status, iterations, cost,
+max_gap, max_violation, solve_time_s, message, stop, al_rounds), `limit_excess` (as in
+--json), `history` and `task_tables` (the task's TOML tables, or null). The write is atomic
 (pinddp.tasks.outputs.atomic_path): a write cut short leaves the previous file in place.
 
 A task with contacts (a [gait]) adds `forces_FOOT` (T, 3|6) per foot frame: its contact
@@ -39,7 +40,8 @@ __all__ = ["SavedResult", "save_result", "load_result", "load_init", "FORMAT"]
 
 FORMAT = "pinddp-result-1"
 _SCALARS = ("task", "robot", "solver", "converged", "status", "iterations", "cost", "max_gap",
-            "max_violation", "solve_time_s", "message", "stop", "al_rounds", "max_cone_violation")
+            "max_violation", "solve_time_s", "message", "stop", "al_rounds", "max_cone_violation",
+            "limit_excess")
 
 
 @dataclasses.dataclass
@@ -122,7 +124,8 @@ def load_result(path) -> SavedResult:
         converged=raw.converged, status=raw.status, iterations=raw.iterations, cost=raw.cost,
         max_gap=raw.max_gap, max_violation=raw.max_violation, solve_time_s=raw.solve_time_s,
         xs=xs, us=us, history=raw.history, multipliers=mult or None, message=raw.message, raw=raw,
-        max_cone_violation=meta.get("max_cone_violation"), contact_forces=forces or None)
+        max_cone_violation=meta.get("max_cone_violation"), contact_forces=forces or None,
+        limit_excess=meta.get("limit_excess"))
     return SavedResult(result=result, tables=meta.get("task_tables"), path=str(path))
 
 
