@@ -1,12 +1,14 @@
 """CPU time of each phase of a pinddp FDDP iteration, called one at a time.
 
-    python scripts/phases.py [talos_arm|panda|kinova] [--T 100 ...] [--calls 300]
+    python scripts/phases.py [talos_arm|panda|kinova|anymal_trotting|...] [--T 100 ...] [--calls 300]
 
-For each horizon: solve the bench's arm task (pinddp.bench.arms.ARM_TASKS), then time, at the
-solution, one `calc_diff` (full, and after a speculative full step: `dynamics_ready`),
-one backward pass, one rollout of a trial (plain, and with the dynamics derivatives) and
-the trial's cost evaluation; best of 3 rounds of `--calls` calls. Also the solve's own
-per-iteration split (`SolverResult.timings`). Times are process CPU time in us.
+For each horizon: solve the bench's arm task (pinddp.bench.arms.ARM_TASKS; a gait of
+pinddp.bench.gaits.GAIT_TASKS has its own horizon, --T is ignored, and starts from its
+quasi-static guess), then time, at the solution, one `calc_diff` (full, and after a
+speculative full step: `dynamics_ready`, where every knot has a fast pass), one backward
+pass, one rollout of a trial (plain, and with the dynamics derivatives) and the trial's
+cost evaluation; best of 3 rounds of `--calls` calls. Also the solve's own per-iteration
+split (`SolverResult.timings`). Times are process CPU time in us.
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import argparse
 import time
 
 from pinddp.bench.arms import ARM_TASKS, build_pinddp
+from pinddp.bench.gaits import GAIT_TASKS, build
 from pinddp.solvers.fddp import FDDP
 
 
@@ -29,15 +32,17 @@ def _time(fun, calls: int) -> float:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("robot", nargs="?", default="talos_arm", choices=sorted(ARM_TASKS))
+    ap.add_argument("robot", nargs="?", default="talos_arm", choices=sorted(ARM_TASKS) + sorted(GAIT_TASKS))
     ap.add_argument("--T", type=int, nargs="+", default=[100])
     ap.add_argument("--calls", type=int, default=300)
     args = ap.parse_args(argv)
     print("   T  iters  per-iter |  calc_diff  ready  backward  rollout  rollout+deriv  trial costs")
-    for T in args.T:
-        problem = build_pinddp(ARM_TASKS[args.robot].with_horizon(T))
-        solver = FDDP(problem)
-        res = solver.solve()
+    gait = GAIT_TASKS.get(args.robot)
+    for T in [None] if gait else args.T:
+        problem = build(gait, with_croc=False)[0] if gait else build_pinddp(ARM_TASKS[args.robot].with_horizon(T))
+        T = problem.T
+        solver = FDDP(problem, th_stop=gait.th_stop if gait else 1e-9)
+        res = solver.solve(*problem.initial_guess())
         data, R = solver.data, solver.riccati
         xs, us = res.xs.copy(), res.us.copy()
         n = max(10, args.calls * 100 // max(T, 1) // 10)
