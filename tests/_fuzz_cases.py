@@ -254,6 +254,31 @@ def warm_starts(rng, tmp):
     return f"warm start {robot} {name} ({what}) {extra}", run
 
 
+def rollouts(rng, tmp):
+    """problem.rollout of random controls (a third of them corrupted: a wrong shape, NaN,
+    text), quasi_static at a random (or malformed) state, then a solve warm-started from the
+    rollout: its gaps are closed, so the recomputed max_gap is round-off."""
+    robot = str(rng.choice(["double_pendulum", "ur5"]))
+    doc = arm_doc(rng, robot)
+    problem, solver = load_task(doc).build()
+    xs0, us0 = problem.initial_guess()
+    us = us0 + rng.normal(0.0, 0.5, us0.shape)
+    x = xs0[0] + rng.normal(0.0, 0.1, xs0.shape[1])
+    r, what = rng.random(), "valid"
+    if r < 0.2:
+        us, what = ([us[:-1], us.T, us.reshape(-1), "us", us * np.nan][int(rng.integers(5))], "bad controls")
+    elif r < 0.33:
+        x, what = [x[:-1], [np.nan] * x.size, "x", None][int(rng.integers(4))], "bad state"
+
+    def run():
+        xs = problem.rollout(us)
+        g = problem.quasi_static(x)
+        assert np.isfinite(xs).all() and g.shape == (problem.nu,) and np.isfinite(g).all(), what
+        return problem, solver.solve(xs, us)
+
+    return f"rollout {robot} {doc['solver']['name']} ({what})", run
+
+
 # -- dynamics variants -----------------------------------------------------------------------
 def dynamics_variants(rng, tmp):
     """Forward / inverse dynamics, Euler / RK4, DDP (first / second order) / FDDP, the AL
@@ -319,5 +344,5 @@ def urdf_mutations(rng, tmp):
     return f"urdf {what}", lambda: solved(doc)
 
 
-FAMILIES = {"costs": cost_tables, "constraints": constraint_tables, "warm_starts": warm_starts,
+FAMILIES = {"costs": cost_tables, "constraints": constraint_tables, "warm_starts": warm_starts, "rollouts": rollouts,
             "dynamics": dynamics_variants, "gaits": contact_gaits, "urdf": urdf_mutations}

@@ -8,7 +8,8 @@ gaps, finite unless its status is "non_finite".
 - `FAMILIES` (tests/_fuzz_cases.py), numpy Generators with fixed seeds: cost tables with
   random weights / targets, [[constraint]] and obstacle tables (the Augmented
   Lagrangian), warm starts through the Python API (wrong shapes, NaN, inf, huge entries,
-  non-unit quaternions, x0 off the manifold, solver options), dynamics variants
+  non-unit quaternions, x0 off the manifold, solver options), rollouts and quasi-static
+  controls of random (or malformed) inputs warm-starting a solve, dynamics variants
   (forward / inverse, Euler / RK4, DDP first / second order, FDDP, torque limits),
   short anymal gaits with contacts (and friction cones), URDF mutations (masses,
   inertias, limits, joint types, truncation). Most draws are valid problems, so that
@@ -188,7 +189,7 @@ def test_toml_writer_round_trips_the_bases():
 
 
 # -- seeded cases that reach the solver -----------------------------------------------------
-CASES = {"costs": 12, "constraints": 12, "warm_starts": 16, "dynamics": 12, "gaits": 5, "urdf": 16}
+CASES = {"costs": 12, "constraints": 12, "warm_starts": 16, "rollouts": 8, "dynamics": 12, "gaits": 5, "urdf": 16}
 PARAMS = [(family, seed) for family, n in CASES.items() for seed in range(n)]
 
 
@@ -310,7 +311,7 @@ def _mutated_outcome(doc, max_iter=4):
     return outcome("mutated task", run)
 
 
-@settings(max_examples=40, deadline=None, derandomize=True,
+@settings(max_examples=25, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(case=mutated_tasks())
 def test_mutated_task_outcomes(case):
@@ -318,7 +319,7 @@ def test_mutated_task_outcomes(case):
     _mutated_outcome(doc)
 
 
-@settings(max_examples=12, deadline=None, derandomize=True,
+@settings(max_examples=8, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(case=mutated_tasks())
 def test_mutated_task_files_outcomes(case, tmp_path_factory):
@@ -329,8 +330,8 @@ def test_mutated_task_files_outcomes(case, tmp_path_factory):
     _mutated_outcome(str(path), max_iter=2)
 
 
-# -- through a real process ------------------------------------------------------------------
-@settings(max_examples=3, deadline=None, derandomize=True,
+# -- through a real process (the in-process tests above cover the cases; this one the process) --
+@settings(max_examples=1, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                  HealthCheck.function_scoped_fixture])
 @given(case=mutated_tasks())

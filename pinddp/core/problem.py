@@ -155,7 +155,7 @@ class ShootingProblem:
     def quasi_static(self, x=None) -> np.ndarray:
         """Controls (nu,) that keep x (x0 by default) at zero acceleration, as the first
         knot's dynamics define them (`quasi_static`: e.g. the gravity torques)."""
-        return self.running_models[0].dynamics.quasi_static(self.x0 if x is None else x)
+        return self.running_models[0].dynamics.quasi_static(self.x0 if x is None else self.state.check(x, "x"))
 
     def initial_guess(self):
         """docs/design.md section 1: xs = [x0] * (T+1), us[t] = the quasi-static controls at x0
@@ -224,7 +224,7 @@ class ShootingProblem:
     def rollout(self, us, data: ProblemData | None = None) -> np.ndarray:
         """xs (T+1, nx) of the dynamics from x0 under the controls us (T, nu)."""
         data = data or self.create_data()
-        us = np.asarray(us, dtype=float)
+        us = as_array(us, "controls us", (self.T, self.nu), shape_text=f"(T, nu) = ({self.T}, {self.nu})")
         xs = np.zeros((self.T + 1, self.state.nx))
         xs[0] = self.x0
         for t in range(self.T):
