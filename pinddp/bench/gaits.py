@@ -137,16 +137,16 @@ def bench_gait(task: GaitTask, reps: int, with_croc: bool, max_iter: int = 100) 
     problem, cproblem = build(task, with_croc)
     xs0, us0 = problem.initial_guess()
     cus0 = crocoddyl_controls(problem, us0)
-    tp, tc, wp, wc, results, cres = [], [], [], [], [], []
+    runs = {"p": [], "c": []}  # (cpu_s, wall_s, result) per solve
     for rep in range(reps):
         for who in (("p", "c") if rep % 2 == 0 else ("c", "p")):
             if who == "p":
-                cpu, wall, res = time_pinddp(problem, xs0, us0, max_iter, task.th_stop)
-                tp.append(cpu), wp.append(wall), results.append(res)
+                runs["p"].append(time_pinddp(problem, xs0, us0, max_iter, task.th_stop))
             elif cproblem is not None:
-                cpu, wall, r = time_crocoddyl(cproblem, list(xs0), cus0, max_iter, task.th_stop)
-                tc.append(cpu), wc.append(wall), cres.append(r)
-    res = results[-1]
+                runs["c"].append(time_crocoddyl(cproblem, list(xs0), cus0, max_iter, task.th_stop))
+    tp, wp = [r[0] for r in runs["p"]], [r[1] for r in runs["p"]]
+    tc, wc = [r[0] for r in runs["c"]], [r[1] for r in runs["c"]]
+    res = runs["p"][-1][2]
     split = phase_split(problem, xs0, us0, max_iter, task.th_stop)
     n_impulse = sum(1 for m in problem.running_models if not m.integrator.timed)
     out = dict(name=task.name, robot=task.robot, kind=task.kind, T=problem.T, impulse_knots=n_impulse,
@@ -155,7 +155,7 @@ def bench_gait(task: GaitTask, reps: int, with_croc: bool, max_iter: int = 100) 
                            converged=res.converged, cost=res.cost, per_iter_s=median(tp) / max(res.iterations, 1),
                            split_s=split, forward_passes_per_iter=res.timings["n_forward"] / max(res.iterations, 1)))
     if cproblem is not None:
-        c = cres[-1]
+        c = runs["c"][-1][2]
         p_calc, p_diff, c_calc, c_diff = calls(problem, cproblem, xs0, us0, cus0, reps=5)
         out["pinddp"].update(calc_s=p_calc, calc_diff_s=p_diff)
         out["crocoddyl"] = dict(time_s=median(tc), times_s=tc, wall_s=median(wc), iterations=c["iterations"],
