@@ -7,16 +7,14 @@ from __future__ import annotations
 import json
 import pathlib
 import re
-import shutil
-import subprocess
-import tempfile
 
 import numpy as np
 import pinocchio as pin
 import pytest
-from test_visualization import CHROMIUM, VIEW, chromium, needs_chromium, page_config, pixels, scene_commands
+from test_visualization import CHROMIUM, VIEW, needs_chromium, page_config, pixels, run_chromium, scene_commands
 
 from _core_helpers import ANYMAL_FEET
+from pinddp.errors import FrameNotFound, InputError
 from pinddp.tasks.loader import load_task, solve_task
 from pinddp.viz.html import export_html, export_task_html
 
@@ -199,6 +197,20 @@ def test_fixed_base_page_has_no_legged_parts(tmp_path, trot):
     assert 'id="pinddp-legend"' not in page.read_text(encoding="utf-8")
 
 
+@pytest.mark.parametrize("change, error, match", [
+    ({"frames": ["LF_FOT"]}, FrameNotFound, r"contacts: LF_FOT are not frames of model 'anymal'"),
+    ({"force": {LF: np.zeros((3, 3))}}, InputError, r"forces of LF_FOOT must have N - 1 = 14 rows \(one per knot\), got 3"),
+    ({"mu": None, "force": None}, InputError, "contacts must be a dict with keys frames, force, mu"),
+])
+def test_bad_contacts(tmp_path, trot, change, error, match):
+    task, result = trot
+    contacts = {"frames": [LF], "force": {LF: np.zeros((len(result.us), 3))}, "mu": {LF: np.full(len(result.us), MU)}}
+    contacts.update(change)
+    contacts = {k: v for k, v in contacts.items() if v is not None}
+    with pytest.raises(error, match=match):
+        export_html(tmp_path / "x.html", task.robot.model, task.robot.collision_model, result.xs, DT, contacts=contacts)
+
+
 # ----------------------------------------------------------------------------- in Chromium
 
 # Appended to a copy of the page: seeks the animation and records what the viewer holds.
@@ -258,16 +270,8 @@ def browser(trot, page, tmp_path_factory):
     runs = {"probe": (probe, "#t=0"), "support": (page, f"#t={(S + 2) * DT:g}"), "end": (page, f"#t={end:g}")}
     out = {"times": times}
     for name, (html_page, fragment) in runs.items():
-        profile = tempfile.mkdtemp(prefix="pinddp-chromium-")
-        proc = chromium(html_page.resolve().as_uri() + fragment, d / f"{name}.png", profile, dom=True)
-        try:  # a hang guard, not a speed check
-            out[name + "_dom"], _ = proc.communicate(timeout=600)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-            shutil.rmtree(profile, ignore_errors=True)
+        out[name + "_dom"] = run_chromium(html_page.resolve().as_uri() + fragment, d / f"{name}.png", dom=True)
         out[name] = d / f"{name}.png"
-        assert out[name].exists(), f"chromium wrote no screenshot for {name}"
     out["probe_state"] = json.loads(re.search(r'<pre id="pinddp-probe">(.*?)</pre>', out["probe_dom"], re.S).group(1))
     return out
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import base64
+import dataclasses
 import html
 import json
 import pathlib
@@ -333,7 +334,8 @@ def test_report_text_inside_and_apart(panda, qs):
 
 @pytest.fixture(scope="module")
 def panda_solve():
-    task = load_task("panda")
+    # the bundled panda without its URDF-limit constraints: FDDP, gap-free at every iteration
+    task = dataclasses.replace(load_task("panda"), constraints=[])
     return task, solve_task(task)
 
 
@@ -415,6 +417,20 @@ def chromium(url: str, png: pathlib.Path, profile: str, dom: bool = False) -> su
     return subprocess.Popen(args + [url], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
 
 
+def run_chromium(url: str, png: pathlib.Path, dom: bool = False) -> str:
+    """One Chromium run in a fresh profile (`chromium`): its DOM (with dom) and the screenshot."""
+    profile = tempfile.mkdtemp(prefix="pinddp-chromium-")
+    proc = chromium(url, png, profile, dom=dom)
+    try:  # a hang guard, not a speed check: a loaded 2-core machine needs minutes
+        out, _ = proc.communicate(timeout=600)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        shutil.rmtree(profile, ignore_errors=True)
+    assert png.exists(), f"chromium wrote no screenshot of {url}"
+    return out
+
+
 VIEW, PANEL = slice(0, 540), slice(570, 980)  # 3D view | report panel (450 px) of a 1000 px window
 
 
@@ -452,16 +468,8 @@ def shots(pages, light_pages, tmp_path_factory):
             "decimated": (light_pages["decimated"], "#t=0"), "collision": (light_pages["collision"], "#t=0")}
     results = {}
     for name, (page, fragment) in runs.items():
-        profile = tempfile.mkdtemp(prefix="pinddp-chromium-")
-        proc = chromium(page.resolve().as_uri() + fragment, d / f"{name}.png", profile, dom=name == "t0")
-        try:  # a hang guard, not a speed check: a loaded 2-core machine needs minutes
-            results[name + "_dom"], _ = proc.communicate(timeout=600)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-            shutil.rmtree(profile, ignore_errors=True)
+        results[name + "_dom"] = run_chromium(page.resolve().as_uri() + fragment, d / f"{name}.png", dom=name == "t0")
         results[name] = d / f"{name}.png"
-        assert results[name].exists(), f"chromium wrote no screenshot for {name}"
     return results
 
 

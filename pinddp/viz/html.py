@@ -47,12 +47,6 @@ html, body { margin: 0; height: 100%; font-family: sans-serif; }
 #pinddp-root { display: flex; height: 100vh; }
 #pinddp-view { position: relative; flex: 1 1 auto; min-width: 0; overflow: hidden; }
 #meshcat-pane { width: 100%; height: 100vh; overflow: hidden; }
-#pinddp-legend { position: absolute; left: 6px; bottom: 22px; padding: 4px 6px; font-size: 11px;
-                 background: rgba(255, 255, 255, 0.85); border-radius: 3px; pointer-events: none; }
-#pinddp-legend .pinddp-cone-bar { display: inline-block; width: 60px; height: 9px; vertical-align: middle;
-                 background: linear-gradient(to right, #00ff00, #ffff00, #ff0000); }
-#pinddp-legend .pinddp-swatch { display: inline-block; width: 10px; height: 3px; margin: 0 2px 2px 4px;
-                 vertical-align: middle; outline: 1px solid #666; }
 #pinddp-hint { position: absolute; left: 6px; bottom: 4px; font-size: 11px; color: #ddd;
                pointer-events: none; }
 #pinddp-report { flex: 0 0 450px; height: 100vh; overflow-y: auto; box-sizing: border-box;
@@ -68,6 +62,16 @@ html, body { margin: 0; height: 100%; font-family: sans-serif; }
   #pinddp-root { display: block; height: auto; }
   #pinddp-report { height: auto; border-left: none; border-top: 1px solid #ccc; }
 }
+"""
+
+# The legend of legged robots' pages (only there: fixed-base pages stay as they were).
+_LEGEND_CSS = """
+#pinddp-legend { position: absolute; left: 6px; bottom: 22px; padding: 4px 6px; font-size: 11px;
+                 background: rgba(255, 255, 255, 0.85); border-radius: 3px; pointer-events: none; }
+#pinddp-legend .pinddp-cone-bar { display: inline-block; width: 60px; height: 9px; vertical-align: middle;
+                 background: linear-gradient(to right, #00ff00, #ffff00, #ff0000); }
+#pinddp-legend .pinddp-swatch { display: inline-block; width: 10px; height: 3px; margin: 0 2px 2px 4px;
+                 vertical-align: middle; outline: 1px solid #666; }
 """
 
 # Decodes the base64 msgpack commands with the viewer's own handler, frames the camera,
@@ -135,7 +139,7 @@ def _page(title, commands, config, panel, legend=None):
     return f"""<!DOCTYPE html>
 <html>
 <head><meta charset="utf-8"><title>{html.escape(title)}</title>
-<style>{_CSS}</style></head>
+<style>{_CSS + (_LEGEND_CSS if legend else "")}</style></head>
 <body>
 <div id="pinddp-root">
 <div id="pinddp-view"><div id="meshcat-pane"></div>{legend or ""}<div id="pinddp-hint">{hint}</div></div>
@@ -326,6 +330,9 @@ def _legged(model, qs, contacts):
     if not isinstance(contacts, dict) or not {"frames", "force", "mu"} <= set(contacts):
         raise InputError("contacts must be a dict with keys frames, force, mu (pinddp.viz.report.contact_tracks)")
     N, frames = len(qs), list(contacts["frames"])
+    unknown = [f for f in frames if not model.existFrame(str(f))]
+    if unknown:
+        raise FrameNotFound(f"contacts: {names_list(unknown)} are not frames of model {model.name!r}")
     force = {f: np.array(contacts["force"][f], dtype=float).reshape(-1, 3) for f in frames}
     bad = [f for f in frames if len(force[f]) != N - 1]
     if bad:
@@ -340,7 +347,7 @@ def _legged(model, qs, contacts):
     heights = frame_points(model, qs)[:, 2]
     in_contact = np.concatenate([feet[f][np.isfinite(force[f][:, 0]), 2] for f in frames] + [[0.0]])
     floor = 0.0 if in_contact.min() > -0.01 else float(in_contact.min())  # flat ground at z = 0
-    # the largest force about the robot's height long (at least), at a round number of N per 0.1 m
+    # the largest force at most the robot's height long, at a round number of N per 0.1 m
     newtons = _round_up(biggest * _ARROW_STEP / max(heights.max() - floor, 0.1)) if biggest > 0 else 100.0
     vectors = {f: force[f] * (_ARROW_STEP / newtons) for f in frames}
     tips = np.vstack([feet[f] + np.nan_to_num(vectors[f]) for f in frames])
