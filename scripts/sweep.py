@@ -32,6 +32,8 @@ if str(ROOT) not in sys.path:
 
 import pinddp  # noqa: E402
 from pinddp.tasks.catalogue import catalogue_dir  # noqa: E402
+from pinddp.bench import oracle  # noqa: E402
+from pinddp.tasks.initial_guess import GUESSES, solve_with_guess  # noqa: E402
 
 # robot -> (locked joints, end-effector frame); q0 and weights come from robots/NAME.toml
 ROBOTS = {
@@ -137,19 +139,39 @@ class Reacher:
         pin.framesForwardKinematics(self.model, self.data, q)
         return self.data.oMf[self.fid].copy()
 
-    def solve(self, target: pin.SE3):
+    def solve(self, target: pin.SE3, guess: str = "static"):
+        """(result, final frame error [m], the guess the result came from) for `target`
+        from the initial guess `guess` (pinddp.tasks.initial_guess.GUESSES)."""
         for c in (self.running_costs, self.terminal_costs):
             c["goal"].residual.translation = target.translation.copy()
             if self.kind == "placement":
                 c["goal"].residual.rotation = target.rotation.copy()
-        res = self.solver.solve()
+        res, winner = solve_with_guess(self.solver, self.problem, guess)
         reached = self.placement(res.xs[-1, : self.model.nq])
         err = float(np.linalg.norm(reached.translation - target.translation))
-        return res, err
+        return res, err, winner
+
+
+def crocoddyl_solve(r: Reacher, target: pin.SE3) -> dict:
+    """The same target solved by Crocoddyl's FDDP from its default guess (the same costs,
+    weights, max_iter and th_stop; pinddp.bench.oracle): converged, cost, iterations, error_m, ok."""
+    s, opts = r.settings, r.solver.options
+    goal = {"kind": f"frame_{r.kind}", "frame": ROBOTS[r.name][1], "translation": target.translation,
+            "weight": s["goal"], "terminal_weight": s["goal_terminal"]}
+    if r.kind == "placement":
+        goal["rotation"] = target.rotation
+    costs = [goal, {"kind": "state", "weight": s["state"], "terminal_weight": s["state_terminal"]},
+             {"kind": "control", "weight": s["control"]}]
+    problem = oracle.build_crocoddyl_problem(r.model, r.x0, int(s["T"]), s["dt"], costs)
+    out = oracle.solve_fddp(problem, max_iter=opts.max_iter, th_stop=opts.th_stop)
+    err = float(np.linalg.norm(r.placement(out["xs"][-1, : r.model.nq]).translation - target.translation))
+    return {"converged": out["converged"], "cost": out["cost"], "iterations": out["iterations"],
+            "error_m": err, "ok": bool(out["converged"] and err <= TOLERANCE)}
 
 
 def sweep_robot(name: str, n: int, seed: int | None = None, max_iter: int | None = None,
-                kind: str = "translation", overrides: dict | None = None) -> dict:
+                kind: str = "translation", overrides: dict | None = None, guess: str = "static",
+                crocoddyl: bool = False) -> dict:
     r = Reacher(name, max_iter, kind, overrides)
     rng = np.random.default_rng(SEEDS[name] if seed is None else seed)
     rows = []
@@ -157,19 +179,22 @@ def sweep_robot(name: str, n: int, seed: int | None = None, max_iter: int | None
         q = r.random_configuration(rng)
         target = r.placement(q)
         t0 = time.perf_counter()
-        res, err = r.solve(target)
+        res, err, winner = r.solve(target, guess)
         rows.append({
             "index": i, "q_target": q.tolist(), "target": target.translation.tolist(),
             "converged": bool(res.converged), "status": res.status, "iterations": res.iterations,
             "cost": res.cost, "error_m": err, "max_gap": res.max_gap,
-            "ok": bool(res.converged and err <= TOLERANCE),
+            "ok": bool(res.converged and err <= TOLERANCE), "initial_guess": winner,
             "time_s": time.perf_counter() - t0,
         })
+        if crocoddyl:
+            rows[-1]["crocoddyl"] = crocoddyl_solve(r, target)
     return {
-        "robot": name, "frame": ROBOTS[name][1], "kind": kind, "n": n,
+        "robot": name, "frame": ROBOTS[name][1], "kind": kind, "n": n, "initial_guess": guess,
         "converged": sum(r_["converged"] for r_ in rows),
         "within_2cm": sum(r_["error_m"] <= TOLERANCE for r_ in rows),
         "ok": sum(r_["ok"] for r_ in rows),
+        "crocoddyl_ok": sum(r_["crocoddyl"]["ok"] for r_ in rows) if crocoddyl else None,
         "settings": r.settings, "targets": rows,
     }
 
@@ -186,10 +211,15 @@ def main(argv=None) -> int:
                     help="override a bundled setting (goal, goal_terminal, state, state_terminal, "
                          "control, T, dt, max_iter or any SolverOptions field) for ROBOT or '*', "
                          "e.g. --set talos_arm:goal_terminal=3000")
+    ap.add_argument("--initial-guess", choices=GUESSES, default="static",
+                    help="static (default, Crocoddyl's), ik (a kinematic warm start) or multistart "
+                         "(both, the cheapest converged kept); docs/design.md section 2")
+    ap.add_argument("--crocoddyl", action="store_true",
+                    help="also solve every target with Crocoddyl's FDDP (static guess) and count its successes")
     ap.add_argument("--json", default=None, help="write every target's result to this file")
     args = ap.parse_args(argv)
     out = []
-    total = ok = 0
+    total = ok = croc_ok = 0
     overrides = {}
     for item in args.set:
         try:
@@ -202,19 +232,24 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         ov = {**overrides.get("*", {}), **overrides.get(name, {})}
         max_iter = args.max_iter or ov.pop("max_iter", None)
-        s = sweep_robot(name, args.n, args.seed, max_iter, args.kind, ov)
+        s = sweep_robot(name, args.n, args.seed, max_iter, args.kind, ov, args.initial_guess, args.crocoddyl)
+        croc_ok += s["crocoddyl_ok"] or 0
         out.append(s)
         total += s["n"]
         ok += s["ok"]
         iters = [r["iterations"] for r in s["targets"]]
         print(f"{name:10s} frame {s['frame']:22s} converged {s['converged']}/{s['n']}  "
               f"within 2 cm {s['within_2cm']}/{s['n']}  success {s['ok']}/{s['n']}  "
-              f"median iterations {int(np.median(iters))}  ({time.perf_counter() - t0:.0f} s)", flush=True)
+              f"median iterations {int(np.median(iters))}  ({time.perf_counter() - t0:.0f} s)"
+              + (f"  ik won {sum(r['initial_guess'] == 'ik' for r in s['targets'])}"
+                 if args.initial_guess == "multistart" else "")
+              + (f"  crocoddyl success {s['crocoddyl_ok']}/{s['n']}" if args.crocoddyl else ""), flush=True)
         for r in s["targets"]:
             if not r["ok"]:
                 print(f"    target {r['index']}: status {r['status']}, {r['iterations']} it, "
-                      f"error {100 * r['error_m']:.1f} cm", flush=True)
-    print(f"total success {ok}/{total} ({100.0 * ok / max(total, 1):.1f}%)")
+                      f"error {100 * r['error_m']:.1f} cm, cost {r['cost']:.6g}", flush=True)
+    print(f"total success {ok}/{total} ({100.0 * ok / max(total, 1):.1f}%), initial guess {args.initial_guess}"
+          + (f"; crocoddyl (static guess) {croc_ok}/{total}" if args.crocoddyl else ""))
     if args.json:
         pathlib.Path(args.json).write_text(json.dumps(out, indent=1))
     return 0

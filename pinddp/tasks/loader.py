@@ -41,6 +41,7 @@ from ..solvers import SOLVERS, ALOptions, SolverOptions
 from .catalogue import bundled_tasks
 from .constraints import build_constraints, contact_constraints
 from .gaits import GaitSpec, build_gait
+from .initial_guess import solve_with_guess
 from .schema import CostSpec, parse_task
 
 __all__ = ["Task", "TaskResult", "load_task", "solve_task", "jsonable"]
@@ -75,6 +76,7 @@ class Task:
     max_iter: int = 100
     second_order: bool = False
     th_stop: float | None = None
+    initial_guess: str = "static"  # pinddp.tasks.initial_guess.GUESSES
     al_options: dict = dataclasses.field(default_factory=dict)
     description: str = ""
     tables: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)  # as read
@@ -290,6 +292,7 @@ class TaskResult:
     max_cone_violation: float | None = None
     contact_forces: dict | None = dataclasses.field(default=None, repr=False)
     limit_excess: dict | None = None
+    initial_guess: str = "static"  # the guess the result came from: static | ik | init (a warm start)
 
     def to_json(self) -> dict:
         """The --json document (docs/design.md section 3)."""
@@ -298,7 +301,7 @@ class TaskResult:
             "converged": bool(self.converged), "status": self.status,
             "iterations": int(self.iterations), "cost": float(self.cost),
             "max_gap": float(self.max_gap), "max_violation": float(self.max_violation),
-            "solve_time_s": float(self.solve_time_s), "message": self.message,
+            "solve_time_s": float(self.solve_time_s), "message": self.message, "initial_guess": self.initial_guess,
             "max_cone_violation": None if self.max_cone_violation is None else float(self.max_cone_violation),
             **({} if self.limit_excess is None else {"limit_excess": jsonable(self.limit_excess)}),
             "history": [jsonable(h) for h in self.history],
@@ -329,11 +332,14 @@ def solve_task(task, solver: str | None = None, max_iter: int | None = None,
 
     solver / max_iter override the task's [solver] table; callbacks: `cb(solver, record)`
     called after every iteration with the iteration's history record; xs (T+1, nx), us
-    (T, nu): a warm start instead of the default guess (pinddp.tasks.results.load_init).
+    (T, nu): a warm start instead of the task's initial_guess (pinddp.tasks.results.load_init).
     """
     t = load_task(task)
     problem, s = t.build(solver, max_iter, callbacks)
-    res = s.solve(xs, us)
+    if xs is None and us is None:
+        res, guess = solve_with_guess(s, problem, t.initial_guess)
+    else:
+        res, guess = s.solve(xs, us), "init"
     return TaskResult(
         task=t.name, robot=t.robot.name, solver=getattr(res, "solver", solver or t.solver),
         converged=bool(res.converged), status=res.status, iterations=int(res.iterations),
@@ -344,4 +350,5 @@ def solve_task(task, solver: str | None = None, max_iter: int | None = None,
         max_cone_violation=max_cone_violation(problem, res.xs, res.us),
         contact_forces=force_arrays(problem, res.xs, res.us) or None,
         limit_excess=limit_excess(problem.state.model, problem.running_models[0].dynamics, res.xs, res.us),
+        initial_guess=guess,
     )

@@ -17,6 +17,7 @@ from ..solvers import SOLVERS
 from ..solvers.al import ALOptions
 from ..validation import TaskTable, table_rotation, table_vector, type_name, unique_name
 from .gaits import gait_horizon, parse_gait
+from .initial_guess import GUESSES
 
 __all__ = ["CostSpec", "parse_task", "COST_KINDS", "DYNAMICS"]
 
@@ -35,7 +36,7 @@ _COMMON_COST_KEYS = ("kind", "name", "weight", "terminal_weight")
 _TOP_KEYS = ("name", "description", "robot", "problem", "cost", "constraint", "solver", "gait", "phase")
 _ROBOT_KEYS = ("model", "urdf", "package_dirs", "locked_joints", "q0")
 _PROBLEM_KEYS = ("T", "dt", "integrator", "dynamics")
-_SOLVER_KEYS = ("name", "max_iter", "second_order", "th_stop", "al")
+_SOLVER_KEYS = ("name", "max_iter", "second_order", "th_stop", "al", "initial_guess")
 
 
 @dataclasses.dataclass
@@ -191,6 +192,7 @@ def _solver(s: TaskTable, constrained: bool) -> dict:
                         f"(name = {solver!r}); set name = \"ddp\" or remove second_order")
     return {"solver": solver, "max_iter": s.integer("max_iter", 100, minimum=0), "second_order": second_order,
             "th_stop": s.number("th_stop", None, positive=True),
+            "initial_guess": s.string("initial_guess", "static", choices=GUESSES),
             "al_options": _al_options(s.raw("al"), s.key("al"), constrained) if s.has("al") else {}}
 
 
