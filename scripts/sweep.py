@@ -5,9 +5,11 @@ translation and rotation) of the end-effector frame at random configurations dra
 uniformly inside the joint limits
 (fixed seed per robot), solved with FDDP from the robot's bundled default pose and the
 bundled task's weights (robots/NAME.toml: q0, state/control weights, T, dt). Success =
-converged and final frame position within 2 cm of the target.
+converged and final frame position within 2 cm of the target. `--initial-guess` picks the
+guess (static, ik, multistart: docs/design.md section 2); `--crocoddyl` also solves every
+target with Crocoddyl's FDDP from the static guess and counts its successes.
 
-    python scripts/sweep.py --n 50 --robots talos_arm ur5 panda kinova --json sweep.json
+    python scripts/sweep.py --n 10 --initial-guess multistart --crocoddyl --json sweep.json
 """
 from __future__ import annotations
 

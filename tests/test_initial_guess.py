@@ -125,24 +125,25 @@ def test_multistart_keeps_the_cheaper_converged_solve():
     assert solve_task(_talos_task("ik")).cost == pytest.approx(ik.cost, rel=1e-12)
 
 
-def test_multistart_escapes_the_wound_ur5_local_minimum():
-    """The placement sweep's ur5 target 9 (seed 2): from the static guess FDDP converges to
-    a minimum 7 cm off with the elbow wound by more than a turn (cost 31.5); multistart's
-    IK start reaches the target (< 1 cm) at a lower cost, no joint wound a turn."""
-    r = sweep.Reacher("ur5", kind="placement")
-    rng = np.random.default_rng(sweep.SEEDS["ur5"])
-    for _ in range(10):
+def test_multistart_escapes_the_wound_wrist():
+    """The sweep's bad local minimum, talos_arm target 7 (seed 1): from the static guess
+    FDDP converges with the wrist wound more than three turns (q = 21.4 rad, limits +-1.4)
+    at cost 34.3; multistart's IK start reaches the target inside the limits at a
+    twentieth of it (1.63)."""
+    r = sweep.Reacher("talos_arm")
+    rng = np.random.default_rng(sweep.SEEDS["talos_arm"])
+    for _ in range(8):
         q = r.random_configuration(rng)
     target = r.placement(q)
-    static, err_static, _ = r.solve(target, "static")
+    static, _, _ = r.solve(target, "static")
     best, err, winner = r.solve(target, "multistart")
-    assert static.converged and err_static > 0.05
-    turns = pin.difference(r.model, r.x0[: r.model.nq], static.xs[-1, : r.model.nq]) / (2 * np.pi)
-    assert np.abs(turns).max() > 1.0
+    m = r.model
+    wound = (static.xs[-1, : m.nq] - static.xs[0, : m.nq]) / (2 * np.pi)
+    assert static.converged and np.abs(wound).max() > 3.0
     assert best.converged and winner == "ik" and err < sweep.TOLERANCE
-    assert best.cost < 0.85 * static.cost
-    unwound = pin.difference(r.model, r.x0[: r.model.nq], best.xs[-1, : r.model.nq]) / (2 * np.pi)
-    assert np.abs(unwound).max() < 1.0
+    assert best.cost < 0.1 * static.cost
+    qs = best.xs[:, : m.nq]
+    assert np.all(qs >= m.lowerPositionLimit - 0.05) and np.all(qs <= m.upperPositionLimit + 0.05)
 
 
 def test_task_file_key_and_errors():
