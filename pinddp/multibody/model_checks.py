@@ -131,7 +131,12 @@ def check_urdf_links(path: str, label: str) -> None:
         return
     for link in root.iter("link"):
         mass = link.find("inertial/mass")
-        why = _link_problem(_attr(mass, "value"), np.zeros((3, 3))) if mass is not None else ""
+        if mass is None:
+            continue
+        value = _attr(mass, "value")
+        why = _link_problem(value, np.zeros((3, 3)))
+        if np.isnan(value) and mass.get("value", "").strip().lower() != "nan":
+            why = f"has mass value {mass.get('value')!r}, not a number"
         if why:
             raise InputError(f"URDF {label!r}: link {link.get('name')!r} {why}")
 
