@@ -5,6 +5,7 @@ import importlib.util
 import json
 import os
 import pathlib
+import re
 import subprocess
 import sys
 
@@ -67,8 +68,9 @@ def test_solve_panda_writes_json_and_npz(tmp_path):
                       ("max_violation", float), ("solve_time_s", float), ("solver", str), ("status", str),
                       ("history", list), ("robot", str), ("task", str)):
         assert isinstance(doc[key], kind), key
-    assert doc["converged"] is True and doc["status"] == "converged" and doc["solver"] == "fddp"
-    assert doc["robot"] == "panda" and doc["max_violation"] == 0.0 and doc["max_gap"] == 0.0
+    # the bundled panda enforces its URDF limits: the Augmented Lagrangian around FDDP
+    assert doc["converged"] is True and doc["status"] == "converged" and doc["solver"] == "al-fddp"
+    assert doc["robot"] == "panda" and doc["max_violation"] <= 1e-6 and doc["max_gap"] <= 1e-12  # round-off gaps
     assert len(doc["history"]) == doc["iterations"] > 1
     assert doc["history"][-1]["cost"] == pytest.approx(doc["cost"], rel=1e-12)
     with np.load(npz) as z:
@@ -80,10 +82,11 @@ def test_solve_panda_writes_json_and_npz(tmp_path):
     problem, _ = load_task("panda").build()
     np.testing.assert_allclose(problem.rollout(us), xs, atol=1e-9)
     assert problem.calc(problem.create_data(), xs, us) == pytest.approx(doc["cost"], rel=1e-10)
-    # one progress line per iteration (iteration, cost, stop, step, reg, gap: CallbackVerbose) + headers + summary
+    # one progress line per iteration (iteration, cost, stop, step, reg, gap, violation, AL round:
+    # CallbackVerbose) + headers + summary
     lines = [ln for ln in r.stdout.splitlines() if ln.strip()]
     rows = [ln.split() for ln in lines if ln.split()[0].isdigit()]
-    assert len(rows) == doc["iterations"] and all(len(row) == 6 for row in rows)
+    assert len(rows) == doc["iterations"] and all(len(row) == 8 for row in rows)
     assert [int(row[0]) for row in rows] == list(range(1, doc["iterations"] + 1))
     assert float(rows[-1][1]) == pytest.approx(doc["cost"], rel=1e-8)
     assert "converged" in lines[-1]
@@ -255,10 +258,14 @@ def test_save_init_and_render(tmp_path):
     """--save writes the result with its task; --init from it converges at once; render
     draws it without solving, with the task from the file or another one."""
     npz, page, again = tmp_path / "p.npz", tmp_path / "p.html", tmp_path / "again.json"
-    r = pinddp("solve", "panda", "--quiet", "--save", npz)
+    # the bundled panda without its limit constraints: an FDDP solve (the AL restarts its
+    # multipliers from zero, so a warm start of a constrained task takes a few rounds)
+    task = tmp_path / "panda_free.toml"
+    task.write_text(re.sub(r'\[\[constraint\]\]\nkind = "\w+"\n', "", bundled_tasks()["panda"].read_text()))
+    r = pinddp("solve", task, "--quiet", "--save", npz)
     assert r.returncode == 0, r.stderr
     runs = pinddp_many({
-        "init": ["solve", "panda", "--quiet", "--init", npz, "--json", again],
+        "init": ["solve", task, "--quiet", "--init", npz, "--json", again],
         "render": ["render", npz, "--html", page],
         "other": ["solve", "talos_arm", "--init", npz],
         "nothing": ["render", npz],

@@ -63,7 +63,11 @@ def test_bundled_panda_loads_and_builds():
     assert (task.T, task.dt, task.integrator, task.dynamics, task.solver) == (100, 0.01, "euler", "forward", "fddp")
     assert [c.kind for c in task.costs] == ["frame_placement", "state", "control"]
     problem, solver = task.build()
-    assert isinstance(problem, pinddp.ShootingProblem) and isinstance(solver, pinddp.FDDP)
+    # the URDF limits are constraints: the Augmented Lagrangian around the task's FDDP
+    assert isinstance(problem, pinddp.ShootingProblem) and isinstance(solver, pinddp.SOLVERS["al"])
+    assert isinstance(solver.inner, pinddp.FDDP)
+    assert [c.kind for c in problem.running_models[0].constraints] == [
+        "joint_position_limits", "joint_velocity_limits", "torque_limits"]
     assert problem.T == 100 and problem.state.nq == 7  # fingers locked
     run, term = problem.running_models[0], problem.terminal_model
     assert set(run.costs.terms) == {"frame_placement", "state", "control"}
