@@ -27,16 +27,19 @@ FrameNotFound messages that start with where the problem is.
 from __future__ import annotations
 
 import dataclasses
+import re
+
+import pinocchio as pin
 
 from ..core.problem import ShootingProblem
-from ..errors import FrameNotFound, InputError, TaskError
+from ..errors import FrameNotFound, InputError, TaskError, closest, names_list
 from ..multibody.gaits import BipedGait, QuadrupedGait, phases_horizon
 from ..multibody.robots import Robot
 from ..multibody.state import StateMultibody
 from ..validation import TaskTable, kind_table, table_vector
 from .phases import PHASE_GAIT_KEYS, PHASES, parse_phases, phase_builder
 
-__all__ = ["GAIT_KINDS", "GaitSpec", "parse_gait", "gait_horizon", "build_gait", "next_gait"]
+__all__ = ["GAIT_KINDS", "GaitSpec", "parse_gait", "gait_horizon", "build_gait", "next_gait", "foot_frames"]
 
 _STEP = ("step_length", "step_height", "step_knots", "support_knots")
 _JUMP = ("jump_height", "jump_length", "ground_knots", "flying_knots")
@@ -52,6 +55,7 @@ GAIT_KINDS = {
 }
 _COMMON = ("kind", "feet", "dt", "reference", "first_step")
 _KNOTS = ("step_knots", "support_knots", "ground_knots", "flying_knots")
+_FOOT_LIKE = re.compile(r"foot|feet|sole|ankle|toe|contact", re.I)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,6 +136,7 @@ def build_gait(spec: GaitSpec, robot: Robot, x0) -> ShootingProblem:
         raise TaskError(f"{spec.where}: a gait needs a floating-base robot (a free-flyer root joint); "
                         f"{robot.name!r} is fixed-base (root joint: {root})")
     cls = phase_builder(spec.feet, spec.where) if spec.kind == PHASES else GAIT_KINDS[spec.kind][0]
+    _check_feet_and_reference(spec, robot, cls.reference_name)
     try:
         gen = cls(StateMultibody(model), spec.feet, spec.reference)
     except FrameNotFound as exc:
@@ -142,6 +147,36 @@ def build_gait(spec: GaitSpec, robot: Robot, x0) -> ShootingProblem:
         return _built(spec, gen, x0)
     except InputError as exc:
         raise TaskError(f"{spec.where}: {exc}") from None
+
+
+def _check_feet_and_reference(spec: GaitSpec, robot: Robot, default_reference: str) -> None:
+    """FrameNotFound for a foot frame `robot` lacks (listing the frames that look like feet);
+    TaskError for a gait posture that is not one of its SRDF reference configurations."""
+    model = robot.model
+    names = [f.name for f in model.frames]
+    for foot in spec.feet:
+        if not model.existFrame(foot):
+            raise FrameNotFound(f"{spec.where}.feet: no frame {foot!r}{closest(foot, names)} in {robot.name!r}; "
+                                f"frames that look like feet: {names_list(foot_frames(model), limit=24)}")
+    posture = spec.reference or default_reference
+    srdf = [e.key() for e in model.referenceConfigurations]  # the SRDF's, not the loader's neutral q0
+    if posture not in srdf:
+        where = f"{spec.where}.reference" if spec.reference else spec.where
+        raise TaskError(f"{where}: {robot.name!r} has no reference configuration {posture!r} (the posture the "
+                        f"gait's state regularization pulls to); its SRDF has: "
+                        f"{names_list(srdf) + ' (set [gait] reference = one of them)' if srdf else 'none'}")
+
+
+def foot_frames(model) -> list[str]:
+    """The frames of `model` (pin.Model) that look like feet: body / operational frames named
+    foot, sole, ankle, toe or contact, then the last body frame on each leaf joint of the tree."""
+    joints = (pin.FrameType.JOINT, pin.FrameType.FIXED_JOINT)
+    bodies = [f for f in model.frames if f.type not in joints]
+    named = [f.name for f in bodies if _FOOT_LIKE.search(f.name)]
+    parents = set(model.parents[1:])
+    last_on_joint = {f.parentJoint: f.name for f in bodies}  # the last frame wins
+    leaves = [last_on_joint[j] for j in range(1, model.njoints) if j not in parents and j in last_on_joint]
+    return list(dict.fromkeys(named + leaves))
 
 
 def next_gait(spec: GaitSpec, robot: Robot, x) -> ShootingProblem:
