@@ -92,12 +92,10 @@ def check_result(description: str, problem, res) -> None:
     cost = problem.calc(fresh, res.xs, res.us)
     assert abs(cost - res.cost) <= 1e-9 * max(1.0, abs(cost)), f"{where}: reported cost {res.cost!r}, recomputed {cost!r}"
     gap = float(np.abs(fresh.fs).max())
-    text = f"{where}: reported max_gap {res.max_gap!r}, recomputed {gap!r}"
-    if gap > 1e6:  # velocities of 1e8 (a huge warm start): ABA and its derivatives (the solver's
-        # linearization) round differently, RK4 compounds it; both must still see a huge gap
-        assert res.max_gap > 1e6, text
-    else:
-        assert abs(gap - res.max_gap) <= 1e-9 * (1.0 + float(np.abs(res.xs).max())), text
+    close = abs(gap - res.max_gap) <= 1e-9 * (1.0 + float(np.abs(res.xs).max()))  # round-off of xs
+    # velocities of 1e8 (a huge warm start): ABA and its derivatives (the solver's linearization)
+    # round differently, RK4 compounds it; both must still see a huge gap
+    assert close or (gap > 1e6 and res.max_gap > 1e6), f"{where}: reported max_gap {res.max_gap!r}, recomputed {gap!r}"
 
 
 def solved(doc: dict, solver: str | None = None, xs=None, us=None):
@@ -141,6 +139,8 @@ def cost_tables(rng, tmp):
         what = corrupt(rng, table, [k for k in table if k != "kind"] + ["weight"])
     elif rng.random() < 0.15:
         what = corrupt(rng, doc["problem"], ["T", "dt", "integrator", "dynamics"])
+    elif rng.random() < 0.05:  # a gait's impact knot, not a time step: refused
+        doc["problem"]["integrator"], what = "impulse", "integrator impulse"
     return f"costs {doc['robot']['model']} {doc['problem']} ({what})", lambda: solved(doc)
 
 
@@ -181,6 +181,10 @@ def constraint_tables(rng, tmp):
     doc["problem"]["T"] = int(rng.integers(8, 16))
     doc["constraint"] = [_constraint(rng, UR5_Q0) for _ in range(int(rng.integers(1, 4)))]
     what = "valid"
+    if rng.random() < 0.25:  # [solver.al]: a random option at a random value
+        doc["solver"]["al"] = {str(rng.choice(["mu_init", "mu_factor", "max_rounds", "tol_violation",
+                                               "round_fraction"])): float(loguniform(rng, 1e-3, 1e3))}
+        what = f"al {doc['solver']['al']}"
     if rng.random() < 0.3:
         table = doc["constraint"][int(rng.integers(len(doc["constraint"])))]
         what = corrupt(rng, table, list(table) + ["knots", "margin", "lower"])
@@ -295,7 +299,11 @@ def contact_gaits(rng, tmp):
     doc = anymal_doc(rng)
     if rng.random() < 0.4:
         doc["constraint"] = [{"kind": "friction_cone", "mu": float(rng.uniform(0.3, 1.0))}]
-    return f"gait {doc['gait']} {doc.get('constraint')}", lambda: solved(doc)
+    what = "valid"
+    if rng.random() < 0.25:
+        table = doc["gait"] if "constraint" not in doc or rng.random() < 0.5 else doc["constraint"][0]
+        what = corrupt(rng, table, [k for k in table if k != "kind"] + ["nf", "first_step"])
+    return f"gait {doc['gait']} {doc.get('constraint')} ({what})", lambda: solved(doc)
 
 
 # -- URDF mutations --------------------------------------------------------------------------

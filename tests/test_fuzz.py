@@ -222,6 +222,15 @@ def test_most_cases_reach_the_solver():
     assert 2 * len(deep) >= len(PARAMS), f"{len(deep)} of {len(PARAMS)} cases ran >= 3 iterations"
 
 
+def test_impulse_is_not_a_task_integrator():
+    """Found by the fuzzing: integrator = "impulse" (a gait's impact knot) took the
+    accelerations for a velocity jump and ignored the controls, then "converged"."""
+    doc = arm_doc(np.random.default_rng([18, 9]), "ur5")
+    doc["problem"].update(integrator="impulse", dynamics="inverse")
+    o = outcome("impulse", lambda: load_task(doc).build())
+    assert o.kind == "error" and "valid: euler, rk4" in o.message, o.message
+
+
 # -- the command line: I/O failures and warm-start files -------------------------------------
 def _cli(capsys, args):
     code = cli.main(["solve", *map(str, args), "--quiet"])

@@ -15,11 +15,10 @@ import tomllib
 
 import pinocchio as pin
 
-from ..core.integrators import INTEGRATORS
 from ..errors import InputError, closest, names_list
 from ..multibody.robots import load_robot
 from .constraints import CONSTRAINT_KINDS
-from .schema import COST_KINDS, DYNAMICS
+from .schema import COST_KINDS, DYNAMICS, TASK_INTEGRATORS
 
 __all__ = ["catalogue_dir", "bundled_tasks", "bundled_task", "RobotInfo", "robot_info",
            "end_effector_frames", "task_template"]
@@ -123,7 +122,7 @@ def task_template(name: str) -> str:
                     f"q0: \"default\", an SRDF reference ({names_list(info.reference_configurations)}) "
                     f"or nq = {info.nq} numbers",
                     f"frames a task may target: {names_list(info.effector_frames, limit=12)}"],
-        "[problem]": [f"T knots of dt seconds; integrator: {names_list(INTEGRATORS)}; "
+        "[problem]": [f"T knots of dt seconds; integrator: {names_list(TASK_INTEGRATORS)}; "
                       f"dynamics: {names_list(DYNAMICS)}"],
         "[[cost]]": [f"kinds: {names_list(COST_KINDS)}; weight (running), terminal_weight (last knot)"],
         "[[constraint]]": [f"kinds: {names_list(CONSTRAINT_KINDS)} (solved with the Augmented Lagrangian)"],

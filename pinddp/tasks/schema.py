@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 
-from ..core.integrators import INTEGRATORS
 from ..errors import InputError, TaskError, closest, names_list
 from ..solvers import SOLVERS
 from ..solvers.al import ALOptions
@@ -19,7 +18,7 @@ from ..validation import TaskTable, table_rotation, table_vector, type_name, uni
 from .gaits import gait_horizon, parse_gait
 from .initial_guess import GUESSES
 
-__all__ = ["CostSpec", "parse_task", "COST_KINDS", "DYNAMICS"]
+__all__ = ["CostSpec", "parse_task", "COST_KINDS", "DYNAMICS", "TASK_INTEGRATORS"]
 
 DYNAMICS = ("forward", "inverse")
 # cost kind -> (keys besides kind/name/weight/terminal_weight, required ones)
@@ -36,6 +35,9 @@ _COMMON_COST_KEYS = ("kind", "name", "weight", "terminal_weight")
 _TOP_KEYS = ("name", "description", "robot", "problem", "cost", "constraint", "solver", "gait", "phase")
 _ROBOT_KEYS = ("model", "urdf", "package_dirs", "locked_joints", "q0")
 _PROBLEM_KEYS = ("T", "dt", "integrator", "dynamics")
+# of pinddp.core.integrators.INTEGRATORS: "impulse" is a gait's impact knot (controls ignored,
+# the dynamics' output taken as a velocity jump), not a time step
+TASK_INTEGRATORS = ("euler", "rk4")
 _SOLVER_KEYS = ("name", "max_iter", "second_order", "th_stop", "al", "initial_guess")
 
 
@@ -66,7 +68,7 @@ def parse_task(doc: dict, src: str, name: str, base: pathlib.Path | None) -> dic
     fields = _robot(TaskTable(doc["robot"], f"{src}: [robot]", _ROBOT_KEYS), src, base)
     p = TaskTable(doc["problem"], f"{src}: [problem]", _PROBLEM_KEYS)
     fields.update(T=p.integer("T", required=True, minimum=1), dt=p.number("dt", required=True, positive=True),
-                  integrator=p.string("integrator", "euler", choices=tuple(INTEGRATORS)),
+                  integrator=p.string("integrator", "euler", choices=TASK_INTEGRATORS),
                   dynamics=p.string("dynamics", "forward", choices=DYNAMICS))
     fields["costs"] = _costs(top.raw("cost", []), src)
     fields["constraints"] = _constraint_tables(top.raw("constraint", []), src)
