@@ -27,6 +27,10 @@ from pinddp.tasks.loader import load_task, solve_task
 SURVEY = pathlib.Path(__file__).resolve().parents[1] / "robots" / "_survey.json"
 FIXED_BASE = tuple(sorted(json.loads(SURVEY.read_text())["crocoddyl_check"])) if SURVEY.is_file() else ()
 SUITE_CONSTRAINED = ("panda", "kinova", "bravo7_gripper", "asr_twodof", "ur5", "talos_arm", "z1")
+# the humanoid gait tasks (35-50 dof, ~1 min each): PINDDP_FULL_CATALOGUE=1 only (measured converged:
+# robots/README.md; tests/test_gait_catalogue.py checks them against Crocoddyl at the guess)
+SLOW_GAITS = ("talos_walking", "talos_box_walking", "talos_full_walking", "talos_full_box_walking",
+              "simple_humanoid_walking", "simple_humanoid_classical_walking")
 LIMIT_KINDS = ("joint_position_limits", "joint_velocity_limits", "torque_limits")
 TOL = 1e-6  # the AL's tol_violation [rad, rad/s, N m]
 
@@ -77,7 +81,8 @@ def results():
     without its limits), "coverage" (every fixed-base task's limits and constraints)."""
     names = list(bundled_tasks())
     full = os.environ.get("PINDDP_FULL_CATALOGUE") == "1"
-    constrained = [n for n in names if n not in FIXED_BASE or full or n in SUITE_CONSTRAINED]
+    constrained = [n for n in names if (n not in FIXED_BASE and n not in SLOW_GAITS) or full
+                   or n in SUITE_CONSTRAINED]
     jobs = ([(n, "bundled") for n in constrained] + [(n, "unconstrained") for n in FIXED_BASE]
             + [(n, "coverage") for n in FIXED_BASE])
     workers = max(1, min(len(jobs), os.cpu_count() or 1))

@@ -7,8 +7,9 @@ SimpleBipedGaitProblem) on the same robot model, feet and parameters:
   default initial guess (full length);
 - the robots up to 25 dof: FDDP from that guess reaches Crocoddyl's optimum (1e-6
   relative) in Crocoddyl's iterations + 1 (pinddp counts the iteration that meets the stopping
-  test), with fewer step knots than the files (the files' own length: hyq_trotting here,
-  every file's convergence in tests/test_catalogue.py); the heavy humanoids only at the guess;
+  test), with fewer step knots than the files (SUITE; PINDDP_FULL_CATALOGUE=1: all of them;
+  the files' own length: hyq_trotting here, the files' convergence in tests/test_catalogue.py);
+  the humanoids (35-50 dof) only at the guess;
 - gaits, robots and step parameters beyond Crocoddyl's examples, the same way;
 - the saved trajectory (`pinddp solve --save`, in process) evaluated by Crocoddyl's model of the same
   problem gives pinddp's reported cost and gap;
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import tomllib
 
 import numpy as np
@@ -158,9 +160,13 @@ def test_bundled_gait_is_crocoddyls_problem(name):
 
 
 LIGHT = sorted(n for n, doc in GAITS.items() if robot_of(doc) not in HEAVY)
+# the suite's subset (a walk, an arm on a renamed posture, a small robot, a biped; the other
+# robots are in CASES below); PINDDP_FULL_CATALOGUE=1: every robot up to 25 dof
+SUITE = ("go2_walking", "b1_z1_trotting", "solo12_trotting", "talos_legs_walking")
+OPTIMUM = LIGHT if os.environ.get("PINDDP_FULL_CATALOGUE") == "1" else [n for n in LIGHT if n in SUITE]
 
 
-@pytest.mark.parametrize("name", LIGHT)
+@pytest.mark.parametrize("name", OPTIMUM)
 def test_bundled_gait_reaches_crocoddyls_optimum(name):
     assert_same_optimum(shortened(GAITS[name]))
 
