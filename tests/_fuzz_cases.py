@@ -84,14 +84,16 @@ def check_result(description: str, problem, res) -> None:
     assert res.xs.shape == (problem.T + 1, problem.state.nx) and res.us.shape == (problem.T, problem.nu), where
     finite = np.isfinite(res.xs).all() and np.isfinite(res.us).all() and np.isfinite(res.cost)
     if res.status == "non_finite":
-        assert res.message, where
+        assert res.message and not res.converged, where
         if not finite:
             return
     assert finite, f"{where}: a non-finite result reported as {res.status!r}"
     fresh = problem.create_data()
     cost = problem.calc(fresh, res.xs, res.us)
-    assert abs(cost - res.cost) <= 1e-9 * max(1.0, abs(cost)), f"{where}: reported cost {res.cost!r}, recomputed {cost!r}"
     gap = float(np.abs(fresh.fs).max())
+    if res.status == "non_finite" and not np.isfinite([cost, gap, res.max_gap]).all():
+        return  # finite xs, us whose evaluation is not (e.g. a model with NaN): as reported
+    assert abs(cost - res.cost) <= 1e-9 * max(1.0, abs(cost)), f"{where}: reported cost {res.cost!r}, recomputed {cost!r}"
     close = abs(gap - res.max_gap) <= 1e-9 * (1.0 + float(np.abs(res.xs).max()))  # round-off of xs
     # velocities of 1e8 (a huge warm start): ABA and its derivatives (the solver's linearization)
     # round differently, RK4 compounds it; both must still see a huge gap
@@ -308,7 +310,7 @@ def contact_gaits(rng, tmp):
 
 # -- URDF mutations --------------------------------------------------------------------------
 def _mutate_urdf(rng, root) -> str:
-    """One mutation of the pendulum's URDF tree (masses, inertias, limits, joint types)."""
+    """One mutation of the pendulum's URDF tree (masses, inertias, limits, joint axes and types)."""
     r = rng.random()
     if r < 0.35:  # a plausible change: the solve must run
         for m in root.iter("mass"):
@@ -323,7 +325,7 @@ def _mutate_urdf(rng, root) -> str:
         key = str(rng.choice(["ixx", "iyy", "izz", "ixy", "iyz"]))
         inertia.set(key, str(rng.choice(["-1", "1", "0", "nan", "1e-30", "5"])))
         return f"inertia {key} = {inertia.get(key)!r}"
-    if r < 0.8:
+    if r < 0.75:
         limit = list(root.iter("limit"))[int(rng.integers(2))]
         values = {"lower": ["1", "-1", "nan"], "upper": ["-1", "2", "inf"], "effort": ["-5", "10", "nan"],
                   "velocity": ["-1", "3", "x"]}
@@ -331,6 +333,9 @@ def _mutate_urdf(rng, root) -> str:
         limit.set(key, str(rng.choice(values[key])))
         return f"limit {key} = {limit.get(key)!r}"
     joint = list(root.iter("joint"))[int(rng.integers(2))]
+    if r < 0.9:
+        joint.find("axis").set("xyz", str(rng.choice(["0 0 0", "1e-300 0 0", "0 0 2", "1 1 0", "nan 0 0", "1 0"])))
+        return f"joint axis {joint.find('axis').get('xyz')!r}"
     joint.set("type", str(rng.choice(["continuous", "prismatic", "fixed", "floating", "bogus"])))
     return f"joint type {joint.get('type')!r}"
 

@@ -10,7 +10,8 @@ line naming the link or joint:
   semi-definite with principal moments that satisfy the triangle inequality
   a + b >= c (the moments of any mass distribution do), to a relative tolerance
   (INERTIA_RTOL, INERTIA_ATOL);
-- joint position limits lower <= upper.
+- joint position limits lower <= upper;
+- every joint axis nonzero (a zero <axis xyz> moves nothing).
 
 `check_urdf_links` checks the masses of a URDF file itself, before Pinocchio merges the
 links attached by fixed joints (a negative mass hidden by a heavier parent is still named). `missing_meshes` names the mesh files of a URDF that cannot be found,
@@ -87,8 +88,16 @@ def check_model(model: pin.Model, label: str) -> None:
     for j in range(model.njoints - 1, 0, -1):  # children have larger ids than their parents
         subtree_mass[j] += model.inertias[j].mass
         subtree_mass[model.parents[j]] += subtree_mass[j]
+    # each joint's motion subspace in the world at q = neutral: a zero (or denormal) <axis xyz>
+    # moves nothing, the mass matrix is singular and every solve ends non_finite; a real joint's
+    # columns hold a unit axis (some entry >= 1/sqrt(3))
+    J = pin.computeJointJacobians(model, model.createData(), pin.neutral(model))
     for j in range(1, model.njoints):
         link, joint = links.get(j, model.names[j]), model.names[j]
+        cols = J[:, model.joints[j].idx_v: model.joints[j].idx_v + model.joints[j].nv]
+        if not (np.isfinite(cols).all() and np.all(np.abs(cols).max(axis=0, initial=0.0) > 1e-6)):
+            raise InputError(f"robot {label!r}: joint {joint!r} has a zero axis (its <axis xyz> moves nothing; "
+                             "the mass matrix is singular); give it a unit axis")
         inertia = model.inertias[j]
         why = _link_problem(float(inertia.mass), np.array(inertia.inertia))
         if why:
