@@ -31,6 +31,7 @@ import subprocess
 import sys
 import tempfile
 import warnings
+import xml.etree.ElementTree as ET
 import zlib
 
 try:
@@ -48,7 +49,7 @@ from pinddp.tasks.catalogue import bundled_tasks
 from pinddp.tasks.loader import load_task
 from pinddp.tasks.results import load_result
 
-from _fuzz_cases import FAMILIES, WEIRD, arm_doc, outcome
+from _fuzz_cases import FAMILIES, PENDULUM_URDF, WEIRD, arm_doc, outcome
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 DATA = pathlib.Path(__file__).resolve().parent / "data"
@@ -229,6 +230,19 @@ def test_impulse_is_not_a_task_integrator():
     doc["problem"].update(integrator="impulse", dynamics="inverse")
     o = outcome("impulse", lambda: load_task(doc).build())
     assert o.kind == "error" and "valid: euler, rk4" in o.message, o.message
+
+
+@pytest.mark.parametrize("axis", ["0 0 0", "1e-300 0 0"])
+def test_zero_joint_axis_is_refused(tmp_path, axis):
+    """Found by the fuzzing: a zero <axis xyz> loaded, moved nothing, and every solve ended non_finite."""
+    root = ET.fromstring(PENDULUM_URDF.read_text())
+    list(root.iter("axis"))[1].set("xyz", axis)
+    path = tmp_path / "pendulum.urdf"
+    path.write_text(ET.tostring(root, encoding="unicode"))
+    doc = arm_doc(np.random.default_rng([18, 10]), "double_pendulum")
+    doc["robot"] = {"urdf": str(path), "q0": [3.0, 0.1]}
+    o = outcome("zero axis", lambda: load_task(doc).build())
+    assert o.kind == "error" and "joint 'joint2' has a zero axis" in o.message, o.message
 
 
 # -- the command line: I/O failures and warm-start files -------------------------------------
