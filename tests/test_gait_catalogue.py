@@ -51,9 +51,10 @@ GAITS = generated_gaits()
 # lists the others and why they are left out)
 LEGGED = {"a1", "anymal", "anymal_c", "anymal_kinova", "b1", "b1_z1", "go1", "go2", "hyq", "solo12",
           "alexander", "talos", "talos_box", "talos_full", "talos_full_box", "talos_legs",
-          "simple_humanoid", "simple_humanoid_classical"}
+          "simple_humanoid", "simple_humanoid_classical", "icub_reduced"}
 # 35-50 dof: their FDDP comparison is left to the structure check (solve time)
-HEAVY = {"talos", "talos_box", "talos_full", "talos_full_box", "simple_humanoid", "simple_humanoid_classical"}
+HEAVY = {"talos", "talos_box", "talos_full", "talos_full_box", "simple_humanoid", "simple_humanoid_classical",
+         "icub_reduced"}
 TH_STOP = 1e-9
 
 
