@@ -217,7 +217,7 @@ def test_plain_progress_lines_without_tqdm():
 # -- local processes --------------------------------------------------------------------------
 def test_a_solve_that_raises_is_an_error_row_and_quiet_is_silent(tmp_path, capfd):
     spec = tmp_path / "frames.toml"  # the second frame only fails when its problem is built
-    spec.write_text('base = "talos_arm"\n[set]\n"problem.T" = 25\n"solver.max_iter" = 50\n'
+    spec.write_text('base = "talos_arm"\n[set]\n"problem.T" = 25\n"solver.max_iter" = 100\n'
                     '[sweep]\nkind = "grid"\n[sweep.grid]\n"cost.1.frame" = ["gripper_left_base_link", "no_such_frame"]\n')
     out = tmp_path / "out"
     rc = main(["batch", str(spec), "--out", str(out), "--workers", "1", "--quiet"])
