@@ -266,7 +266,7 @@ def test_wrench_cone_rows_on_talos_soles_match_crocoddyl():
     for t, m in enumerate(problem.running_models):
         if not m.constraints:
             continue
-        ad = m.create_data(1)
+        ad = problem.knot_data(t)
         m.calc(ad, xs[t:t + 1], us[t:t + 1])
         assert sorted(c.name for c in m.constraints) == sorted(
             f"wrench_cone_{problem.state.model.frames[c.frame_id].name}" for c in m.dynamics.contacts)

@@ -32,9 +32,12 @@ class ActionData:
     dynamics and control blocks are None.
     """
 
-    def __init__(self, model: "ActionModel", N: int):
+    def __init__(self, model: "ActionModel", N: int, rows=None):
         self.N = N
         self.kin = model.state.create_kinematics(model.request(), N)
+        # which rows of per-knot references (N', ...) these N knots take, read by those
+        # residuals from kin: None = all (the data covers its model's whole segment)
+        self.kin.rows = None if rows is None else _rows(rows, N)
         self.costs = model.costs.create_data(N, terminal=model.terminal)
         if model.terminal:
             self.integ = None
@@ -55,6 +58,13 @@ class ActionData:
     def dyn(self):
         """The dynamics data at the knots (accelerations, inverse-dynamics torques)."""
         return None if self.integ is None else self.integ.dyn
+
+
+def _rows(rows, N: int) -> np.ndarray:
+    r = np.asarray(rows)
+    if r.shape != (N,) or r.dtype.kind not in "iu" or (N and r.min() < 0):
+        raise InputError(f"rows must be {N} non-negative knot positions (one per knot of the data), got {rows!r}")
+    return r
 
 
 class ActionModel:
@@ -101,8 +111,11 @@ class ActionModel:
             req.merge(c.request())
         return req
 
-    def create_data(self, N: int = 1) -> ActionData:
-        return ActionData(self, int(N))
+    def create_data(self, N: int = 1, rows=None) -> ActionData:
+        """Buffers for N knots. rows: (N,) the positions, in the model's segment, of the
+        knots this data evaluates (a per-knot reference takes these rows; e.g. [t - a] for
+        knot t of segment a..b alone); None: the N knots are the whole segment, in order."""
+        return ActionData(self, int(N), rows)
 
     def _knots(self, data, X, U, derivatives, dynamics_ready=False):
         """Dynamics (running) or kinematics (terminal) for every knot; frames gathered."""

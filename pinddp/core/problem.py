@@ -213,6 +213,15 @@ class ShootingProblem:
                 return m.step(d, xs[a:b], us[a:b], t - a)
         raise InputError(f"knot t = {t} outside the running knots 0 .. {self.T - 1}")
 
+    def knot_data(self, t: int):
+        """An ActionData of running knot t alone (N = 1) for its model, with t's position in
+        its segment as `rows` (per-knot references take that row; evaluate it with
+        xs[t:t+1], us[t:t+1])."""
+        for m, a, b in self.segments:
+            if a <= t < b:
+                return m.create_data(1, rows=[t - a])
+        raise InputError(f"knot t = {t} outside the running knots 0 .. {self.T - 1}")
+
     def costs_after_steps(self, data: ProblemData, xs, us) -> float:
         """Total cost once `step` has run every knot of (xs, us)."""
         for m, a, b, d in data.segments:

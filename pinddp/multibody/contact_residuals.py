@@ -22,6 +22,7 @@ from ..core.residuals import Residual
 from ..errors import InputError
 from ..validation import as_float, as_int, as_rotation, as_vector
 from .contacts import ContactDynamics
+from .residuals import as_point_reference, knot_reference
 
 __all__ = ["CoMPositionResidual", "ContactForceResidual", "FrictionConeResidual", "WrenchConeResidual",
            "friction_cone", "wrench_cone", "ResidualBounds"]
@@ -29,7 +30,9 @@ __all__ = ["CoMPositionResidual", "ContactForceResidual", "FrictionConeResidual"
 
 class CoMPositionResidual(Residual):
     """r = c(q) - c_ref (3, world) the whole-body centre of mass; Rq = its Jacobian (3, nv).
-    Evaluated from q with a Pinocchio data of its own (pin.centerOfMass, jacobianCenterOfMass)."""
+    Evaluated from q with a Pinocchio data of its own (pin.centerOfMass, jacobianCenterOfMass).
+    reference: c_ref (3,) or per-knot (N, 3) [m], row i for knot i of the model's segment
+    (pinddp.multibody.residuals' docstring)."""
 
     kind = "com_position"
     uses_q = True
@@ -44,7 +47,7 @@ class CoMPositionResidual(Residual):
 
     @reference.setter
     def reference(self, value) -> None:
-        self._reference = as_vector(value, "centre-of-mass reference", 3)
+        self._reference = as_point_reference(value, "centre-of-mass reference")
 
     def create_data(self, N):
         data = super().create_data(N)
@@ -55,14 +58,14 @@ class CoMPositionResidual(Residual):
         model, pd, nq = self.state.model, data.pin, self.state.nq
         for t in range(X.shape[0]):
             data.r[t] = pin.centerOfMass(model, pd, X[t, :nq])
-        data.r -= self.reference
+        data.r -= knot_reference(self._reference, kin, X.shape[0], self)
 
     def calc_diff(self, data, kin, X, U):
         model, pd, nq = self.state.model, data.pin, self.state.nq
         for t in range(X.shape[0]):
             data.Rq[t] = pin.jacobianCenterOfMass(model, pd, X[t, :nq])
             data.r[t] = pd.com[0]
-        data.r -= self.reference
+        data.r -= knot_reference(self._reference, kin, X.shape[0], self)
 
 
 class ContactForceResidual(Residual):

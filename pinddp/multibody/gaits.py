@@ -24,6 +24,10 @@ foot's height, and the centre-of-mass reference by `L (k + 1) / N` times the fra
 swinging feet; the step ends with the impulse knot (targets of the last swing knot).
 Crocoddyl's generator objects halve the first steps of their first walking, trotting or
 pacing call (`firstStep`); here that is the explicit `first_step` argument.
+
+Where Crocoddyl makes a model per knot (moving targets), the knots of one phase here share
+one model whose foot and CoM targets are per-knot stacks (N, 3) (pinddp.multibody.
+residuals): the phase is one segment of the problem, evaluated as one batch.
 """
 from __future__ import annotations
 
@@ -130,7 +134,8 @@ class _Gait:
 
     def knot(self, cache, dt, support, com=None, swing=(), terminal=False) -> ActionModel:
         """A support / swing / flight knot: contacts on `support` (foot names), the CoM to
-        `com` (3,) if given, each (foot, target (3,)) of `swing` tracked."""
+        `com` (3,) if given, each (foot, target (3,)) of `swing` tracked; a target (N, 3)
+        (com too) makes the model one of N consecutive knots, row i for knot i."""
         state, nu = self.state, self.nu
         dyn = self._dynamics(cache, support)
         costs = CostSum(state, nu)
@@ -164,10 +169,12 @@ class _Gait:
         moving foot tracked from feet_pos[foot] to feet_pos[foot] + displacement on the step
         profile of apex `height` [m]; the CoM reference moves by com_move (3,) (None: the
         mean of all feet's displacements). com and feet_pos are advanced in place.
-        Returns (models, the last knot's foot targets [(foot, (3,))])."""
+        Returns (models, the last knot's foot targets [(foot, (3,))]): one model repeated
+        `knots` times, its targets per-knot stacks (knots, 3) (one segment of the problem,
+        evaluated in one batch; pinddp.multibody.residuals' docstring)."""
         support = [f for f in self.feet if f not in moves]
         half = knots / 2
-        models, targets = [], []
+        feet_rows, com_rows = {f: [] for f in moves}, []
         for k in range(knots):
             if k < half:
                 dz = height * k / half
@@ -176,13 +183,16 @@ class _Gait:
             else:
                 dz = height * (1 - (k - half) / half)
             offsets = {f: np.asarray(d) * (k + 1) / knots for f, d in moves.items()}
-            targets = [(f, feet_pos[f] + (offsets[f] + np.array([0.0, 0.0, dz]))) for f in moves]
+            for f in moves:
+                feet_rows[f].append(feet_pos[f] + (offsets[f] + np.array([0.0, 0.0, dz])))
             dc = sum(offsets.values(), np.zeros(3)) / self.n_feet if com_move is None else com_move * (k + 1) / knots
-            models.append(self.knot(cache, dt, support, com + dc, targets))
+            com_rows.append(com + dc)
+        stacks = [(f, np.array(rows)) for f, rows in feet_rows.items()]
+        models = [self.knot(cache, dt, support, np.array(com_rows), stacks)] * knots
         com += sum(moves.values(), np.zeros(3)) / self.n_feet if com_move is None else com_move
         for f, d in moves.items():
             feet_pos[f] += d
-        return models, targets
+        return models, [(f, rows[-1]) for f, rows in feet_rows.items()]
 
     def step(self, cache, com, feet_pos, length, height, dt, knots, swing) -> list:
         """`knots` swing knots of the feet `swing` (each moved by `length` [m] along x) and
@@ -222,13 +232,15 @@ class _Gait:
         return ShootingProblem(x0, running, terminal)
 
     def _support(self, cache, com, ph, dt) -> list:
-        """The knots of a support phase (all feet down): one shared knot without a CoM
-        move, else the CoM reference moved linearly by ph.com (com advanced in place)."""
+        """The knots of a support phase (all feet down): one shared knot, without a CoM
+        cost or with the CoM reference moved linearly by ph.com (per-knot rows; com
+        advanced in place)."""
         if ph.com is None:
             return [self.knot(cache, dt, list(self.feet))] * ph.knots
         start = com.copy()
         com += ph.com
-        return [self.knot(cache, dt, list(self.feet), start + ph.com * (k + 1) / ph.knots) for k in range(ph.knots)]
+        rows = np.array([start + ph.com * (k + 1) / ph.knots for k in range(ph.knots)])
+        return [self.knot(cache, dt, list(self.feet), rows)] * ph.knots
 
     def _checked(self, i, p) -> Phase:
         """Phase #i+1 with its names and numbers checked (InputError)."""
@@ -278,7 +290,7 @@ class _Gait:
         cache, feet = {}, list(self.feet)
         ground = self.knot(cache, dt, feet)
         up = np.array([jump[0] / 2, jump[1] / 2, jump[2] / 2 + height])
-        flying = [self.knot(cache, dt, [], up * (k + 1) / F + com) for k in range(F)]
+        flying = [self.knot(cache, dt, [], np.array([up * (k + 1) / F + com for k in range(F)]))] * F
         down = self.knot(cache, dt, [])
         landing = self.impulse_knot(feet, [(f, pos[f] + jump) for f in feet])
         land_com = com + np.array([jump[0], jump[1], df])

@@ -4,6 +4,18 @@ Each residual writes, for N knots, `r` (N, nr) and the Jacobian blocks `Rq`, `Rv
 (N, nr, nv) and `Ru` (N, nr, nu); a block the residual does not depend on stays None.
 References are plain attributes (`translation`, `reference`, ...) so they can be changed
 between solves without rebuilding anything (MPC).
+
+Per-knot references: the point references of FrameTranslationResidual,
+FramePlacementResidual (its translation) and CoMPositionResidual
+(pinddp.multibody.contact_residuals) may be a stack (N, 3) instead of (3,): row i is the
+target of knot i of the N knots the residual's data covers. A model carrying one is a
+whole segment of the problem (a run of knots sharing the model object, ShootingProblem.
+segments): the solvers, rollouts and `ShootingProblem.step` evaluate a segment's knots in
+order with one data of its N knots, so row i is the i-th knot of the segment. A data of
+fewer knots (one knot alone, `ShootingProblem.knot_data(t)`) is made with their rows:
+`ActionModel.create_data(n, rows)` puts them on its kinematics (`kin.rows`) and
+`knot_reference` takes those rows. Every evaluation checks that it gets N rows (InputError
+otherwise: e.g. the model repeated in a run of another length). The model is not changed.
 """
 from __future__ import annotations
 
@@ -17,6 +29,8 @@ from ..validation import as_int, as_rotation, as_vector
 from . import se3
 
 __all__ = [
+    "as_point_reference",
+    "knot_reference",
     "FramePlacementResidual",
     "FrameTranslationResidual",
     "FrameRotationResidual",
@@ -45,6 +59,43 @@ class _Checked:
         obj.__dict__[self.slot] = self.check(obj, value, self.name)
 
 
+def as_point_reference(value, name: str) -> np.ndarray:
+    """A point reference [m]: (3,) for every knot, or a per-knot stack (N, 3), N >= 2 (any
+    value of 3 entries is the (3,) one); a fresh array, entries finite (InputError)."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        a = None  # as_vector words the error
+    if a is None or a.size == 3 or a.ndim < 2:
+        return as_vector(value, name, 3)
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise InputError(f"{name} must have shape (3,) or (N, 3) (one row per knot of its segment), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{name} must be finite, got a stack with non-finite entries")
+    return a.copy()
+
+
+def knot_reference(reference: np.ndarray, kin, N: int, residual) -> np.ndarray:
+    """The reference rows of the N knots evaluated: reference itself when it is (3,) or
+    the data covers the whole segment, else its rows kin.rows (ActionModel.create_data's
+    `rows`); InputError unless that gives N rows (a per-knot model in a segment of another
+    length, or rows beyond the stack; `residual` names the culprit)."""
+    if reference.ndim == 1:
+        return reference
+    what = f"{residual.kind} residual" + (f" of frame {residual.frame_id}" if hasattr(residual, "frame_id") else "")
+    rows = getattr(kin, "rows", None)
+    if rows is not None:
+        if rows.size and rows.max() >= reference.shape[0]:
+            raise InputError(f"{what}: knot rows up to {rows.max()} but the per-knot reference has "
+                             f"{reference.shape[0]} rows")
+        reference = reference[rows]
+    if reference.shape[0] != N:
+        raise InputError(f"{what}: the per-knot reference has {reference.shape[0]} rows but is evaluated on "
+                         f"{N} knots; a model with per-knot references must be used for exactly that many "
+                         "consecutive knots (one segment), or its data made with the knots' rows")
+    return reference
+
+
 def _frame_id(state, frame_id) -> int:
     fid = as_int(frame_id, "frame id")
     if not (0 <= fid < state.model.nframes):
@@ -66,10 +117,11 @@ class _FrameResidual(Residual):
 
 
 class FramePlacementResidual(_FrameResidual):
-    """r = log6(M_ref^-1 oMf) (6: linear, angular; LOCAL); Rq = Jlog6(r) J_local."""
+    """r = log6(M_ref^-1 oMf) (6: linear, angular; LOCAL); Rq = Jlog6(r) J_local.
+    translation: (3,) or per-knot (N, 3) [m] (module docstring); rotation (3, 3)."""
 
     kind = "frame_placement"
-    translation = _Checked(lambda self, v, name: as_vector(v, name, 3))
+    translation = _Checked(lambda self, v, name: as_point_reference(v, name))
     rotation = _Checked(lambda self, v, name: np.eye(3) if v is None else as_rotation(v, name))
 
     def __init__(self, state, nu: int, frame_id: int, translation=(0, 0, 0), rotation=None):
@@ -79,18 +131,20 @@ class FramePlacementResidual(_FrameResidual):
 
     def create_data(self, N):
         data = ResidualData(self, N)
-        data.minv, data.minv_key = np.eye(4), None  # M_ref^-1 and the reference it was made from
+        data.minv, data.minv_key = None, None  # M_ref^-1 (4, 4) or (N, 4, 4) and its reference
         return data
 
     def _relative(self, data, kin):
         """M_ref^-1 oMf for the stack, (N, 4, 4): one batched product. M_ref^-1 is kept in
         the data while the reference's values stay the same (compared by value: a
         reference changed in place is seen too)."""
-        key = (self.translation.tobytes(), self.rotation.tobytes())
+        p = knot_reference(self.translation, kin, data.r.shape[0], self)
+        key = (p.tobytes(), p.shape, self.rotation.tobytes())
         if data.minv_key != key:
             Rt = self.rotation.T
-            data.minv[:3, :3] = Rt
-            data.minv[:3, 3] = -(Rt @ self.translation)
+            data.minv = np.tile(np.eye(4), (*p.shape[:-1], 1, 1))
+            data.minv[..., :3, :3] = Rt
+            data.minv[..., :3, 3] = -(Rt @ p.T).T  # -(Rt p) per row
             data.minv_key = key
         return np.matmul(data.minv, kin.H[self.frame_id])
 
@@ -103,21 +157,25 @@ class FramePlacementResidual(_FrameResidual):
 
 
 class FrameTranslationResidual(_FrameResidual):
-    """r = p_f - p_ref (world); Rq = R_f J_local[:3]."""
+    """r = p_f - p_ref (world); Rq = R_f J_local[:3]. translation: p_ref (3,) or per-knot
+    (N, 3) [m] (module docstring: row i for knot i of the segment)."""
 
     kind = "frame_translation"
-    translation = _Checked(lambda self, v, name: as_vector(v, name, 3))
+    translation = _Checked(lambda self, v, name: as_point_reference(v, name))
 
     def __init__(self, state, nu: int, frame_id: int, translation=(0, 0, 0)):
         super().__init__(state, nu, 3, frame_id)
         self.translation = translation
 
+    def _reference(self, data, kin):
+        return knot_reference(self.translation, kin, data.r.shape[0], self)
+
     def calc(self, data, kin, X, U):
-        np.subtract(kin.H[self.frame_id][:, :3, 3], self.translation, out=data.r)
+        np.subtract(kin.H[self.frame_id][:, :3, 3], self._reference(data, kin), out=data.r)
 
     def calc_diff(self, data, kin, X, U):
         H = kin.H[self.frame_id]
-        np.subtract(H[:, :3, 3], self.translation, out=data.r)
+        np.subtract(H[:, :3, 3], self._reference(data, kin), out=data.r)
         np.matmul(H[:, :3, :3], kin.J[self.frame_id][:, :3, :], out=data.Rq)
 
 

@@ -54,7 +54,8 @@ def problem_markers(problem) -> dict:
             r = term.residual
             if target is None and isinstance(r, (FramePlacementResidual, FrameTranslationResidual)):
                 rotation = r.rotation if isinstance(r, FramePlacementResidual) else np.eye(3)
-                target, path_frame = pin.SE3(rotation, r.translation), model.frames[r.frame_id].name
+                point = np.reshape(r.translation, (-1, 3))[0]  # per-knot (N, 3): the first knot
+                target, path_frame = pin.SE3(rotation, point), model.frames[r.frame_id].name
     obstacles = {}
     for knot in knots[1:] + knots[:1]:  # running first: the order of the tables
         for c in knot.constraints:
