@@ -1,5 +1,6 @@
 """Robot loading: example-robot-data names, locked joints, reference configurations,
 frame look-up, and the errors that list what is allowed."""
+import example_robot_data
 import numpy as np
 import pytest
 
@@ -55,3 +56,14 @@ def test_errors_name_what_is_allowed():
         load_robot()
     with pytest.raises(InputError, match="URDF file not found"):
         load_robot(urdf="/nonexistent/robot.urdf")
+
+
+def test_geometry_hangs_on_joints_the_model_has():
+    # example-robot-data's talos_legs cuts its model to the legs but not its collision model
+    raw = example_robot_data.load("talos_legs")
+    assert any(g.parentJoint >= raw.model.njoints for g in raw.collision_model.geometryObjects)
+    r = load_robot("talos_legs")
+    for gm in (r.collision_model, r.visual_model):
+        assert gm.ngeoms > 0 and all(g.parentJoint < r.model.njoints for g in gm.geometryObjects)
+    kept = [g.name for g in raw.collision_model.geometryObjects if g.parentJoint < raw.model.njoints]
+    assert [g.name for g in r.collision_model.geometryObjects] == kept

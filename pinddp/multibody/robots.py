@@ -132,7 +132,21 @@ def _load_example_robot(name: str):
             log.debug("no reference configurations in %s: %s", srdf, exc)
     q0 = np.array(wrapper.q0, dtype=float) if wrapper.q0 is not None else pin.neutral(wrapper.model)
     refs.setdefault(getattr(loader, "ref_posture", "default") or "default", q0.copy())
-    return wrapper.model, wrapper.collision_model, wrapper.visual_model, q0, refs, loader.df_path, ""
+    collision, visual = (_on_model(wrapper.model, g) for g in (wrapper.collision_model, wrapper.visual_model))
+    return wrapper.model, collision, visual, q0, refs, loader.df_path, ""
+
+
+def _on_model(model: pin.Model, geometry: pin.GeometryModel) -> pin.GeometryModel:
+    """The objects of `geometry` attached to joints `model` has. example-robot-data's
+    talos_legs cuts its model to the legs (keeping the joint ids) and its visual model with
+    it, but not its collision model, whose objects then hang on joints that do not exist."""
+    if all(g.parentJoint < model.njoints for g in geometry.geometryObjects):
+        return geometry
+    kept = pin.GeometryModel()
+    for g in geometry.geometryObjects:
+        if g.parentJoint < model.njoints:
+            kept.addGeometryObject(g)
+    return kept
 
 
 def _load_urdf(path: str, package_dirs: Sequence[str] = ()):
