@@ -75,8 +75,9 @@ def _parser() -> argparse.ArgumentParser:
                    "multipliers, history, ...: pinddp.tasks.results; 'pinddp render' reads it)")
     s.add_argument("--init", metavar="FILE.npz", help="warm start from the xs, us of a saved result")
     s.add_argument("--html", metavar="FILE.html", help="write a self-contained MeshCat animation")
-    s.add_argument("--geometry", choices=GEOMETRIES, default="visual", help="what --html draws the robot "
-                   "with: its visual meshes, its collision geometry or decimated visual meshes (smaller pages)")
+    s.add_argument("--geometry", choices=GEOMETRIES, default="auto", help="what --html draws the robot "
+                   "with: auto (visual meshes, decimated above 250k triangles), its visual meshes, its collision "
+                   "geometry or decimated visual meshes (smaller pages)")
     s.add_argument("--plot", metavar="FILE.png", help="write one figure: q, v, torques against their "
                    "limits, and the convergence (needs matplotlib: pip install pinddp[plot])")
     s.add_argument("--quiet", action="store_true", help="no per-iteration lines: one summary line on stderr")
@@ -97,8 +98,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--task", metavar="TASK", help="the task to draw it with (default: the one saved in FILE.npz)")
     r.add_argument("--html", metavar="FILE.html", help="write a self-contained MeshCat animation")
     r.add_argument("--plot", metavar="FILE.png", help="write the figure of 'pinddp solve --plot'")
-    r.add_argument("--geometry", choices=GEOMETRIES, default="visual", help="what --html draws the robot "
-                   "with: its visual meshes, its collision geometry or decimated visual meshes (smaller pages)")
+    r.add_argument("--geometry", choices=GEOMETRIES, default="auto", help="what --html draws the robot "
+                   "with: auto (visual meshes, decimated above 250k triangles), its visual meshes, its collision "
+                   "geometry or decimated visual meshes (smaller pages)")
     sub.add_parser("bench", help="benchmarks against Crocoddyl (pinddp.bench)", add_help=False)
     p.commands = {"solve": s, "batch": b, "render": r, "robots": rb}  # for did-you-mean on their options
     return p

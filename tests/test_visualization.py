@@ -20,7 +20,7 @@ from PIL import Image  # test dependency (Pillow, also a meshcat dependency)
 
 from pinddp.errors import FrameNotFound, InputError
 from pinddp.tasks.loader import load_task, solve_task
-from pinddp.viz.html import export_html, export_task_html
+from pinddp.viz.html import AUTO_MAX_TRIANGLES, auto_geometry, export_html, export_task_html
 from pinddp.viz.meshes import cluster_mesh
 from pinddp.viz.report import report_html, text_width
 from pinddp.viz.scene import GRID_COLOR, grid_corners
@@ -233,7 +233,7 @@ def test_partial_report_and_single_state(tmp_path, panda):
     ({"obstacles": [{"shape": "box", "center": [0, 0, 0], "size": [1, -1, 1]}]}, r"obstacles\[0\].size must have entries > 0"),
     ({"report": {"q": np.zeros((5, 9)), "q_lower": np.zeros(3)}}, r"report\['q_lower'\] must have shape"),
     ({"report": [1, 2]}, "report must be a dict"),
-    ({"geometry": "coarse"}, "geometry 'coarse' is not one of visual, collision, decimated"),
+    ({"geometry": "coarse"}, "geometry 'coarse' is not one of auto, visual, collision, decimated"),
     ({"geometry": "collision"}, "geometry 'collision' needs collision_model"),
     ({"report": {"history": [{"cost": 1.0}, 3]}}, "list of dicts"),
 ])
@@ -522,3 +522,13 @@ def test_lighter_geometry_draws_the_robot(shots):
         light = grey_mask(pixels(shots[name])[:, VIEW])
         assert light.sum() > 0.4 * robot.sum(), (name, light.sum(), robot.sum())
         assert (light & robot).sum() > 0.5 * light.sum(), (name, (light & robot).sum(), light.sum())
+
+
+def test_auto_geometry_decimates_only_heavy_meshes(panda):
+    """The default geometry: panda's visual meshes as they are, anymal's decimated (its
+    triangles counted here from the coal meshes Pinocchio loaded)."""
+    anymal = example_robot_data.load("anymal")
+    for robot, expected in ((panda, "visual"), (anymal, "decimated")):
+        n = sum(g.geometry.num_tris for g in robot.visual_model.geometryObjects if hasattr(g.geometry, "num_tris"))
+        assert (n > AUTO_MAX_TRIANGLES) == (expected == "decimated")
+        assert auto_geometry(robot.visual_model) == expected

@@ -29,15 +29,19 @@ from .scene import (FOOT_COLORS, camera, cone_colors, floor_commands, foot_path_
                     frame_points, ground, ground_commands, marker_commands, obstacle_commands, problem_markers,
                     robot_commands)
 
-__all__ = ["GEOMETRIES", "export_html", "export_task_html"]
+__all__ = ["GEOMETRIES", "AUTO_MAX_TRIANGLES", "auto_geometry", "export_html", "export_task_html"]
 
 log = logging.getLogger(__name__)
 
 _URL_RE = re.compile(r"\b(https?|wss?)://")
 
 # What the robot is drawn with: its visual meshes as given, its collision geometry (often
-# primitives and coarse meshes: far smaller pages), or its visual meshes vertex-clustered.
-GEOMETRIES = ("visual", "collision", "decimated")
+# primitives and coarse meshes: far smaller pages), or its visual meshes vertex-clustered;
+# "auto" is "visual" up to AUTO_MAX_TRIANGLES visual triangles and "decimated" above.
+GEOMETRIES = ("auto", "visual", "collision", "decimated")
+# anymal's visual meshes (420k triangles, a 41 MB page) never finished loading in headless
+# Chromium; panda's (135k, 15 MB) load in seconds
+AUTO_MAX_TRIANGLES = 250_000
 
 
 # ----------------------------------------------------------------------------- page
@@ -193,15 +197,25 @@ def _check_qs(model, qs) -> np.ndarray:
     return qs
 
 
+def auto_geometry(visual_model) -> str:
+    """What geometry = "auto" draws: "visual" up to AUTO_MAX_TRIANGLES triangles in the
+    visual meshes, "decimated" above."""
+    n = sum(int(getattr(g.geometry, "num_tris", 0) or 0) for g in visual_model.geometryObjects)
+    return "visual" if n <= AUTO_MAX_TRIANGLES else "decimated"
+
+
 def _check_geometry(geometry, visual_model, collision_model):
-    """The GeometryModel to draw for option `geometry` (see GEOMETRIES)."""
+    """(the geometry option "auto" resolves to, the GeometryModel to draw) for option `geometry`
+    (see GEOMETRIES)."""
     if geometry not in GEOMETRIES:
         raise InputError(f"geometry {geometry!r} is not one of {', '.join(GEOMETRIES)}{closest(str(geometry), GEOMETRIES)}")
+    if geometry == "auto":
+        geometry = auto_geometry(visual_model)
     if geometry != "collision":
-        return visual_model
+        return geometry, visual_model
     if collision_model is None:
         raise InputError("geometry 'collision' needs collision_model (the robot's collision pinocchio.GeometryModel)")
-    return collision_model
+    return geometry, collision_model
 
 
 def _check_models(model, geometry_models, path_frame):
@@ -236,7 +250,7 @@ def _frame_path(model, qs, path_frame):
 
 
 def export_html(path, model, visual_model, qs, dt, *, target=None, obstacles=(), path_frame=None,
-                report=None, title="pinddp", geometry="visual", collision_model=None,
+                report=None, title="pinddp", geometry="auto", collision_model=None,
                 contacts=None) -> pathlib.Path:
     """Write the trajectory `qs` as one self-contained HTML page and return its path.
 
@@ -244,6 +258,7 @@ def export_html(path, model, visual_model, qs, dt, *, target=None, obstacles=(),
     qs: (N, nq) configurations, or (N, nq + nv) states such as a result's xs (their
       configurations are drawn); dt: [s] between them (the animation plays in real time).
     geometry: what the robot is drawn with (the page's size is mostly its meshes):
+      "auto" (default) "visual" up to AUTO_MAX_TRIANGLES triangles, else "decimated";
       "visual" visual_model's meshes as they are; "collision" collision_model (required
       then; primitives and coarse meshes, usually a far smaller page); "decimated"
       visual_model's meshes vertex-clustered (pinddp.viz.meshes) in their URDF colour.
@@ -268,7 +283,7 @@ def export_html(path, model, visual_model, qs, dt, *, target=None, obstacles=(),
     frames the robot's frames and the markers, so every geometry option gives the same view.
     """
     _check_models(model, {"visual_model": visual_model, "collision_model": collision_model}, path_frame)
-    drawn = _check_geometry(geometry, visual_model, collision_model)
+    geometry, drawn = _check_geometry(geometry, visual_model, collision_model)
     qs = _check_qs(model, qs)
     dt = as_float(dt, "dt (the time step [s])", low=0.0, low_open=True)
     target = _check_target(target)
@@ -300,7 +315,7 @@ def export_html(path, model, visual_model, qs, dt, *, target=None, obstacles=(),
     return out
 
 
-def export_task_html(path, task, result, geometry="visual") -> pathlib.Path:
+def export_task_html(path, task, result, geometry="auto") -> pathlib.Path:
     """`export_html` of a solved task: the trajectory of `result` (a pinddp.tasks.TaskResult)
     with what the task's problem asks to be drawn (target, its frame's path, obstacles:
     pinddp.viz.scene.problem_markers) and the report of pinddp.viz.report.task_report;
