@@ -62,6 +62,20 @@ class Actuation:
             raise InputError(f"a floating-base actuation needs actuated joints besides the root; nv = {model.nv}")
         return cls(state, actuated=range(6, model.nv))
 
+    @classmethod
+    def matrix(cls, state: StateMultibody, S) -> "Actuation":
+        """tau = S u with a constant S (nv, nu), any nu >= 1: e.g. the thrust matrix of a
+        multicopter (pinddp.multibody.thrusters). Never `full`, so the solvers take the
+        generic forward pass (the lean Euler one assumes S = I)."""
+        S = np.array(S, dtype=float)
+        if S.ndim != 2 or S.shape[0] != state.nv or S.shape[1] == 0 or not np.isfinite(S).all():
+            raise InputError(f"an actuation matrix must be finite, ({state.nv}, nu) with nu >= 1, "
+                             f"got shape {S.shape}")
+        act = cls(state)
+        S.setflags(write=False)  # shared by every knot's model
+        act.full, act.nu, act.S = False, S.shape[1], S
+        return act
+
     def tau(self, u: np.ndarray) -> np.ndarray:
         return u if self.full else self.S @ u
 
