@@ -14,6 +14,7 @@ from .errors import (FrameNotFound, InputError, JointNotFound, PinddpError, Robo
                      SolverError, TaskError)
 from .core.integrators import RK4, Euler
 from .core.problem import ProblemData, ShootingProblem
+from .core.user_residual import PythonResidual
 from .multibody.residuals import (ControlGravityResidual, ControlResidual, FramePlacementResidual,
                         FrameRotationResidual, FrameTranslationResidual, FrameVelocityResidual,
                         StateResidual)
@@ -32,7 +33,7 @@ __all__ = [
     "ControlGravityResidual", "ControlResidual", "CostSum", "CostTerm", "DDP", "Euler", "FDDP",
     "ForwardDynamics", "FrameNotFound", "FramePlacementResidual", "FrameRotationResidual",
     "FrameTranslationResidual", "FrameVelocityResidual", "InputError", "InverseDynamics",
-    "JointNotFound", "PinddpError", "ProblemData", "Quadratic", "QuadraticBarrier", "RK4",
+    "JointNotFound", "PinddpError", "ProblemData", "PythonResidual", "Quadratic", "QuadraticBarrier", "RK4",
     "Robot", "RobotNotFound", "SOLVERS", "ShootingProblem", "SolverError", "SolverOptions",
     "SolverResult", "StateMultibody", "StateResidual", "Task", "TaskError", "TaskResult",
     "WeightedQuadratic", "WeightedQuadraticBarrier", "bundled_tasks", "load_robot", "load_task",
