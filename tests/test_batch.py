@@ -262,7 +262,9 @@ def test_local_pool_survives_a_killed_worker(tmp_path):
         pool.shutdown()
     assert killed == [1]
     _check_outputs(tmp_path / "out", [f"{i:05d}" for i in range(6)])
-    assert summary.retried >= 1 and summary.failed == 0 and summary.exit_status == 0
+    # exit 3, not 0: at T = 25 some targets do not converge under talos_arm's URDF limits (hard
+    # constraints); what counts here is that every row was solved once, none failed
+    assert summary.retried >= 1 and summary.failed == 0 and summary.solved == 6 and summary.exit_status in (0, 3)
     assert all(r.get("error") is None for r in _rows(tmp_path / "out"))
 
 
@@ -281,7 +283,7 @@ def test_ctrl_c_keeps_what_finished_and_resume_finishes(tmp_path):
     assert proc.returncode == 130, err
     done = [r["id"] for r in _rows(out)]
     assert 1 <= len(done) < 6 and len(set(done)) == len(done)
-    assert main(["batch", str(spec), "--out", str(out), "--workers", "2", "--resume", "--quiet"]) == 0
+    assert main(["batch", str(spec), "--out", str(out), "--workers", "2", "--resume", "--quiet"]) in (0, 3)  # 3: see above
     _check_outputs(out, [f"{i:05d}" for i in range(6)])
     assert [row["id"] for row in _rows(out)][: len(done)] == done
 
@@ -379,25 +381,27 @@ def test_dask_batch_with_a_killed_worker_then_resume_then_local(tmp_path, cluste
     watcher.start()
     r = _cli("batch", spec, "--out", out, "--scheduler", cluster["address"], "--quiet")
     watcher.join(timeout=TIMEOUT)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode in (0, 3), r.stderr  # 3: some targets do not converge (see above)
     assert killed_at and killed_at[0] < 6 and victim.wait(timeout=10) == -signal.SIGKILL
     ids = [f"{i:05d}" for i in range(6)]
     _check_outputs(out, ids)
     rows = _rows(out)
-    assert all(row.get("error") is None and row["converged"] for row in rows)
+    assert all(row.get("error") is None for row in rows)
+    n_conv = sum(row["converged"] for row in rows)
+    status = 0 if n_conv == 6 else 3  # the batch exits 3 when some row did not converge
 
     for row in rows[:2]:  # a row re-solved alone from its task file: the same cost
-        assert main(["solve", str(out / row["task_file"]), "--json", "-", "--quiet"]) == 0
+        assert main(["solve", str(out / row["task_file"]), "--json", "-", "--quiet"]) == (0 if row["converged"] else 3)
         assert json.loads(capsys.readouterr().out)["cost"] == pytest.approx(row["cost"], rel=1e-9)
 
     before = (out / "index.jsonl").read_bytes()
-    assert main(["batch", str(spec), "--out", str(out), "--scheduler", cluster["address"], "--resume"]) == 0
+    assert main(["batch", str(spec), "--out", str(out), "--scheduler", cluster["address"], "--resume"]) == status
     assert (out / "index.jsonl").read_bytes() == before
     err = capsys.readouterr().err
     assert "0 solved now" in err and "6 already done" in err
 
-    assert main(["batch", str(spec), "--out", str(tmp_path / "local"), "--workers", "2"]) == 0
-    assert "converged 6, not 0, failed 0" in capsys.readouterr().err  # progress counts, closing line
+    assert main(["batch", str(spec), "--out", str(tmp_path / "local"), "--workers", "2"]) == status
+    assert f"converged {n_conv}, not {6 - n_conv}, failed 0" in capsys.readouterr().err  # progress counts, closing line
     dask_costs, local_costs = _costs(out), _costs(tmp_path / "local")
     assert dask_costs.keys() == local_costs.keys()
     for key, cost in dask_costs.items():

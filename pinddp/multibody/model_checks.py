@@ -91,7 +91,8 @@ def check_model(model: pin.Model, label: str) -> None:
     # each joint's motion subspace in the world at q = neutral: a zero (or denormal) <axis xyz>
     # moves nothing, the mass matrix is singular and every solve ends non_finite; a real joint's
     # columns hold a unit axis (some entry >= 1/sqrt(3))
-    J = pin.computeJointJacobians(model, model.createData(), pin.neutral(model))
+    # (6, nv); the binding returns a (6,) vector when nv = 1
+    J = np.reshape(pin.computeJointJacobians(model, model.createData(), pin.neutral(model)), (6, model.nv))
     for j in range(1, model.njoints):
         link, joint = links.get(j, model.names[j]), model.names[j]
         cols = J[:, model.joints[j].idx_v: model.joints[j].idx_v + model.joints[j].nv]
