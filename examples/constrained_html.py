@@ -27,6 +27,7 @@ import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
 from pinddp.errors import PinddpError  # noqa: E402
+from pinddp.tasks.outputs import atomic_write_text  # noqa: E402
 from pinddp.solvers.al import ALOptions  # noqa: E402
 from pinddp.tasks.loader import load_task, solve_task  # noqa: E402
 
@@ -114,7 +115,7 @@ def main(argv=None) -> int:
     if args.json:
         doc = dict(summary, task=res.to_json(), xs=res.xs.tolist(), us=res.us.tolist(),
                    multipliers={k: v.tolist() for k, v in (res.multipliers or {}).items()})
-        pathlib.Path(args.json).write_text(json.dumps(doc, indent=1))
+        atomic_write_text(args.json, json.dumps(doc, indent=1))
     if args.html:
         from pinddp.viz.html import export_html
         from pinddp.viz.scene import problem_markers

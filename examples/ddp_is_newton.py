@@ -45,6 +45,7 @@ except ImportError:  # run from a checkout without installing
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 import pinddp  # noqa: E402
+from pinddp.tasks.outputs import atomic_write_text  # noqa: E402
 from pinddp.bench import dense  # noqa: E402
 from pinddp.core.backward import RiccatiBuffers, backward_pass  # noqa: E402
 from pinddp.solvers.ddp import SecondOrderModel  # noqa: E402
@@ -295,7 +296,7 @@ def main(argv=None) -> int:
     if args.json:
         path = pathlib.Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps({"steps": steps, "iterations": iters}, indent=1))
+        atomic_write_text(path, json.dumps({"steps": steps, "iterations": iters}, indent=1))
     return 0
 
 

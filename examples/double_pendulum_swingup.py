@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import pathlib
 import sys
 
 import numpy as np
 
 import pinddp
+from pinddp.tasks.outputs import atomic_write_text
 
 T, DT = 100, 1e-2
 X0 = np.array([3.14, 0.0, 0.0, 0.0])
@@ -121,7 +121,7 @@ def main(argv=None) -> int:
             print(f"Crocoddyl FDDP: {'converged' if croc[2] else 'not converged'} after {croc[1]} iterations, "
                   f"cost {croc[0]:.10g} (relative difference {abs(result.cost - croc[0]) / abs(croc[0]):.1e})")
     if args.json:
-        pathlib.Path(args.json).write_text(json.dumps(summary, indent=1) + "\n")
+        atomic_write_text(args.json, json.dumps(summary, indent=1) + "\n")
     return 0 if result.converged else 1
 
 

@@ -36,6 +36,7 @@ except ImportError:  # run from a checkout without installing
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 import pinddp  # noqa: E402
+from pinddp.tasks.outputs import atomic_write_text  # noqa: E402
 from pinddp.control.mpc import MPC  # noqa: E402
 
 log = logging.getLogger("mpc_reach")
@@ -291,7 +292,7 @@ def main(argv=None) -> int:
     if args.json:
         path = pathlib.Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(m, indent=1))
+        atomic_write_text(path, json.dumps(m, indent=1))
     if args.html:
         from pinddp.viz.html import export_html
 

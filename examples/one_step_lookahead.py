@@ -30,6 +30,7 @@ except ImportError:  # run from a checkout without installing
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from pinddp.control import lookahead as la  # noqa: E402
+from pinddp.tasks.outputs import atomic_write_text  # noqa: E402
 from pinddp.bench import reaching  # noqa: E402
 from pinddp.errors import InputError  # noqa: E402
 
@@ -165,7 +166,7 @@ def write_svg_html(path: pathlib.Path, comparison: reaching.Comparison, text: st
         + "".join(plots)
         + f"<pre>{html.escape(text)}</pre></body></html>"
     )
-    path.write_text(page, encoding="utf-8")
+    atomic_write_text(path, page)
 
 
 def write_html(path: pathlib.Path | None, pd_path: pathlib.Path | None, setup: reaching.ReachingSetup,
@@ -260,7 +261,7 @@ def main(argv=None) -> int:
                         for k, m in comparison.summary().items()},
             "winners": win,
         }
-        pathlib.Path(args.json).write_text(json.dumps(doc, indent=2), encoding="utf-8")
+        atomic_write_text(args.json, json.dumps(doc, indent=2))
     if args.html or args.pd_html:
         written = write_html(args.html and pathlib.Path(args.html), args.pd_html and pathlib.Path(args.pd_html),
                              setup, comparison, text)

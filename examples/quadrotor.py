@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import pathlib
 import sys
 
 import numpy as np
 import pinocchio as pin
 
 import pinddp
+from pinddp.tasks.outputs import atomic_write_text
 from pinddp.multibody.thrusters import Thruster, thrust_limits, thruster_actuation
 
 FRAME = "base_link"
@@ -92,7 +92,7 @@ def main(argv=None) -> int:
     result = solver.solve(xs, us)
     summary = summarize(robot, result, args)
     if args.json:
-        pathlib.Path(args.json).write_text(json.dumps(summary, indent=1) + "\n")
+        atomic_write_text(args.json, json.dumps(summary, indent=1) + "\n")
     return int(not result.converged)
 
 

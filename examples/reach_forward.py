@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import pathlib
 import sys
 
 import numpy as np
 import pinocchio as pin
 
 import pinddp
+from pinddp.tasks.outputs import atomic_write_text
 
 FRAME = "panda_hand_tcp"
 FINGERS = ["panda_finger_joint1", "panda_finger_joint2"]
@@ -92,7 +92,7 @@ def run(args, dynamics: str) -> int:
               f"{result.iterations} iterations, cost {result.cost:.6f}, final error {1000 * error:.2f} mm, "
               f"max |tau| {summary['max_abs_torque']:.1f} N m, {result.solve_time_s:.2f} s")
     if args.json:
-        pathlib.Path(args.json).write_text(json.dumps(summary, indent=1) + "\n")
+        atomic_write_text(args.json, json.dumps(summary, indent=1) + "\n")
     if args.html:
         from pinddp.viz.html import export_html
 

@@ -33,6 +33,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import pinddp  # noqa: E402
+from pinddp.tasks.outputs import atomic_write_text  # noqa: E402
 from pinddp.tasks.catalogue import catalogue_dir  # noqa: E402
 from pinddp.bench import oracle  # noqa: E402
 from pinddp.tasks.initial_guess import GUESSES, solve_with_guess  # noqa: E402
@@ -253,7 +254,7 @@ def main(argv=None) -> int:
     print(f"total success {ok}/{total} ({100.0 * ok / max(total, 1):.1f}%), initial guess {args.initial_guess}"
           + (f"; crocoddyl (static guess) {croc_ok}/{total}" if args.crocoddyl else ""))
     if args.json:
-        pathlib.Path(args.json).write_text(json.dumps(out, indent=1))
+        atomic_write_text(args.json, json.dumps(out, indent=1))
     return 0
 
 

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import logging
 import pathlib
 import platform
@@ -48,6 +47,7 @@ import time
 
 import numpy as np
 
+from ..tasks.outputs import atomic_write_text, dumps_strict
 from .gaits import GAIT_TASKS, format_gaits, run_gaits
 from .timing import calls, crocoddyl_available, median, time_crocoddyl, time_pinddp
 
@@ -397,11 +397,11 @@ def main(argv=None) -> int:
     if args.json != "-":
         print(format_report(rep))
     if args.json:
-        text = json.dumps(rep, indent=1, default=float)
+        text = dumps_strict(rep, indent=1, default=float)
         if args.json == "-":
             print(text)
         else:
-            pathlib.Path(args.json).write_text(text)
+            atomic_write_text(args.json, text)
     return 0
 
 

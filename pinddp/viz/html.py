@@ -23,6 +23,7 @@ import umsgpack
 
 from ..errors import FrameNotFound, InputError, closest, names_list
 from ..multibody.collision import Obstacle
+from ..tasks.outputs import atomic_write_text
 from ..validation import as_float, as_vector
 from .report import cone_ratio, contact_tracks, report_html, task_report
 from .scene import (FOOT_COLORS, camera, cone_colors, floor_commands, foot_path_commands, force_arrow_commands,
@@ -310,7 +311,7 @@ def export_html(path, model, visual_model, qs, dt, *, target=None, obstacles=(),
     config = {"camera": view, "ground": grid, "duration": (len(qs) - 1) * dt, "dt": dt}
     out = pathlib.Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(_page(str(title), commands, config, panel, legend), encoding="utf-8")
+    atomic_write_text(out, _page(str(title), commands, config, panel, legend))  # never a cut-short page
     log.info("wrote %s (%.1f MB, %d scene commands)", out, out.stat().st_size / 1e6, len(commands))
     return out
 
