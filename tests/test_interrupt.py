@@ -117,7 +117,8 @@ def test_a_solver_interrupted_returns_the_iterate_of_its_last_iteration(name):
     full = solve_task(task, solver=name, max_iter=3)  # the reference: three iterations, not interrupted
     res = solve_task(task, solver=name, callbacks=[InterruptAt(3)])
     assert res.status == "interrupted" and not res.converged and res.iterations == 3
-    np.testing.assert_allclose(res.xs, full.xs, rtol=0, atol=1e-12 * np.abs(full.xs).max())
+    # one code path run twice in one process: equal up to round-off relative to the states' size
+    np.testing.assert_allclose(res.xs, full.xs, rtol=0, atol=1e-12 * max(1.0, np.abs(full.xs).max()))
     assert res.cost == pytest.approx(full.cost, rel=1e-12)
     # the solver is usable again: the next solve is the normal one
     problem = task.build_problem()

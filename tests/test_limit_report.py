@@ -63,7 +63,8 @@ def test_bundled_panda_stays_inside_its_urdf_limits(tmp_path, panda_model):
     m, dt = panda_model, 0.01
     q, v = xs[:, : m.nq], xs[:, m.nq:]
     assert xs.shape == (101, 14) and us.shape == (100, 7)
-    np.testing.assert_allclose(q[1:], q[:-1] + dt * v[1:], rtol=0, atol=1e-12)  # the Euler step
+    # the Euler step, to round-off relative to the configurations' magnitude
+    np.testing.assert_allclose(q[1:], q[:-1] + dt * v[1:], rtol=0, atol=1e-12 * max(1.0, np.abs(q).max()))
     data = m.createData()
     tau = np.array([pin.rnea(m, data, q[t], v[t], (v[t + 1] - v[t]) / dt) for t in range(100)])
     np.testing.assert_allclose(tau, us, rtol=0, atol=1e-7 * np.abs(us).max())
