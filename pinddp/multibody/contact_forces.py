@@ -30,7 +30,7 @@ from .contact_residuals import ContactForceResidual
 from .contacts import ContactDynamics
 from .impulses import ImpulseDynamics
 
-__all__ = ["KnotForces", "knot_forces", "force_arrays", "cone_violation", "knot_mu", "max_cone_violation",
+__all__ = ["KnotForces", "knot_forces", "force_arrays", "cone_violation", "knot_mu", "knot_mus", "max_cone_violation",
            "FrictionConeConstraint", "DEFAULT_MU", "CONE_EPS"]
 
 DEFAULT_MU = 0.7  # the friction coefficient when the problem names none (Crocoddyl's gaits)
@@ -113,24 +113,32 @@ def knot_mu(model, contact: str):
     return mu
 
 
+def knot_mus(problem, forces, mu=None) -> list:
+    """[{contact name: mu}] (T entries) for the contacts of `forces` (knot_forces of
+    `problem`): `mu` for all when given; else each knot's `knot_mu`, else the first
+    coefficient any knot sets, else DEFAULT_MU (0.7)."""
+    models = problem.running_models
+    if mu is None:
+        found = (knot_mu(m, n) for m, kf in zip(models, forces) for n in kf)
+        fallback = next((v for v in found if v is not None), DEFAULT_MU)
+    out = []
+    for m, kf in zip(models, forces):
+        own = {n: mu for n in kf} if mu is not None else {n: knot_mu(m, n) for n in kf}
+        out.append({n: fallback if v is None else v for n, v in own.items()})
+    return out
+
+
 def max_cone_violation(problem, xs, us, mu=None):
     """The largest `cone_violation` [N] over every contact force of every contact knot
     (impulse knots excluded: impulses are not forces), or None when the problem has no
-    contact knot. mu: one coefficient for all; None: per knot and contact `knot_mu`, else
-    the first coefficient any knot sets, else DEFAULT_MU (0.7)."""
+    contact knot. mu: one coefficient for all, None: the rule of `knot_mus`."""
     forces = knot_forces(problem, xs, us)
-    models = problem.running_models
-    fallback = mu
-    if fallback is None:
-        found = (knot_mu(m, n) for m, kf in zip(models, forces) for n in kf)
-        fallback = next((v for v in found if v is not None), DEFAULT_MU)
     worst = None
-    for m, kf in zip(models, forces):
+    for kf, mus in zip(forces, knot_mus(problem, forces, mu)):
         if kf.impulse:
             continue
         for name, f in kf.items():
-            m_mu = mu if mu is not None else (knot_mu(m, name) or fallback)
-            worst = max(worst or 0.0, cone_violation(f, m_mu))
+            worst = max(worst or 0.0, cone_violation(f, mus[name]))
     return worst
 
 

@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from ..errors import InputError
-from ..multibody.contact_forces import DEFAULT_MU, cone_violation, knot_forces, knot_mu
+from ..multibody.contact_forces import cone_violation, knot_forces, knot_mus
 from ..multibody.limit_report import LIMIT_KINDS, describe_excess, joint_torques, limit_excess
 
 __all__ = ["report_html", "task_report", "contact_tracks", "cone_ratio", "contact_plots"]
@@ -277,16 +277,14 @@ def contact_tracks(problem, xs, us):
     {"frames": [foot frame names, in order of first contact], "force": {frame: (T, 3) [N]},
     "impulse": {frame: (T, 3) [N s]}, "mu": {frame: (T,)}, "impulse_knots": (T,) bool}.
     World axes, the force the ground applies (6D contacts: its force part); NaN rows where
-    the frame has no such force. mu: the knot's cone coefficient for that contact
-    (contact_forces.knot_mu), else the first any knot sets, else DEFAULT_MU."""
-    models, forces, T = problem.running_models, knot_forces(problem, xs, us), problem.T
+    the frame has no such force. mu: the knot's cone coefficient for that contact, by the
+    rule of contact_forces.knot_mus."""
+    forces, T = knot_forces(problem, xs, us), problem.T
     if not any(forces):
         return None
-    found = (knot_mu(m, n) for m, kf in zip(models, forces) for n in kf)
-    fallback = next((v for v in found if v is not None), DEFAULT_MU)
     out = {"frames": [], "force": {}, "impulse": {}, "mu": {},
            "impulse_knots": np.array([kf.impulse for kf in forces])}
-    for t, (m, kf) in enumerate(zip(models, forces)):
+    for t, (kf, mus) in enumerate(zip(forces, knot_mus(problem, forces))):
         for name, f in kf.items():
             frame = kf.frames[name]
             if frame not in out["frames"]:
@@ -295,8 +293,7 @@ def contact_tracks(problem, xs, us):
                     out[key][frame] = np.full(shape, np.nan)
             out["impulse" if kf.impulse else "force"][frame][t] = f[:3]
             if not kf.impulse:
-                mu = knot_mu(m, name)
-                out["mu"][frame][t] = fallback if mu is None else mu
+                out["mu"][frame][t] = mus[name]
     return out
 
 
