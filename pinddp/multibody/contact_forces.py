@@ -66,13 +66,14 @@ def knot_forces(problem, xs, us) -> list:
     return out
 
 
-def force_arrays(problem, xs, us) -> dict:
+def force_arrays(problem, xs, us, forces=None) -> dict:
     """{'forces_<frame>': (T, 3|6) [N], 'impulses_<frame>': (T, 3|6) [N s]} per foot frame:
     the contact forces at the knots where the frame is in contact, the impulses at its
     impulse knots, NaN at every other knot (no such array when never in contact / never
-    impacting). Empty for a problem without contacts."""
+    impacting). Empty for a problem without contacts. forces: knot_forces(problem, xs, us)
+    when already computed."""
     out = {}
-    for t, kf in enumerate(knot_forces(problem, xs, us)):
+    for t, kf in enumerate(knot_forces(problem, xs, us) if forces is None else forces):
         prefix = "impulses_" if kf.impulse else "forces_"
         for name, f in kf.items():
             arr = out.setdefault(prefix + kf.frames[name], np.full((problem.T, f.size), np.nan))
@@ -128,11 +129,12 @@ def knot_mus(problem, forces, mu=None) -> list:
     return out
 
 
-def max_cone_violation(problem, xs, us, mu=None):
+def max_cone_violation(problem, xs, us, mu=None, forces=None):
     """The largest `cone_violation` [N] over every contact force of every contact knot
     (impulse knots excluded: impulses are not forces), or None when the problem has no
-    contact knot. mu: one coefficient for all, None: the rule of `knot_mus`."""
-    forces = knot_forces(problem, xs, us)
+    contact knot. mu: one coefficient for all, None: the rule of `knot_mus`. forces:
+    knot_forces(problem, xs, us) when already computed."""
+    forces = knot_forces(problem, xs, us) if forces is None else forces
     worst = None
     for kf, mus in zip(forces, knot_mus(problem, forces, mu)):
         if kf.impulse:

@@ -29,7 +29,7 @@ from ..core.constraints import start_infeasibility
 from ..core.costs import CostSum
 from ..core.problem import ShootingProblem
 from ..errors import InputError, TaskError, closest, names_list
-from ..multibody.contact_forces import force_arrays, max_cone_violation
+from ..multibody.contact_forces import force_arrays, knot_forces, max_cone_violation
 from ..multibody.dynamics import ForwardDynamics, InverseDynamics
 from ..multibody.limit_report import limit_excess
 from ..multibody.residuals import (ControlGravityResidual, ControlResidual, FramePlacementResidual,
@@ -340,6 +340,7 @@ def solve_task(task, solver: str | None = None, max_iter: int | None = None,
         res, guess = solve_with_guess(s, problem, t.initial_guess)
     else:
         res, guess = s.solve(xs, us), "init"
+    forces = knot_forces(problem, res.xs, res.us)  # once, for both contact outputs
     return TaskResult(
         task=t.name, robot=t.robot.name, solver=getattr(res, "solver", solver or t.solver),
         converged=bool(res.converged), status=res.status, iterations=int(res.iterations),
@@ -347,8 +348,8 @@ def solve_task(task, solver: str | None = None, max_iter: int | None = None,
         max_violation=float(getattr(res, "max_violation", 0.0)), solve_time_s=float(res.solve_time_s),
         xs=np.asarray(res.xs), us=np.asarray(res.us), history=list(res.history),
         multipliers=getattr(res, "multipliers", None), message=getattr(res, "message", ""), raw=res,
-        max_cone_violation=max_cone_violation(problem, res.xs, res.us),
-        contact_forces=force_arrays(problem, res.xs, res.us) or None,
+        max_cone_violation=max_cone_violation(problem, res.xs, res.us, forces=forces),
+        contact_forces=force_arrays(problem, res.xs, res.us, forces=forces) or None,
         limit_excess=limit_excess(problem.state.model, problem.running_models[0].dynamics, res.xs, res.us),
         initial_guess=guess,
     )
