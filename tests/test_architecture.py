@@ -30,6 +30,7 @@ LAYERS = {
     "batch": {"errors", "validation", "core", "multibody", "solvers", "tasks"},
     "cli": {"errors", "validation", "core", "multibody", "solvers", "tasks", "viz", "batch"},
     "bench": {"errors", "validation", "core", "multibody", "solvers", "control", "tasks"},
+    "suite": {"errors", "validation", "core", "multibody", "solvers", "control", "tasks", "bench"},
 }
 
 
