@@ -268,10 +268,16 @@ def test_local_pool_survives_a_killed_worker(tmp_path):
     assert all(r.get("error") is None for r in _rows(tmp_path / "out"))
 
 
+def _sigint_ignored():
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def test_ctrl_c_keeps_what_finished_and_resume_finishes(tmp_path):
     spec, out = _spec(tmp_path, n=6), tmp_path / "out"
+    # started with SIGINT ignored, as a shell starts a background job: `pinddp batch` installs
+    # its own handler, so Ctrl-C still stops it in order
     proc = subprocess.Popen([sys.executable, "-m", "pinddp", "batch", str(spec), "--out", str(out),
-                             "--workers", "2", "--quiet"], env=ENV, cwd=ROOT,
+                             "--workers", "2", "--quiet"], env=ENV, cwd=ROOT, preexec_fn=_sigint_ignored,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     index = out / "index.jsonl"
     deadline = time.monotonic() + TIMEOUT
