@@ -102,6 +102,8 @@ def _parser() -> argparse.ArgumentParser:
                    "with: auto (visual meshes, decimated above 250k triangles), its visual meshes, its collision "
                    "geometry or decimated visual meshes (smaller pages)")
     sub.add_parser("bench", help="benchmarks against Crocoddyl (pinddp.bench)", add_help=False)
+    sub.add_parser("suite", help="Crocoddyl's example problems, pinddp's version beside Crocoddyl's (pinddp.suite)",
+                   add_help=False)
     p.commands = {"solve": s, "batch": b, "render": r, "robots": rb}  # for did-you-mean on their options
     return p
 
@@ -280,12 +282,19 @@ def _bench(argv) -> int:
     return int(rc or 0)
 
 
+def _suite(argv) -> int:
+    # like bench: beside the CLI, loaded by name only for this command
+    return int(importlib.import_module("pinddp.suite.runner").main(argv) or 0)
+
+
 def main(argv=None) -> int:
     """Run the command; returns the exit status (the console script passes it to sys.exit)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         if argv and argv[0] == "bench":  # its own options belong to pinddp.bench
             return _bench(argv[1:])
+        if argv and argv[0] == "suite":  # and pinddp.suite's to it
+            return _suite(argv[1:])
         parser = _parser()
         args, extra = parser.parse_known_args(argv)
         if extra:
@@ -299,7 +308,7 @@ def main(argv=None) -> int:
         if args.command == "batch":
             return run_batch_command(args)
         _parser().print_help()
-        return _fail("no command given; valid commands: solve, render, robots, batch, bench")
+        return _fail("no command given; valid commands: solve, render, robots, batch, bench, suite")
     except (_BadInput, PinddpError, tomllib.TOMLDecodeError) as exc:
         return _fail(str(exc))
     except BrokenPipeError:  # e.g. `pinddp robots | head -1`: stop quietly
