@@ -86,3 +86,23 @@ def test_one_phase_on_both_sides_writes_strict_json(tmp_path, capsys):
     assert p["converged"] and c["converged"]
     assert abs(p["cost"] - c["cost"]) <= 1e-6 * abs(c["cost"])
     assert "bipedal_gaits_fwddyn/0-walking" in capsys.readouterr().out
+
+
+def test_ctrl_c_stops_the_suite_and_keeps_the_json(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "suite.json"
+    proc = subprocess.Popen([sys.executable, "-m", "pinddp.suite", "--no-crocoddyl", "--only",
+                             "quadrupedal_gaits_fwddyn/0-walking", "--json", str(out)],
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),  # as a background job
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().startswith("problem")  # the header: the solves start
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted after 0 of 1" in err
+    assert json.loads(out.read_text()) == {"problems": [], "interrupted": True}

@@ -7,15 +7,13 @@ finished solve on disk and the others listed as "unfinished" in DIR/batch.json. 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import signal
 import sys
-import threading
 
 from .cluster import connect
 from .progress import Progress, summary_line
 from .run import run_batch
 from .spec import load_spec
+from ..tasks.outputs import ctrl_c_interrupts
 from ..validation import option_value
 
 __all__ = ["add_batch_arguments", "run_batch_command"]
@@ -38,21 +36,6 @@ def add_batch_arguments(p: argparse.ArgumentParser) -> None:
                    help="resubmissions of a solve whose worker was lost (default 3)")
 
 
-@contextlib.contextmanager
-def _ctrl_c_interrupts():
-    """Ctrl-C raises KeyboardInterrupt while the batch runs, whatever SIGINT's disposition
-    was inherited (a shell starts background jobs with SIGINT ignored, and Python then
-    keeps it ignored): run_batch turns it into an orderly stop."""
-    if threading.current_thread() is not threading.main_thread():  # signals reach the main thread only
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
 def run_batch_command(args) -> int:
     """Run `pinddp batch` from parsed arguments; returns the exit status. Bad input raises
     a PinddpError (pinddp.cli prints it as one line, exit status 2)."""
@@ -63,7 +46,7 @@ def run_batch_command(args) -> int:
     progress = None
     try:
         progress = None if args.quiet else Progress(len(spec.jobs))
-        with _ctrl_c_interrupts():
+        with ctrl_c_interrupts():
             summary = run_batch(spec, args.out, executor=client, workers=args.workers,
                                 resume=args.resume, retries=max(args.retries, 0), on_row=progress)
     finally:

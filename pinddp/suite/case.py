@@ -66,7 +66,9 @@ def cpu_timed(fn, *args, **kwargs):
 
 def pinddp_outcome(result, cpu_s: float) -> Outcome:
     """The Outcome of a pinddp SolverResult (its max_violation: the AL's, 0 without
-    constraints)."""
+    constraints). A solve stopped by Ctrl-C stops the suite: KeyboardInterrupt again."""
+    if result.status == "interrupted":
+        raise KeyboardInterrupt
     return Outcome(float(result.cost), bool(result.converged), int(result.iterations), cpu_s,
                    float(result.max_violation), np.array(result.xs[-1]))
 

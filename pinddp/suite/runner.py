@@ -19,7 +19,7 @@ import sys
 from ..bench.timing import crocoddyl_available
 from ..errors import InputError, PinddpError
 from .case import Outcome
-from ..tasks.outputs import atomic_write_text, check_output_path, dumps_strict
+from ..tasks.outputs import atomic_write_text, check_output_path, ctrl_c_interrupts, dumps_strict
 from . import gaits
 
 __all__ = ["all_phases", "select", "run", "verdict", "format_table", "main"]
@@ -179,7 +179,8 @@ def _main(argv) -> int:
 
     interrupted = False
     try:
-        run(todo, report, with_croc, on_row=on_row)
+        with ctrl_c_interrupts():
+            run(todo, report, with_croc, on_row=on_row)
     except KeyboardInterrupt:  # keep the rows done: the table and the JSON say where it stopped
         interrupted = True
         print(f"pinddp suite: interrupted after {len(rows)} of {len(report)} problems", file=sys.stderr)

@@ -23,12 +23,14 @@ import json
 import math
 import os
 import pathlib
+import signal
 import tempfile
+import threading
 
 from ..errors import InputError
 
 __all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text", "check_output_path",
-           "strict", "unstrict", "dumps_strict", "NONFINITE"]
+           "strict", "unstrict", "dumps_strict", "NONFINITE", "ctrl_c_interrupts"]
 
 NONFINITE = "nonfinite"  # the member that names the nulls standing for non-finite floats
 _UMASK = os.umask(0o022)  # read once (os.umask can only be read by setting it), put back
@@ -144,3 +146,19 @@ def unstrict(value):
 def dumps_strict(value, **kw) -> str:
     """json.dumps of `strict(value)` (allow_nan=False: a stray non-finite raises)."""
     return json.dumps(strict(value), allow_nan=False, **kw)
+
+
+@contextlib.contextmanager
+def ctrl_c_interrupts():
+    """Ctrl-C raises KeyboardInterrupt inside the block, whatever SIGINT's disposition was
+    inherited (a shell starts background jobs with SIGINT ignored, and Python then keeps
+    it ignored), so that `pinddp batch` and `pinddp suite` stop in order and write what
+    they have."""
+    if threading.current_thread() is not threading.main_thread():  # signals reach the main thread only
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
