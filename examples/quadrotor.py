@@ -12,7 +12,8 @@ Costs (docs/design.md section 1): running dt * (1e-6/2 |x|^2_w + 1e-6/2 |u|^2
 + 1e-2/2 |log6(M_ref^-1 oMf)|^2), w = (0.1 x3, 1000 x3, 1000 x6) on (position,
 orientation, velocity) of x (-) x_neutral; terminal 3/2 |log6(M_ref^-1 oMf)|^2 with M_ref
 the base_link at (1, 0, 1), level. Crocoddyl's example starts from state.zero() and zero
-thrusts (its default guess), the default here too. Exit status 0 when the solver converged.
+thrusts (its default guess), the default here too. Exit status 0 when the solver converged. The problem is built by pinddp.suite.free
+(the example suite's quadrotor_fwddyn/goal).
 """
 from __future__ import annotations
 
@@ -21,56 +22,18 @@ import json
 import sys
 
 import numpy as np
-import pinocchio as pin
 
 import pinddp
+from pinddp.suite.free import HECTOR_FRAME as FRAME, quadrotor_problem, zero_guess as crocoddyl_guess
+from pinddp.suite.free import hector_thrusters as thrusters  # noqa: F401 - the tests use it here
 from pinddp.tasks.outputs import atomic_write_text
-from pinddp.multibody.thrusters import Thruster, thrust_limits, thruster_actuation
-
-FRAME = "base_link"
-D_COG, CF, CM = 0.1525, 6.6e-5, 1e-6  # arm length [m], thrust and drag coefficients
-ROTORS = [((D_COG, 0, 0), "ccw"), ((0, D_COG, 0), "cw"), ((-D_COG, 0, 0), "ccw"), ((0, -D_COG, 0), "cw")]
-
-
-def thrusters(max_thrust: float = np.inf) -> list[Thruster]:
-    """Hector's four rotors in a plus layout, ctorque = cm / cf [m], thrusts in [0, max_thrust]."""
-    return [Thruster(pin.SE3(np.eye(3), np.array(p, dtype=float)), CM / CF, spin, 0.0, max_thrust)
-            for p, spin in ROTORS]
 
 
 def build_problem(T: int = 33, dt: float = 3e-2, target=(1.0, 0.0, 1.0), max_thrust: float | None = None):
-    """(robot, problem) of the goal-reaching flight; max_thrust: the thrusts' hard bounds
-    [0, max_thrust] (running-knot constraints for the AL solver), None: unbounded."""
-    robot = pinddp.load_robot("hector")
-    state = pinddp.StateMultibody(robot.model)
-    rotors = thrusters(np.inf if max_thrust is None else max_thrust)
-    dyn = pinddp.ForwardDynamics(state, thruster_actuation(state, rotors))
-    nu, fid = dyn.nu, robot.frame_id(FRAME)
-
-    def goal():
-        return pinddp.FramePlacementResidual(state, nu, fid, target, np.eye(3))
-
-    weights = np.array([0.1] * 3 + [1000.0] * 3 + [1000.0] * state.nv)
-    running = pinddp.CostSum(state, nu)
-    running.add("xReg", pinddp.StateResidual(state, nu, state.zero()), 1e-6,
-                activation=pinddp.WeightedQuadratic(weights))
-    running.add("uReg", pinddp.ControlResidual(state, nu), 1e-6)
-    running.add("trackPose", goal(), 1e-2)
-    terminal = pinddp.CostSum(state, nu)
-    terminal.add("goalPose", goal(), 3.0)
-
-    limits = () if max_thrust is None else (thrust_limits(state, rotors),)
-    x0 = np.concatenate([robot.q0, np.zeros(state.nv)])
-    problem = pinddp.ShootingProblem(
-        x0, pinddp.ActionModel(dyn, running, dt=dt, integrator="euler", constraints=limits),
-        pinddp.ActionModel(dyn, terminal, terminal=True), T=T)
-    return robot, problem
-
-
-def crocoddyl_guess(problem):
-    """Crocoddyl's default guess: every state state.zero(), every control zero."""
-    T, nu = len(problem.running_models), problem.running_models[0].nu
-    return np.tile(problem.state.zero(), (T + 1, 1)), np.zeros((T, nu))
+    """(robot, problem) of the goal-reaching flight (pinddp.suite.free.quadrotor_problem,
+    shared with `pinddp suite`); max_thrust: the thrusts' hard bounds [0, max_thrust]
+    (running-knot constraints for the AL solver), None: unbounded."""
+    return pinddp.load_robot("hector"), quadrotor_problem(False, T, dt, target, max_thrust)
 
 
 def main(argv=None) -> int:

@@ -7,7 +7,8 @@ Two models, one interface (`evaluate` over a stack, Pinocchio called once per kn
   is part of Pinocchio's mass matrix in ABA, as in Crocoddyl.
 - `InverseDynamics`: controls are joint accelerations, `a = u`; the torque
   `tau = RNEA(q, v, a)` and its Jacobians (`pin.computeRNEADerivatives`) are kept in the
-  data for torque-limit constraints.
+  data for torque-limit constraints, and the joint effort (the motor commands producing
+  tau through the actuation) for pinddp.multibody.effort's residuals.
 
 After `evaluate` has run a knot, Pinocchio's data holds that knot's kinematics (joint
 placements, velocities and, with derivatives, joint Jacobians): `on_knot(t, q, v)` is
@@ -177,23 +178,51 @@ class ForwardDynamics:
 
 
 class InverseDynamics:
-    """a = u; tau = RNEA(q, v, u) kept for torque limits (fully actuated robots)."""
+    """a = u; tau = RNEA(q, v, u). With an actuation tau = S w (w: the na motor commands),
+    the joint effort w = S^+ tau (S^+ the pseudo-inverse, Crocoddyl's torque transform)
+    and the un-actuated rows of tau (`unactuated`: where S S^+ has a zero diagonal) must
+    vanish: an equality constraint (pinddp.multibody.effort.actuation_equality) that
+    the Augmented Lagrangian imposes. Fully actuated (default): the effort is tau itself."""
 
     kind = "inverse"
 
-    def __init__(self, state: StateMultibody):
+    def __init__(self, state: StateMultibody, actuation: Actuation | None = None):
         self.state = state
         self.nu = state.nv
+        self.actuation = actuation or Actuation(state)
+        self.na = self.actuation.nu
+        if self.actuation.full:
+            self.Mtau, self.unactuated = None, np.zeros(0, dtype=int)
+        else:
+            self.Mtau = np.linalg.pinv(self.actuation.S)  # (na, nv)
+            self.Mtau.setflags(write=False)
+            # Crocoddyl's tau_set: a row of tau some command drives has a nonzero diagonal of S S^+
+            projector = np.diag(self.actuation.S @ self.Mtau)
+            self.unactuated = np.flatnonzero(np.abs(projector) < np.finfo(float).eps)
+            if self.unactuated.size != state.nv - self.na:
+                raise InputError(f"inverse dynamics needs an actuation whose un-actuated directions are rows "
+                                 f"of tau: {self.unactuated.size} rows of S S^+ vanish, nv - nu = "
+                                 f"{state.nv - self.na} (nv = {state.nv}, actuation nu = {self.na})")
+        self.unactuated.setflags(write=False)
 
     def create_data(self, N: int) -> DynamicsData:
+        """DynamicsData plus effort (N, na), deffort_dx (N, na, ndx), deffort_du (N, na, nu):
+        views of tau, dtau_dx, dtau_du when fully actuated (no copy)."""
         data = DynamicsData(self, N)
         data.da_du[:] = np.eye(self.nu)
+        if self.Mtau is None:
+            data.effort, data.deffort_dx, data.deffort_du = data.tau, data.dtau_dx, data.dtau_du
+        else:
+            data.effort = np.zeros((N, self.na))
+            data.deffort_dx = np.zeros((N, self.na, self.state.ndx))
+            data.deffort_du = np.zeros((N, self.na, self.nu))
         return data
 
     def evaluate(self, data: DynamicsData, X, U, derivatives: bool, on_knot=None, rows=None):
         model, pdata = self.state.model, data.pin
         nq, nv = self.state.nq, self.state.nv
-        for t in rows or range(X.shape[0]):
+        rows = rows or range(X.shape[0])
+        for t in rows:
             data.a[t] = U[t]
             q, v = X[t, :nq], X[t, nq:]
             if derivatives:
@@ -206,6 +235,12 @@ class InverseDynamics:
                 data.tau[t] = pin.rnea(model, pdata, q, v, U[t])
             if on_knot is not None:  # RNEA: LOCAL velocities; its derivatives: everything
                 on_knot(t, q, v, pdata, derivatives, derivatives, True)
+        if self.Mtau is not None:  # the commands: w = S^+ tau, and their Jacobians
+            sl = slice(rows.start, rows.stop)
+            np.matmul(data.tau[sl], self.Mtau.T, out=data.effort[sl])
+            if derivatives:
+                np.matmul(self.Mtau, data.dtau_dx[sl], out=data.deffort_dx[sl])
+                np.matmul(self.Mtau, data.dtau_du[sl], out=data.deffort_du[sl])
         return data
 
     def euler_rollout(self, integ, kin, W, U, dt: float):
