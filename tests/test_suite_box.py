@@ -14,7 +14,12 @@ from pinddp.suite import box
 from pinddp.suite.free import zero_guess
 from pinddp.suite.case import Outcome
 
-crocoddyl = pytest.importorskip("crocoddyl")
+
+
+@pytest.fixture
+def oracle():
+    """Crocoddyl (the bench extra): the tests that compare with it skip without it."""
+    return pytest.importorskip("crocoddyl")
 
 SHORT_WALK = box.BoundedGait("anymal", "walking", (0.25, 0.25, 1e-2, 12, 2), 0.5)
 SHORT_TALOS = box.BoundedGait("talos_legs", "walking", (0.6, 0.1, 0.03, 10, 3), 0.5)
@@ -33,7 +38,7 @@ def _bound_rows(problem):
 
 
 @pytest.mark.parametrize("gait", [SHORT_WALK, SHORT_TALOS, SHORT_JUMP], ids=["anymal", "talos", "jump"])
-def test_bounds_are_crocoddyls(gait):
+def test_bounds_are_crocoddyls(gait, oracle):
     """Every timed running knot bounds u by Crocoddyl's u_lb / u_ub of that knot (its
     fwddyn models' -/+ the scaled effortLimit); impulse knots are left alone."""
     problem, cproblem = box.gait_problem(gait), box.crocoddyl_gait_problem(gait)
@@ -58,7 +63,7 @@ def test_constrained_copy_keeps_segments_and_the_shared_robot():
     np.testing.assert_array_equal(load_robot("anymal").model.effortLimit, before)
 
 
-def test_same_problem_as_crocoddyl():
+def test_same_problem_as_crocoddyl(oracle):
     """pinddp's cost at a trajectory equals Crocoddyl's (the bounds are not in the cost)."""
     problem, cproblem = box.gait_problem(SHORT_TALOS), box.crocoddyl_gait_problem(SHORT_TALOS)
     xs, us = problem.initial_guess()
@@ -69,7 +74,7 @@ def test_same_problem_as_crocoddyl():
     assert problem.calc(problem.create_data(), xs, us) == pytest.approx(c, rel=1e-12)
 
 
-def test_box_violation():
+def test_box_violation(oracle):
     cproblem = box.crocoddyl_gait_problem(SHORT_WALK)
     us = [np.array(m.u_ub, copy=True) if m.nu else np.zeros(0) for m in cproblem.runningModels]
     assert box.box_violation(cproblem, us) == 0.0
@@ -90,13 +95,13 @@ def _judge(p: Outcome, c: Outcome):
     (SHORT_TALOS, box.BoxSolve("SolverBoxFDDP", 100, 1e-7, 0.1)),
     (SHORT_JUMP, box.BoxSolve("SolverBoxFDDP", 50, 1e-7)),
 ], ids=["walk-boxddp", "talos-boxfddp", "jump-boxfddp"])
-def test_short_gaits_meet_the_box_bar(gait, how):
+def test_short_gaits_meet_the_box_bar(gait, how, oracle):
     phase = box.gait_phase("short/" + gait.kind, gait, how)
     assert phase.kind == "box"
     _judge(phase.pinddp(None), phase.crocoddyl(None))
 
 
-def test_chained_phase_starts_from_the_given_state():
+def test_chained_phase_starts_from_the_given_state(oracle):
     """A later phase of bipedal_walk_ubound does not halve its first step and starts
     from the state it is given, on both sides."""
     first = box.gait_phase("s/0", SHORT_TALOS, box.BoxSolve("SolverBoxFDDP", 100, 1e-7, 0.1))
@@ -117,14 +122,17 @@ def test_phases_listed_in_the_examples_order():
     assert [p.chained for p in box.PHASES[3:7]] == [False, True, True, True]
 
 
-def test_quadrotor_ubound():
-    """The full problem (33 knots): Crocoddyl's BoxDDP stops at a local optimum about ten
-    times pinddp's cost; the thrusts stay in [0.1, 5] N on both sides."""
-    phase = box.PHASES[-1]
-    p, c = phase.pinddp(None), phase.crocoddyl(None)
-    _judge(p, c)
+def test_quadrotor_ubound_holds_the_thrust_bounds():
+    """pinddp's side of the full problem (33 knots): the thrusts in [0.1, 5] N."""
     problem = box.bounded_quadrotor()
-    lo, hi = box.THRUSTS
     res = SOLVERS["al"](problem, **box.QUADROTOR.pinddp_options()).solve(*zero_guess(problem))
+    lo, hi = box.THRUSTS
+    assert res.converged
     assert res.us.min() >= lo - 1e-6 and res.us.max() <= hi + 1e-6
-    assert res.cost == pytest.approx(p.cost, rel=1e-12)
+    assert res.us.min() < lo + 1e-3 or res.us.max() > hi - 1e-3  # a bound is active: they matter
+
+
+def test_quadrotor_ubound_against_boxddp(oracle):
+    """Crocoddyl's BoxDDP stops at a local optimum about ten times pinddp's cost."""
+    phase = box.PHASES[-1]
+    _judge(phase.pinddp(None), phase.crocoddyl(None))
