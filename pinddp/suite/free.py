@@ -34,8 +34,9 @@ from ..multibody.thrusters import Thruster, thrust_limits, thruster_actuation
 from ..solvers import SOLVERS
 from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome
 
-__all__ = ["PHASES", "zero_guess", "kinova_problem", "pendulum_problem", "quadrotor_problem",
-           "pendulum_value", "pendulum_jacobian", "hector_thrusters", "crocoddyl_pendulum"]
+__all__ = ["PHASES", "SPECS", "phase", "zero_guess", "kinova_problem", "pendulum_problem", "quadrotor_problem",
+           "pendulum_value", "pendulum_jacobian", "hector_thrusters", "crocoddyl_kinova", "crocoddyl_pendulum",
+           "crocoddyl_quadrotor"]
 
 MAX_ITER = 100  # Crocoddyl's solve() default
 
@@ -219,7 +220,7 @@ def _crocoddyl_effort(croc, state, actuation, nu, inverse):
     return croc.CostModelResidual(state, croc.ResidualModelControl(state, nu))
 
 
-def crocoddyl_kinova(inverse: bool, x0=None):
+def crocoddyl_kinova(inverse: bool, x0=None, T: int = 100):
     """Crocoddyl's arm_manipulation_fwddyn / _invdyn (terminal knot dt 0, as there)."""
     croc = _crocoddyl()
     import example_robot_data
@@ -236,10 +237,10 @@ def crocoddyl_kinova(inverse: bool, x0=None):
     running.addCost("xReg", croc.CostModelResidual(state, croc.ResidualModelState(state, x0, nu)), 1e-1)
     running.addCost("uReg", _crocoddyl_effort(croc, state, actuation, nu, inverse), 1e-1)
     terminal.addCost("gripperPose", goal, 1e3)
-    return _crocoddyl_solve(croc, x0, state, actuation, (running, terminal), 1e-2, 100, inverse, terminal_dt=0.0)
+    return _crocoddyl_solve(croc, x0, state, actuation, (running, terminal), 1e-2, T, inverse, terminal_dt=0.0)
 
 
-def crocoddyl_pendulum(inverse: bool, x0=None):
+def crocoddyl_pendulum(inverse: bool, x0=None, T: int = 100):
     """Crocoddyl's double_pendulum_fwddyn / _invdyn (crocoddyl.utils.pendulum's actuation
     and sin/cos cost); invdyn: its torque on joint 2 is the un-actuated row."""
     croc = _crocoddyl()
@@ -255,11 +256,11 @@ def crocoddyl_pendulum(inverse: bool, x0=None):
     running.addCost("xGoal", goal, PENDULUM_W["xGoal"])
     terminal.addCost("xGoal", goal, PENDULUM_W["terminal"])
     x0 = PENDULUM_X0 if x0 is None else x0
-    return _crocoddyl_solve(croc, x0, state, actuation, (running, terminal), PENDULUM_DT, 100, inverse,
+    return _crocoddyl_solve(croc, x0, state, actuation, (running, terminal), PENDULUM_DT, T, inverse,
                             unactuated=(1,))
 
 
-def crocoddyl_quadrotor(inverse: bool, x0=None, solve=None):
+def crocoddyl_quadrotor(inverse: bool, x0=None, solve=None, T: int = 33):
     """Crocoddyl's quadrotor_fwddyn / _invdyn (hector, ActuationModelFloatingBaseThrusters);
     invdyn: the lateral forces (rows 0, 1) are the un-actuated rows. solve: instead of
     _crocoddyl_solve, with its arguments (quadrotor_ubound's box solve, pinddp.suite.box)."""
@@ -282,22 +283,29 @@ def crocoddyl_quadrotor(inverse: bool, x0=None, solve=None):
     running.addCost("trackPose", goal, 1e-2)
     terminal.addCost("goalPose", goal, 3.0)
     x0 = np.concatenate([robot.q0, np.zeros(state.nv)]) if x0 is None else x0
-    return (solve or _crocoddyl_solve)(croc, x0, state, actuation, (running, terminal), 3e-2, 33, inverse,
+    return (solve or _crocoddyl_solve)(croc, x0, state, actuation, (running, terminal), 3e-2, T, inverse,
                                        unactuated=(0, 1))
 
 
-def _phase(name: str, inverse: bool, build, crocoddyl, solve: dict | None = None) -> Phase:
-    """Forward dynamics: FDDP on both sides; inverse dynamics: pinddp's FDDP (fully actuated)
-    or AL (the un-actuated rows' equality) against Crocoddyl's Intro."""
-    return Phase(name, _pinddp(functools.partial(build, inverse), **(solve or {})),
-                 functools.partial(crocoddyl, inverse))
+# name: (inverse, pinddp builder, Crocoddyl builder, pinddp's solver and options)
+SPECS = {
+    "arm_manipulation_fwddyn/reach": (False, kinova_problem, crocoddyl_kinova, {}),
+    "arm_manipulation_invdyn/reach": (True, kinova_problem, crocoddyl_kinova, SOLVES["kinova_invdyn"]),
+    "double_pendulum_fwddyn/swingup": (False, pendulum_problem, crocoddyl_pendulum, {}),
+    "double_pendulum_invdyn/swingup": (True, pendulum_problem, crocoddyl_pendulum, SOLVES["pendulum_invdyn"]),
+    "quadrotor_fwddyn/goal": (False, quadrotor_problem, crocoddyl_quadrotor, {}),
+    "quadrotor_invdyn/goal": (True, quadrotor_problem, crocoddyl_quadrotor, SOLVES["quadrotor_invdyn"]),
+}
 
 
-PHASES: list[Phase] = [
-    _phase("arm_manipulation_fwddyn/reach", False, kinova_problem, crocoddyl_kinova),
-    _phase("arm_manipulation_invdyn/reach", True, kinova_problem, crocoddyl_kinova, SOLVES["kinova_invdyn"]),
-    _phase("double_pendulum_fwddyn/swingup", False, pendulum_problem, crocoddyl_pendulum),
-    _phase("double_pendulum_invdyn/swingup", True, pendulum_problem, crocoddyl_pendulum, SOLVES["pendulum_invdyn"]),
-    _phase("quadrotor_fwddyn/goal", False, quadrotor_problem, crocoddyl_quadrotor),
-    _phase("quadrotor_invdyn/goal", True, quadrotor_problem, crocoddyl_quadrotor, SOLVES["quadrotor_invdyn"]),
-]
+def phase(name: str, T: int | None = None) -> Phase:
+    """The phase `name` of SPECS; T: another horizon than the example's (short variants
+    for the tests). Forward dynamics: FDDP on both sides; inverse dynamics: pinddp's FDDP
+    (fully actuated) or AL (the un-actuated rows' equality) against Crocoddyl's Intro."""
+    inverse, build, crocoddyl, solve = SPECS[name]
+    horizon = {} if T is None else {"T": T}
+    return Phase(name, _pinddp(functools.partial(build, inverse, **horizon), **solve),
+                 functools.partial(crocoddyl, inverse, **horizon))
+
+
+PHASES: list[Phase] = [phase(name) for name in SPECS]
