@@ -30,7 +30,8 @@ SUITE_CONSTRAINED = ("panda", "kinova", "bravo7_gripper", "asr_twodof", "ur5", "
 # the humanoid gait tasks (35-50 dof, ~1 min each): PINDDP_FULL_CATALOGUE=1 only (measured converged:
 # robots/README.md; tests/test_gait_catalogue.py checks them against Crocoddyl at the guess)
 SLOW_GAITS = ("talos_walking", "talos_box_walking", "talos_full_walking", "talos_full_box_walking",
-              "simple_humanoid_walking", "simple_humanoid_classical_walking", "icub_reduced_walking")
+              "simple_humanoid_walking", "simple_humanoid_classical_walking", "icub_reduced_walking",
+              "centauro_trotting")  # 45 dof: robots/README.md (the OpenBLAS threads)
 LIMIT_KINDS = ("joint_position_limits", "joint_velocity_limits", "torque_limits")
 TOL = 1e-6  # the AL's tol_violation [rad, rad/s, N m]
 

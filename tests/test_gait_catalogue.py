@@ -51,10 +51,10 @@ GAITS = generated_gaits()
 # lists the others and why they are left out)
 LEGGED = {"a1", "anymal", "anymal_c", "anymal_kinova", "b1", "b1_z1", "go1", "go2", "hyq", "solo12",
           "alexander", "talos", "talos_box", "talos_full", "talos_full_box", "talos_legs",
-          "simple_humanoid", "simple_humanoid_classical", "icub_reduced"}
+          "simple_humanoid", "simple_humanoid_classical", "icub_reduced", "centauro"}
 # 35-50 dof: their FDDP comparison is left to the structure check (solve time)
 HEAVY = {"talos", "talos_box", "talos_full", "talos_full_box", "simple_humanoid", "simple_humanoid_classical",
-         "icub_reduced"}
+         "icub_reduced", "centauro"}
 TH_STOP = 1e-9
 
 
@@ -204,6 +204,11 @@ CASES = {
                                                step_knots=6, support_knots=3),
     "alexander-walking": gait_doc("alexander", "biped_walking", ("RIGHT_FOOT", "LEFT_FOOT"), "default", dt=0.02,
                                   step_length=0.15, step_height=0.04, step_knots=6, support_knots=2),
+    # 45 dof (wheeled legs, two arms): shorter and smaller steps than robots/centauro_trotting.toml
+    # (4 knots per step at its 0.25 / 0.15 m: Crocoddyl needs 95 iterations)
+    "centauro-trotting-short": gait_doc("centauro", "trotting", ("contact_1", "contact_2", "contact_3", "contact_4"),
+                                        "homing_nominal", dt=0.01, step_length=0.1, step_height=0.05,
+                                        step_knots=4, support_knots=1),
 }
 
 
