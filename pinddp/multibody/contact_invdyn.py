@@ -37,9 +37,10 @@ from ..errors import InputError
 from ..validation import as_int
 from .contacts import ContactDynamics, contact_jacobian
 from .dynamics import Actuation, DynamicsData
+from .impulses import ImpulseDynamics
 from .state import StateMultibody
 
-__all__ = ["ContactInvDynamics", "ContactInvData", "InverseDynamicsResidual"]
+__all__ = ["ContactInvDynamics", "ContactInvData", "InverseDynamicsResidual", "ImpulseInvDynamics"]
 
 _LOCAL = pin.ReferenceFrame.LOCAL
 
@@ -254,3 +255,13 @@ class InverseDynamicsResidual(Residual):
         data.Rq[:] = dyn.dh_dx[:, :, :nv]
         data.Rv[:] = dyn.dh_dx[:, :, nv:]
         data.Ru[:] = dyn.dh_du
+
+
+class ImpulseInvDynamics(ImpulseDynamics):
+    """An impact knot of a contact inverse-dynamics problem: ImpulseDynamics (the same
+    velocity jump and impulses) with the problem's nu = nv + nf dummy controls, wider than
+    any actuation (ImpulseDynamics' own nu is at most nv)."""
+
+    def __init__(self, state: StateMultibody, impulses, nu: int, r_coeff: float = 0.0):
+        super().__init__(state, impulses, r_coeff=r_coeff)
+        self.nu = as_int(nu, "nu (the problem's control dimension)", low=1)

@@ -25,6 +25,13 @@ swinging feet; the step ends with the impulse knot (targets of the last swing kn
 Crocoddyl's generator objects halve the first steps of their first walking, trotting or
 pacing call (`firstStep`); here that is the explicit `first_step` argument.
 
+With `inverse_dynamics=True` (Crocoddyl's generators' `fwddyn=False`) the support, swing
+and flight knots are contact inverse dynamics (pinddp.multibody.contact_invdyn): the
+controls are u = [a; f] (nu = nv + the forces of all feet, every knot the same width:
+spare slots held at 0), the dynamics are the equality constraints of the knot (imposed by
+SOLVERS["al"]), `ctrlReg` is the joint effort (1e-1, the actuated rows of RNEA - Jc^T f)
+and the cones read the forces from u; the impulse knots stay as they are.
+
 Where Crocoddyl makes a model per knot (moving targets), the knots of one phase here share
 one model whose foot and CoM targets are per-knot stacks (N, 3) (pinddp.multibody.
 residuals): the phase is one segment of the problem, evaluated as one batch.
@@ -42,9 +49,11 @@ from ..core.costs import CostSum
 from ..core.problem import ShootingProblem
 from ..errors import InputError, names_list
 from ..validation import as_float, as_int, as_vector
+from .contact_invdyn import ContactInvDynamics, ImpulseInvDynamics
 from .contact_residuals import CoMPositionResidual, FrictionConeResidual, WrenchConeResidual
 from .contacts import Contact3D, Contact6D, ContactDynamics, frame_index
 from .dynamics import Actuation
+from .effort import JointEffortResidual
 from .impulses import Impulse3D, Impulse6D, ImpulseDynamics
 from .residuals import ControlResidual, FramePlacementResidual, FrameTranslationResidual, StateResidual
 from .state import StateMultibody
@@ -100,10 +109,12 @@ class _Gait:
     impulse_track_weight = 1e7
     n_feet = 4
 
-    def __init__(self, state: StateMultibody, feet, reference: str | None = None):
+    def __init__(self, state: StateMultibody, feet, reference: str | None = None, inverse_dynamics: bool = False):
         self.state = state
         self.actuation = Actuation.floating_base(state)  # InputError without a free-flyer root
-        self.nu = self.actuation.nu
+        self.inverse = bool(inverse_dynamics)
+        # inverse dynamics: u = [a; the forces of all feet] at every knot (spare slots at 0)
+        self.nu = state.nv + self.n_feet * self.contact.nc if self.inverse else self.actuation.nu
         feet = list(feet)
         if len(feet) != self.n_feet:
             raise InputError(f"{type(self).__name__} needs {self.n_feet} foot frames, got {len(feet)}: {feet}")
@@ -129,7 +140,10 @@ class _Gait:
         key = tuple(sorted(support))
         if key not in cache:
             contacts = [self.contact(self.state, f, (0.0, self.kd)) for f in key]
-            cache[key] = ContactDynamics(self.state, self.actuation, contacts)
+            if self.inverse:
+                cache[key] = ContactInvDynamics(self.state, self.actuation, contacts, nf=self.nu - self.state.nv)
+            else:
+                cache[key] = ContactDynamics(self.state, self.actuation, contacts)
         return cache[key]
 
     def knot(self, cache, dt, support, com=None, swing=(), terminal=False) -> ActionModel:
@@ -149,14 +163,18 @@ class _Gait:
         costs.add("stateReg", StateResidual(state, nu, self.x_ref), 1e1,
                   activation=WeightedQuadratic(self.state_weights))
         if not terminal:
-            costs.add("ctrlReg", ControlResidual(state, nu), 1e-1)
+            ctrl = JointEffortResidual(state, nu, na=self.actuation.nu) if self.inverse else ControlResidual(state, nu)
+            costs.add("ctrlReg", ctrl, 1e-1)
         self.add_bounds(costs)
-        return ActionModel(dyn, costs, dt, terminal=terminal)
+        # inverse dynamics: the dynamics are the running knots' equalities (none at the terminal)
+        constraints = [dyn.equality()] if self.inverse and not terminal else []
+        return ActionModel(dyn, costs, dt, constraints=constraints, terminal=terminal)
 
     def impulse_knot(self, feet, swing, terminal=False) -> ActionModel:
         """The touch-down of `feet`, each (foot, target) of `swing` tracked."""
         state, nu = self.state, self.nu
-        dyn = ImpulseDynamics(state, [self.impulse(state, f) for f in feet], nu=nu)
+        impulses = [self.impulse(state, f) for f in feet]
+        dyn = ImpulseInvDynamics(state, impulses, nu) if self.inverse else ImpulseDynamics(state, impulses, nu=nu)
         costs = CostSum(state, nu)
         for f, target in swing:
             costs.add(f"{f}_footTrack", self.foot_residual(f, target), self.impulse_track_weight)
@@ -324,10 +342,11 @@ def _knots(steps, support):
 class QuadrupedGait(_Gait):
     """Crocoddyl 3.2.1's SimpleQuadrupedalGaitProblem. state: a floating-base robot; feet:
     the frames (LF, RF, LH, RH); reference: the reference configuration of the posture
-    the state regularization pulls to (default 'standing')."""
+    the state regularization pulls to (default 'standing'); inverse_dynamics: Crocoddyl's
+    fwddyn=False (module docstring)."""
 
-    def __init__(self, state: StateMultibody, feet, reference: str | None = None):
-        super().__init__(state, feet, reference)
+    def __init__(self, state: StateMultibody, feet, reference: str | None = None, inverse_dynamics: bool = False):
+        super().__init__(state, feet, reference, inverse_dynamics)
         if state.nq != state.nv + 1:
             raise InputError(f"the quadruped gaits' state bounds need nq = nv + 1 (a free-flyer and 1-dof "
                              f"joints); {state.model.name} has nq = {state.nq}, nv = {state.nv}")
@@ -408,7 +427,8 @@ def _state_bounds(model: pin.Model):
 
 class BipedGait(_Gait):
     """Crocoddyl 3.2.1's SimpleBipedGaitProblem. state: a floating-base robot; feet: the
-    sole frames (right, left); reference: default 'half_sitting'."""
+    sole frames (right, left); reference: default 'half_sitting'; inverse_dynamics: as
+    QuadrupedGait's."""
 
     contact, impulse = Contact6D, Impulse6D
     kd = 30.0
