@@ -1,0 +1,58 @@
+"""The humanoid problems of the example suite (pinddp.suite.humanoid) against Crocoddyl 3.2.1,
+short variants (fewer knots; the full problems run in `pinddp suite`): Talos reaching on
+both soles (FDDP), the same with the torque bounds (BoxFDDP vs pinddp's AL), the tai chi
+(a contact switch, foot tracking, torque bounds)."""
+import numpy as np
+import pinocchio as pin  # noqa: F401  (before crocoddyl)
+import pytest
+
+from pinddp.suite import humanoid
+from pinddp.suite.case import KINDS
+
+crocoddyl = pytest.importorskip("crocoddyl")
+
+
+def test_phases_are_the_examples_in_order():
+    names = [p.name for p in humanoid.PHASES]
+    assert names == ["humanoid_manipulation/reach", "humanoid_manipulation_ubound/reach", "humanoid_taichi/taichi"]
+    assert [p.kind for p in humanoid.PHASES] == ["same", "box", "box"]
+    assert all(p.kind in KINDS and not p.chained for p in humanoid.PHASES)
+
+
+@pytest.mark.parametrize("problem, T", [("manipulation", 4), ("taichi", 2)])
+def test_same_cost_as_crocoddyl_at_the_guess_and_a_perturbed_trajectory(problem, T):
+    """The models agree: the total cost of Crocoddyl's problem at the examples' guess and
+    at a perturbed trajectory (every cost term, contact dynamics, barrier rows active)."""
+    ours, theirs = humanoid.pinddp_problem(problem, T=T), humanoid.crocoddyl_problem(problem, T=T)
+    xs, us = ours.initial_guess()
+    rng = np.random.default_rng(3)
+    dx = 0.3 * rng.standard_normal((len(xs), ours.state.ndx))
+    xs_p = np.array([pin.integrate(ours.state.model, x[:ours.state.nq], d[:ours.state.nv]).tolist()
+                     + (x[ours.state.nq:] + d[ours.state.nv:]).tolist() for x, d in zip(xs, dx)])
+    us_p = us + 5.0 * rng.standard_normal(us.shape)
+    for X, U in ((xs, us), (xs_p, us_p)):
+        c_ours = ours.calc(ours.create_data(), X, U)
+        c_theirs = theirs.calc(list(X), list(U))
+        assert c_ours == pytest.approx(c_theirs, rel=1e-10)
+
+
+def test_reach_fddp_matches_crocoddyl():
+    ours, theirs = humanoid.pinddp_solve("manipulation", T=10), humanoid.crocoddyl_solve("manipulation", T=10)
+    assert ours.converged and theirs.converged
+    assert ours.cost == pytest.approx(theirs.cost, rel=1e-6)
+    assert ours.iterations == theirs.iterations
+    assert ours.max_violation == theirs.max_violation == 0.0
+
+
+@pytest.mark.parametrize("problem, T", [("ubound", 8), ("taichi", 3)])
+def test_torque_bounded_problems_hold_the_bounds_at_no_higher_cost(problem, T):
+    """The box criterion: pinddp's AL converges with |u| <= effortLimit (the actuated
+    joints') to 1e-6 N m at a cost no worse than BoxFDDP's (1e-4 relative)."""
+    result, _ = humanoid.pinddp_result(problem, T=T)
+    theirs = humanoid.crocoddyl_solve(problem, T=T)
+    assert result.converged and theirs.converged
+    excess = np.abs(result.us) - humanoid.Talos.load().state.model.effortLimit[6:]
+    assert excess.max() <= 1e-6
+    assert excess.max() >= -1e-3  # a bound is active: the problem differs from the unbounded one
+    assert result.max_violation <= 1e-6 and theirs.max_violation <= 1e-9
+    assert result.cost <= theirs.cost * (1 + 1e-4)
