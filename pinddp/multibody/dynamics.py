@@ -19,6 +19,8 @@ fast symplectic-Euler forward pass (`euler_rollout`: pinddp.multibody.euler, or 
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pinocchio as pin
 
@@ -177,6 +179,13 @@ class ForwardDynamics:
         return np.linalg.lstsq(self.actuation.S, tau, rcond=None)[0]
 
 
+@functools.lru_cache(maxsize=16)
+def _lower_upper(n: int):
+    """(rows, cols) of the strict lower triangle of an (n, n) matrix and of its mirror."""
+    low = np.tril_indices(n, -1)
+    return low, (low[1], low[0])
+
+
 class InverseDynamics:
     """a = u; tau = RNEA(q, v, u). With an actuation tau = S w (w: the na motor commands),
     the joint effort w = S^+ tau (S^+ the pseudo-inverse, Crocoddyl's torque transform)
@@ -219,29 +228,54 @@ class InverseDynamics:
         return data
 
     def evaluate(self, data: DynamicsData, X, U, derivatives: bool, on_knot=None, rows=None):
-        model, pdata = self.state.model, data.pin
-        nq, nv = self.state.nq, self.state.nv
+        """Fill data.a = U, tau, effort (and with derivatives dtau_dx, dtau_du = M, deffort_*)
+        for X: (N, nx), U: (N, nv); `rows` (a range) restricts the work to those knots."""
+        model, pdata, nq, nv = self.state.model, data.pin, self.state.nq, self.state.nv
         rows = rows or range(X.shape[0])
-        for t in rows:
-            data.a[t] = U[t]
-            q, v = X[t, :nq], X[t, nq:]
-            if derivatives:
-                dtau_dq, dtau_dv, M = pin.computeRNEADerivatives(model, pdata, q, v, U[t])
-                data.tau[t] = pdata.tau
-                data.dtau_dx[t, :, :nv] = dtau_dq
-                data.dtau_dx[t, :, nv:] = dtau_dv
-                data.dtau_du[t] = np.triu(M) + np.triu(M, 1).T
-            else:
-                data.tau[t] = pin.rnea(model, pdata, q, v, U[t])
-            if on_knot is not None:  # RNEA: LOCAL velocities; its derivatives: everything
-                on_knot(t, q, v, pdata, derivatives, derivatives, True)
+        sl = slice(rows.start, rows.stop)
+        data.a[sl] = U[sl]
+        # zip yields the rows as views in C (X[t], x[:nq] cost a Python-level call each)
+        knots = zip(rows, X[sl, :nq], X[sl, nq:], U[sl])
+        if derivatives:
+            rnead, tau = pin.computeRNEADerivatives, data.tau
+            dq, dv, M = data.dtau_dx[:, :, :nv], data.dtau_dx[:, :, nv:], data.dtau_du
+            for t, q, v, a in knots:
+                dq[t], dv[t], M[t] = rnead(model, pdata, q, v, a)
+                tau[t] = pdata.tau
+                if on_knot is not None:  # RNEA derivatives: placements, Jacobians, velocities
+                    on_knot(t, q, v, pdata, True, True, True)
+            # Pinocchio fills M's upper triangle: the lower one mirrored for the whole stack
+            low, up = _lower_upper(nv)
+            M[sl, low[0], low[1]] = M[sl, up[0], up[1]]
+        else:
+            rnea, tau = pin.rnea, data.tau
+            for t, q, v, a in knots:
+                tau[t] = rnea(model, pdata, q, v, a)
+                if on_knot is not None:  # RNEA: LOCAL velocities
+                    on_knot(t, q, v, pdata, False, False, True)
         if self.Mtau is not None:  # the commands: w = S^+ tau, and their Jacobians
-            sl = slice(rows.start, rows.stop)
             np.matmul(data.tau[sl], self.Mtau.T, out=data.effort[sl])
             if derivatives:
                 np.matmul(self.Mtau, data.dtau_dx[sl], out=data.deffort_dx[sl])
                 np.matmul(self.Mtau, data.dtau_du[sl], out=data.deffort_du[sl])
         return data
+
+    def one(self, data: DynamicsData, on_knot=None):
+        """a_of(t, q, v, u) -> data.a[t] (= u): `evaluate` (values only) of one knot with the
+        lookups done once, for the forward pass (tau and the effort as `evaluate` leaves them)."""
+        model, pdata, rnea, a_out, tau, Mtau = self.state.model, data.pin, pin.rnea, data.a, data.tau, self.Mtau
+        effort = data.effort
+
+        def a_of(t, q, v, u):
+            tau[t] = rnea(model, pdata, q, v, u)
+            if Mtau is not None:
+                np.dot(Mtau, tau[t], out=effort[t])
+            if on_knot is not None:
+                on_knot(t, q, v, pdata, False, False, True)
+            a_out[t] = u
+            return a_out[t]
+
+        return a_of
 
     def euler_rollout(self, integ, kin, W, U, dt: float):
         """None: no fast forward pass (the generic `stepper` steps these knots)."""
