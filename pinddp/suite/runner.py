@@ -20,12 +20,12 @@ from ..bench.timing import crocoddyl_available
 from ..errors import InputError, PinddpError
 from .case import Outcome
 from ..tasks.outputs import atomic_write_text, check_output_path, ctrl_c_interrupts, dumps_strict
-from . import box, free, gaits
+from . import box, free, gaits, gaits_invdyn, humanoid
 
 __all__ = ["all_phases", "select", "run", "verdict", "format_table", "main"]
 
 SAME_COST, BOX_COST, BOUND_TOL = 1e-6, 1e-4, 1e-6
-FAMILIES = (free, gaits, box)
+FAMILIES = (free, gaits, gaits_invdyn, box, humanoid)
 
 
 def all_phases() -> list:
