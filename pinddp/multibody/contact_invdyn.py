@@ -43,10 +43,15 @@ from .state import StateMultibody
 __all__ = ["ContactInvDynamics", "ContactInvData", "InverseDynamicsResidual", "ImpulseInvDynamics"]
 
 _LOCAL = pin.ReferenceFrame.LOCAL
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
-def _skew(w) -> np.ndarray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+def _skews(w) -> np.ndarray:
+    """The cross-product matrices (n, 3, 3) of the rows of w (n, 3)."""
+    S = np.zeros((w.shape[0], 3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    return S
 
 
 class ContactInvData(DynamicsData):
@@ -72,6 +77,11 @@ class ContactInvData(DynamicsData):
         self.dh_du = np.zeros((N, nh, nu))
         spare = model.nf - nc
         self.dh_du[:, nh - spare:, nu - spare:] = np.eye(spare)  # h = the spare slots themselves
+        K = len(model.contacts)  # per knot and contact: what the batched Jacobians read
+        self.R = np.zeros((N, K, 3, 3))  # the frame's world rotation
+        self.J = np.zeros((N, K, 6, nv))  # LOCAL frame Jacobian
+        self.v_local = np.zeros((N, K, 6))  # LOCAL frame velocity
+        self.dv_dq, self.da_dq, self.da_dv = (np.zeros((N, K, 6, nv)) for _ in range(3))  # LOCAL
         self.fext = pin.StdVec_Force()
         for _ in range(model.state.model.njoints):
             self.fext.append(pin.Force.Zero())
@@ -101,6 +111,8 @@ class ContactInvDynamics(ContactDynamics):
         # per contact: (frame id, parent joint, joint-from-frame placement, rows of f, Kd, 6D)
         self.frames = [(c.frame_id, model.frames[c.frame_id].parentJoint, model.frames[c.frame_id].placement,
                         self.slices[c.name], c.gains[1], c.nc == 6) for c in self.contacts]
+        self.force_joints = sorted({fr[1] for fr in self.frames})
+        self.lower = np.tril_indices(state.nv, -1)
 
     def create_data(self, N: int) -> ContactInvData:
         return ContactInvData(self, N)
@@ -122,6 +134,9 @@ class ContactInvDynamics(ContactDynamics):
             self._knot(data, t, q, v, a, derivatives)
             if on_knot is not None:  # RNEA(-derivatives): placements (Jacobians) and LOCAL velocities
                 on_knot(t, q, v, data.pin, derivatives, derivatives, True)
+        if derivatives:
+            r = rows or range(X.shape[0])
+            self._jacobians(data, slice(r.start, r.stop))
         return data
 
     def _knot(self, data, t, q, v, a, derivatives):
@@ -130,80 +145,90 @@ class ContactInvDynamics(ContactDynamics):
         before RNEA (whose passes leave gravity in the accelerations)."""
         model, pdata, nu6 = self.state.model, data.pin, self.unactuated.size
         pin.forwardKinematics(model, pdata, q, v, a)
-        rots = self._external_forces(data, t)
-        vels = []
-        for (fid, _, _, sl, kd, six), R in zip(self.frames, rots):
-            vf = pin.getFrameVelocity(model, pdata, fid, _LOCAL)
-            af = pin.getFrameAcceleration(model, pdata, fid, _LOCAL)
-            if six:  # spatial acceleration + Kd spatial velocity, both blocks to world axes
-                y = af.vector + kd * vf.vector
-                data.h[t, nu6 + sl.start:nu6 + sl.stop] = np.r_[R @ y[:3], R @ y[3:]]
-            else:  # the point's classical acceleration + Kd its velocity
-                y = af.linear + np.cross(vf.angular, vf.linear) + kd * vf.linear
-                data.h[t, nu6 + sl.start:nu6 + sl.stop] = R @ y
-            vels.append((vf, y))
+        self._external_forces(data, t)
+        h = data.h[t]
+        for fid, _, _, sl, kd, six in self.frames:
+            vf = pin.getFrameVelocity(model, pdata, fid, _LWA)
+            if six:  # spatial acceleration + Kd spatial velocity, in world axes
+                h[nu6 + sl.start:nu6 + sl.stop] = pin.getFrameAcceleration(model, pdata, fid, _LWA).vector
+                h[nu6 + sl.start:nu6 + sl.stop] += kd * vf.vector
+            else:  # the point's classical acceleration + Kd its velocity, in world axes
+                h[nu6 + sl.start:nu6 + sl.stop] = pin.getFrameClassicalAcceleration(model, pdata, fid, _LWA).linear
+                h[nu6 + sl.start:nu6 + sl.stop] += kd * vf.linear
         if derivatives:
             dq, dv, M = pin.computeRNEADerivatives(model, pdata, q, v, a, data.fext)
             data.tau[t] = pdata.tau
-            self._derivatives(data, t, dq, dv, M, rots, vels)
+            self._knot_derivatives(data, t, dq, dv, M)
         else:
             data.tau[t] = pin.rnea(model, pdata, q, v, a, data.fext)
         data.effort[t] = data.tau[t] @ self.actuation.S
-        data.h[t, :nu6] = data.tau[t, self.unactuated]
+        h[:nu6] = data.tau[t, self.unactuated]
 
-    def _external_forces(self, data, t) -> list:
+    def _external_forces(self, data, t) -> None:
         """data.fext from the forces f[t] (world axes at the frames) as forces in the parent
-        joints' frames; returns the frames' world rotations (3, 3)."""
-        model, pdata, f = self.state.model, data.pin, data.f[t]
-        for fx in data.fext:
-            fx.setZero()
-        rots = []
-        for fid, joint, jMf, sl, _, six in self.frames:
-            R = pin.updateFramePlacement(model, pdata, fid).rotation.copy()
+        joints' frames; the frames' world rotations into data.R[t]."""
+        model, pdata, f, fext = self.state.model, data.pin, data.f[t], data.fext
+        for j in self.force_joints:
+            fext[j] = pin.Force.Zero()
+        for k, (fid, joint, jMf, sl, _, six) in enumerate(self.frames):
+            R = data.R[t, k]
+            R[:] = pin.updateFramePlacement(model, pdata, fid).rotation
             lin = R.T @ f[sl.start:sl.start + 3]
             ang = R.T @ f[sl.start + 3:sl.stop] if six else np.zeros(3)
-            data.fext[joint] = data.fext[joint] + jMf.act(pin.Force(lin, ang))
-            rots.append(R)
-        return rots
+            fext[joint] = fext[joint] + jMf.act(pin.Force(lin, ang))
 
-    def _derivatives(self, data, t, dq, dv, M, rots, vels):
-        """The Jacobians of knot t after pin.computeRNEADerivatives (dq, dv: of RNEA with the
-        external forces fixed in the joints' frames; M: its upper triangle)."""
-        model, pdata, nv, nu6 = self.state.model, data.pin, self.state.nv, self.unactuated.size
-        dtau_dx, dtau_du, dh_dx, dh_du, f = data.dtau_dx[t], data.dtau_du[t], data.dh_dx[t], data.dh_du[t], data.f[t]
-        dtau_dx[:, :nv] = dq
-        dtau_dx[:, nv:] = dv
-        dtau_du[:, :nv] = np.triu(M) + np.triu(M, 1).T
-        for (fid, _, _, sl, kd, six), R, (vf, y) in zip(self.frames, rots, vels):
-            J = pin.getFrameJacobian(model, pdata, fid, _LOCAL)
-            v_dq, a_dq, a_dv, _ = pin.getFrameAccelerationDerivatives(model, pdata, fid, _LOCAL)
-            RJw = R @ J[3:]
-            rows = slice(nu6 + sl.start, nu6 + sl.stop)
+    def _knot_derivatives(self, data, t, dq, dv, M):
+        """Knot t's part of the Jacobians after pin.computeRNEADerivatives (dq, dv: of RNEA
+        with the external forces fixed in the joints' frames; M: its upper triangle): tau's
+        blocks and the frames' LOCAL Jacobians and derivatives, for `_jacobians`."""
+        model, pdata, nv = self.state.model, data.pin, self.state.nv
+        data.dtau_dx[t, :, :nv] = dq
+        data.dtau_dx[t, :, nv:] = dv
+        Mf = data.dtau_du[t, :, :nv]
+        Mf[:] = M
+        Mf[self.lower] = Mf.T[self.lower]
+        for k, (fid, *_) in enumerate(self.frames):
+            data.J[t, k] = pin.getFrameJacobian(model, pdata, fid, _LOCAL)
+            data.v_local[t, k] = pin.getFrameVelocity(model, pdata, fid, _LOCAL).vector
+            data.dv_dq[t, k], data.da_dq[t, k], data.da_dv[t, k], _ = \
+                pin.getFrameAccelerationDerivatives(model, pdata, fid, _LOCAL)
+
+    def _jacobians(self, data, rows: slice) -> None:
+        """dtau, deffort and dh of the knots `rows`, as stacks, from `_knot_derivatives`."""
+        nv, nu6 = self.state.nv, self.unactuated.size
+        dtau_dx, dtau_du = data.dtau_dx[rows], data.dtau_du[rows]
+        dh_dx, dh_du, f, h = data.dh_dx[rows], data.dh_du[rows], data.f[rows], data.h[rows]
+        for k, (_, _, _, sl, kd, six) in enumerate(self.frames):
+            R, J, vl = data.R[rows, k], data.J[rows, k], data.v_local[rows, k]
+            dv_dq, da_dq, da_dv = data.dv_dq[rows, k], data.da_dq[rows, k], data.da_dv[rows, k]
+            Jw = J[:, 3:]
+            RJw = R @ Jw
+            Rt = R.transpose(0, 2, 1)
+            hr = slice(nu6 + sl.start, nu6 + sl.stop)
             # the forces are fixed in world axes: their local components turn with the frame,
             # d f_local / dq = [f_local]x J_angular (the RNEA derivatives hold them fixed locally)
-            fl = R.T @ f[sl.start:sl.start + 3]
-            turn = J[:3].T @ _skew(fl)
+            turn = J[:, :3].transpose(0, 2, 1) @ _skews(np.einsum("nij,nj->ni", Rt, f[:, sl.start:sl.start + 3]))
             if six:
-                turn = turn + J[3:].T @ _skew(R.T @ f[sl.start + 3:sl.stop])
-                dy_dq, dy_dv = a_dq + kd * v_dq, a_dv + kd * J
-                for b in (slice(0, 3), slice(3, 6)):
-                    r = slice(rows.start + b.start, rows.start + b.stop)
-                    dh_dx[r, :nv] = R @ dy_dq[b] - _skew(R @ y[b]) @ RJw
-                    dh_dx[r, nv:] = R @ dy_dv[b]
-                    dh_du[r, :nv] = R @ J[b]
-            else:
-                w, vl = _skew(vf.angular), _skew(vf.linear)
-                dy_dq = a_dq[:3] + w @ v_dq[:3] - vl @ v_dq[3:] + kd * v_dq[:3]
-                dy_dv = a_dv[:3] + w @ J[:3] - vl @ J[3:] + kd * J[:3]
-                dh_dx[rows, :nv] = R @ dy_dq - _skew(R @ y) @ RJw
-                dh_dx[rows, nv:] = R @ dy_dv
-                dh_du[rows, :nv] = R @ J[:3]
-            dtau_dx[:, :nv] -= turn @ J[3:]
-            dtau_du[:, nv + sl.start:nv + sl.stop] = -dh_du[rows, :nv].T
-        data.deffort_dx[t] = self.actuation.S.T @ dtau_dx
-        data.deffort_du[t] = self.actuation.S.T @ dtau_du
-        dh_dx[:nu6] = dtau_dx[self.unactuated]
-        dh_du[:nu6] = dtau_du[self.unactuated]
+                turn += Jw.transpose(0, 2, 1) @ _skews(np.einsum("nij,nj->ni", Rt, f[:, sl.start + 3:sl.stop]))
+                dy_dq, dy_dv = da_dq + kd * dv_dq, da_dv + kd * J
+                blocks = ((slice(0, 3), hr.start), (slice(3, 6), hr.start + 3))
+            else:  # the classical acceleration's w x v term
+                W, V = _skews(vl[:, 3:]), _skews(vl[:, :3])
+                dy_dq = da_dq[:, :3] + W @ dv_dq[:, :3] - V @ dv_dq[:, 3:] + kd * dv_dq[:, :3]
+                dy_dv = da_dv[:, :3] + W @ J[:, :3] - V @ J[:, 3:] + kd * J[:, :3]
+                blocks = ((slice(0, 3), hr.start),)
+            for b, r0 in blocks:
+                r = slice(r0, r0 + 3)
+                np.subtract(R @ dy_dq[:, b], _skews(h[:, r]) @ RJw, out=dh_dx[:, r, :nv])
+                np.matmul(R, dy_dv[:, b], out=dh_dx[:, r, nv:])
+                np.matmul(R, J[:, b], out=dh_du[:, r, :nv])
+            dtau_dx[:, :, :nv] -= turn @ Jw
+            dtau_du[:, :, nv + sl.start:nv + sl.stop] = -dh_du[:, hr, :nv].transpose(0, 2, 1)
+        St = np.ascontiguousarray(self.actuation.S.T)
+        np.matmul(St, dtau_dx, out=data.deffort_dx[rows])
+        np.matmul(St, dtau_du, out=data.deffort_du[rows])
+        dh_dx[:, :nu6] = dtau_dx[:, self.unactuated]
+        dh_du[:, :nu6] = dtau_du[:, self.unactuated]
 
     def euler_rollout(self, integ, kin, W, U, dt: float):
         """None: the generic `stepper` steps these knots (a = u[:nv] needs no solve)."""

@@ -37,8 +37,9 @@ BIPED_INVDYN = dataclasses.replace(
     BIPED, stem="bipedal_gaits_invdyn", generator=functools.partial(BipedGait, inverse_dynamics=True))
 
 # the AL's settings: the equalities to 1e-8 (Intro's feasibility at its optimum is ~1e-10),
-# inner iterations over all rounds within `max_iter`
-AL_OPTIONS = dict(inner="fddp", max_iter=500, tol_violation=1e-8)
+# inner iterations over all rounds within `max_iter`; the penalties start at 1e3 (the
+# default 10 took 35 iterations on anymal walking, 1e3 16, 1e5 31; talos walking 51, 20, 20)
+AL_OPTIONS = dict(inner="fddp", max_iter=500, tol_violation=1e-8, mu_init=1e3)
 
 
 def crocoddyl_problem(example: GaitExample, i: int, x0=None):
