@@ -10,6 +10,7 @@ from .core.activations import (Activation, ActivationData, Quadratic, QuadraticB
                                WeightedQuadratic, WeightedQuadraticBarrier)
 from .core.costs import CostSum, CostTerm
 from .multibody.dynamics import Actuation, ForwardDynamics, InverseDynamics
+from .multibody.effort import ActuationResidual, JointEffortResidual
 from .errors import (FrameNotFound, InputError, JointNotFound, PinddpError, RobotNotFound,
                      SolverError, TaskError)
 from .core.integrators import RK4, Euler
@@ -28,12 +29,13 @@ from .tasks.results import SavedResult, load_result, save_result
 __version__ = "0.1.0"
 
 __all__ = [
-    "ActionData", "ActionModel", "Activation", "ActivationData", "Actuation", "CallbackLogger",
-    "CallbackVerbose",
+    "ActionData", "ActionModel", "Activation", "ActivationData", "Actuation", "ActuationResidual",
+    "CallbackLogger", "CallbackVerbose",
     "ControlGravityResidual", "ControlResidual", "CostSum", "CostTerm", "DDP", "Euler", "FDDP",
     "ForwardDynamics", "FrameNotFound", "FramePlacementResidual", "FrameRotationResidual",
     "FrameTranslationResidual", "FrameVelocityResidual", "InputError", "InverseDynamics",
-    "JointNotFound", "PinddpError", "ProblemData", "PythonResidual", "Quadratic", "QuadraticBarrier", "RK4",
+    "JointEffortResidual", "JointNotFound", "PinddpError", "ProblemData", "PythonResidual", "Quadratic",
+    "QuadraticBarrier", "RK4",
     "Robot", "RobotNotFound", "SOLVERS", "ShootingProblem", "SolverError", "SolverOptions",
     "SolverResult", "StateMultibody", "StateResidual", "Task", "TaskError", "TaskResult",
     "WeightedQuadratic", "WeightedQuadraticBarrier", "bundled_tasks", "load_robot", "load_task",
