@@ -231,5 +231,6 @@ PHASES: list[Phase] = [
     *(gait_phase(f"bipedal_walk_ubound/{i}-walking", BoundedGait("talos_legs", "walking", TALOS_WALK, 0.5,
                                                                   first_step=i == 0),
                   BoxSolve("SolverBoxFDDP", 100, 1e-7, 0.1), chained=i > 0) for i in range(4)),
-    Phase("quadrotor_ubound/goal", _quadrotor_pinddp, lambda x0: crocoddyl_quadrotor(False, x0, _box_hector), kind="box"),
+    Phase("quadrotor_ubound/goal", _quadrotor_pinddp, lambda x0: crocoddyl_quadrotor(False, x0, _box_hector),
+          kind="box"),
 ]
