@@ -41,6 +41,7 @@ from ..core.constraints import violation
 from ..errors import InputError, SolverError
 from ..validation import as_int
 from .base import SolverOptions, exclusive
+from .threads import one_blas_thread
 from .ddp import DDP
 from .fddp import FDDP
 from .penalty import PenaltyState
@@ -174,7 +175,7 @@ class AugmentedLagrangian:
         """Solve from the warm start (xs, us) (default: docs/design.md section 1's guess);
         max_iter: the budget of inner iterations over all rounds."""
         budget = as_int(self.options.max_iter if max_iter is None else max_iter, "max_iter", low=0)
-        with exclusive(self.solving):
+        with exclusive(self.solving), one_blas_thread():
             return self.run_rounds(xs, us, budget)
 
     def run_rounds(self, xs, us, budget: int) -> SolverResult:

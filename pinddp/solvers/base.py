@@ -38,6 +38,7 @@ from ..validation import as_float, as_int
 from .result import SolverResult
 from .rollout import Rollout
 from .thresholds import REG_FLOOR, SPECULATE_BELOW
+from .threads import one_blas_thread
 
 __all__ = ["SolverOptions", "ShootingSolver", "SolveState", "Direction", "Step", "Timings", "exclusive"]
 
@@ -246,7 +247,7 @@ class ShootingSolver:
         Ctrl-C (KeyboardInterrupt) during an iteration ends the solve with status
         "interrupted" at the last complete iterate (`interrupted`)."""
         max_iter = as_int(self.options.max_iter if max_iter is None else max_iter, "max_iter", low=0)
-        with exclusive(self.solving):
+        with exclusive(self.solving), one_blas_thread():
             run = self.start(*self.problem.warm_start(xs, us), max_iter)
             for it in range(1, max_iter + 1):
                 kept = (self.xs.copy(), self.us.copy(), self.data.fs.copy(), run.cost)  # ~us: an iteration is ms
