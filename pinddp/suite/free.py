@@ -206,7 +206,11 @@ def _crocoddyl_solve(croc, x0, state, actuation, costs, dt, T, inverse, terminal
     dam = croc.DifferentialActionModelFreeInvDynamics if inverse else croc.DifferentialActionModelFreeFwdDynamics
     running, terminal = (croc.IntegratedActionModelEuler(dam(state, actuation, c), h)
                          for c, h in zip(costs, (dt, dt if terminal_dt is None else terminal_dt)))
-    solver = (croc.SolverIntro if inverse else croc.SolverFDDP)(croc.ShootingProblem(x0, [running] * T, terminal))
+    problem = croc.ShootingProblem(x0, [running] * T, terminal)
+    # single-threaded, as pinddp (its default 2 OpenMP threads spin: on a busy machine the
+    # process CPU time of a quadrotor solve grew 20x)
+    problem.nthreads = 1
+    solver = (croc.SolverIntro if inverse else croc.SolverFDDP)(problem)
     converged, cpu = cpu_timed(solver.solve, [], [], MAX_ITER)
     viol = _torque_violation(state.pinocchio, np.array(solver.xs), np.array(solver.us), unactuated) if inverse else 0.0
     return crocoddyl_outcome(solver, converged, cpu, viol)
