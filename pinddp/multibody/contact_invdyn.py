@@ -44,6 +44,7 @@ __all__ = ["ContactInvDynamics", "ContactInvData", "InverseDynamicsResidual", "I
 
 _LOCAL = pin.ReferenceFrame.LOCAL
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_ZERO3 = np.zeros(3)
 
 
 def _skews(w) -> np.ndarray:
@@ -111,7 +112,8 @@ class ContactInvDynamics(ContactDynamics):
         # per contact: (frame id, parent joint, joint-from-frame placement, rows of f, Kd, 6D)
         self.frames = [(c.frame_id, model.frames[c.frame_id].parentJoint, model.frames[c.frame_id].placement,
                         self.slices[c.name], c.gains[1], c.nc == 6) for c in self.contacts]
-        self.force_joints = sorted({fr[1] for fr in self.frames})
+        joints = [fr[1] for fr in self.frames]
+        self.shared_joints = sorted({j for j in joints if joints.count(j) > 1})
         self.lower = np.tril_indices(state.nv, -1)
 
     def create_data(self, N: int) -> ContactInvData:
@@ -168,14 +170,14 @@ class ContactInvDynamics(ContactDynamics):
         """data.fext from the forces f[t] (world axes at the frames) as forces in the parent
         joints' frames; the frames' world rotations into data.R[t]."""
         model, pdata, f, fext = self.state.model, data.pin, data.f[t], data.fext
-        for j in self.force_joints:
+        for j in self.shared_joints:  # joints carrying two contacts accumulate: start from 0
             fext[j] = pin.Force.Zero()
         for k, (fid, joint, jMf, sl, _, six) in enumerate(self.frames):
             R = data.R[t, k]
             R[:] = pin.updateFramePlacement(model, pdata, fid).rotation
-            lin = R.T @ f[sl.start:sl.start + 3]
-            ang = R.T @ f[sl.start + 3:sl.stop] if six else np.zeros(3)
-            fext[joint] = fext[joint] + jMf.act(pin.Force(lin, ang))
+            torque = R.T @ f[sl.start + 3:sl.stop] if six else _ZERO3
+            wrench = jMf.act(pin.Force(R.T @ f[sl.start:sl.start + 3], torque))
+            fext[joint] = fext[joint] + wrench if joint in self.shared_joints else wrench
 
     def _knot_derivatives(self, data, t, dq, dv, M):
         """Knot t's part of the Jacobians after pin.computeRNEADerivatives (dq, dv: of RNEA

@@ -29,7 +29,8 @@ from ..solvers import SOLVERS
 from .case import cpu_timed, crocoddyl_outcome, pinddp_outcome
 from .gaits import BIPED, MAX_ITER, QUADRUPED, GaitExample, gait_phases, pinddp_problem
 
-__all__ = ["QUADRUPED_INVDYN", "BIPED_INVDYN", "AL_OPTIONS", "crocoddyl_problem", "equality_violation", "al_outcome", "invdyn_phases", "PHASES"]
+__all__ = ["QUADRUPED_INVDYN", "BIPED_INVDYN", "AL_OPTIONS", "crocoddyl_problem", "equality_violation",
+           "al_outcome", "invdyn_phases", "PHASES"]
 
 QUADRUPED_INVDYN = dataclasses.replace(
     QUADRUPED, stem="quadrupedal_gaits_invdyn", generator=functools.partial(QuadrupedGait, inverse_dynamics=True))
@@ -37,9 +38,10 @@ BIPED_INVDYN = dataclasses.replace(
     BIPED, stem="bipedal_gaits_invdyn", generator=functools.partial(BipedGait, inverse_dynamics=True))
 
 # the AL's settings: the equalities to 1e-8 (Intro's feasibility at its optimum is ~1e-10),
-# inner iterations over all rounds within `max_iter`; the penalties start at 1e3 (the
-# default 10 took 35 iterations on anymal walking, 1e3 16, 1e5 31; talos walking 51, 20, 20)
-AL_OPTIONS = dict(inner="fddp", max_iter=500, tol_violation=1e-8, mu_init=1e3)
+# inner iterations over all rounds within `max_iter`; the penalties start at 1e4 (the
+# default 10 took 35 iterations on anymal walking and 51 on talos walking; over the eight
+# chained phases 1e3 took 195 iterations, 1e4 170; 1e5 took 31 on anymal walking)
+AL_OPTIONS = dict(inner="fddp", max_iter=500, tol_violation=1e-8, mu_init=1e4)
 
 
 def crocoddyl_problem(example: GaitExample, i: int, x0=None):
