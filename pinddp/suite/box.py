@@ -38,7 +38,7 @@ __all__ = ["BoundedGait", "BoxSolve", "limited_model", "with_running_constraints
            "crocoddyl_gait_problem", "box_violation", "solve_crocoddyl", "bounded_quadrotor", "PHASES"]
 
 # inner iterations over all AL rounds; every phase converges well within it (the most,
-# quadrotor_ubound/goal, took 154)
+# quadrotor_ubound/goal, takes 77)
 AL_BUDGET = 500
 THRUSTS = (0.1, 5.0)  # quadrotor_ubound's l_lim, u_lim [N]
 
@@ -173,6 +173,7 @@ def solve_crocoddyl(problem, how: BoxSolve, xs, us):
 
 
 def gait_phase(name: str, gait: BoundedGait, how: BoxSolve, chained: bool = False) -> Phase:
+    """The Phase (kind "box") of `gait` solved as `how` says, from the examples' guess."""
     def pinddp_side(x0):
         problem = gait_problem(gait, x0)
         xs, us = problem.initial_guess()  # the examples': [x0] * (T + 1), quasi-static controls
@@ -196,6 +197,7 @@ def bounded_quadrotor(x0=None) -> ShootingProblem:
     return with_running_constraints(problem, lambda m: [thrust_limits(problem.state, rotors)])
 
 
+# around DDP: 77 iterations to cost 0.0065185 (around FDDP: 92 to 0.0069939)
 QUADROTOR = BoxSolve("SolverBoxDDP", 200, inner="ddp")
 
 
@@ -225,6 +227,8 @@ TALOS_WALK = (0.6, 0.1, 0.03, 35, 10)
 
 PHASES: list[Phase] = [
     gait_phase("boxfddp_vs_boxddp/boxfddp", BOX_JUMP, BoxSolve("SolverBoxFDDP", 50, 1e-7)),
+    # the AL around FDDP here too: around DDP (feasible rollouts from the static guess)
+    # it converged to a cost 55 times higher (295430, still below BoxDDP's 735798)
     gait_phase("boxfddp_vs_boxddp/boxddp", BOX_JUMP, BoxSolve("SolverBoxDDP", 30, 1e-7)),
     gait_phase("quadrupedal_walk_ubound/walking", QUAD_WALK, BoxSolve("SolverBoxDDP", 100, reg_init=0.1)),
     # the example's loop over GAITPHASES: one generator, so only the first call halves its step
