@@ -11,15 +11,13 @@ import pytest
 import pinddp
 from pinddp import Actuation, InputError, InverseDynamics, StateMultibody
 from pinddp.multibody.effort import ActuationResidual, JointEffortResidual, actuation_equality
-from pinddp.multibody.thrusters import Thruster, thruster_actuation
+from pinddp.multibody.thrusters import thrust_matrix, thruster_actuation
+from pinddp.suite.free import hector_thrusters, quadrotor_problem, zero_guess
 
 
 def hector():
     state = StateMultibody(pinddp.load_robot("hector").model)
-    d = 0.1525
-    rotors = [Thruster(pin.SE3(np.eye(3), np.array(p, float)), 1e-6 / 6.6e-5, s)
-              for p, s in [((d, 0, 0), "ccw"), ((0, d, 0), "cw"), ((-d, 0, 0), "ccw"), ((0, -d, 0), "cw")]]
-    return state, thruster_actuation(state, rotors)
+    return state, thruster_actuation(state, hector_thrusters())
 
 
 def pendulum():
@@ -142,3 +140,18 @@ def test_bad_inputs_are_refused():
                                                  types.SimpleNamespace(dynamics=None), X, U)
     with pytest.raises(InputError, match="needs an InverseDynamics"):
         actuation_equality(pinddp.ForwardDynamics(state))
+
+
+def test_bounded_thrusts_with_inverse_dynamics():
+    """pinddp.suite.free's quadrotor invdyn with the thrusts bounded to [0, 5] N: bounds
+    on the effort residual (W^+ tau) and the lateral-force equality, both held by the AL;
+    the thrusts recomputed independently (RNEA, then W's pseudo-inverse by numpy)."""
+    problem = quadrotor_problem(True, max_thrust=5.0)
+    result = pinddp.SOLVERS["al"](problem, max_iter=300).solve(*zero_guess(problem))
+    assert result.converged and result.max_violation <= 1e-6
+    model, data, nq = problem.state.model, problem.state.model.createData(), problem.state.nq
+    W = thrust_matrix(model, hector_thrusters())
+    tau = np.array([pin.rnea(model, data, x[:nq], x[nq:], a) for x, a in zip(result.xs[:-1], result.us)])
+    thrusts = np.linalg.lstsq(W, tau.T, rcond=None)[0].T
+    assert thrusts.min() >= -1e-6 and thrusts.max() <= 5.0 + 1e-6
+    np.testing.assert_allclose(tau[:, :2], 0.0, atol=1e-6)  # no rotor pushes sideways

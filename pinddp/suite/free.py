@@ -25,6 +25,7 @@ from ..core.activations import WeightedQuadratic
 from ..core.costs import CostSum
 from ..core.problem import ShootingProblem
 from ..core.user_residual import PythonResidual
+from ..multibody.contact_residuals import ResidualBounds
 from ..multibody.dynamics import Actuation, ForwardDynamics, InverseDynamics
 from ..multibody.effort import JointEffortResidual, actuation_equality
 from ..multibody.residuals import ControlResidual, FramePlacementResidual, StateResidual
@@ -138,7 +139,7 @@ def quadrotor_problem(inverse: bool = False, T: int = 33, dt: float = 3e-2, targ
     effort|^2/2 + 1e-2 |log6|^2/2, w = (0.1 x3, 1000 x3, 1000 x6), terminal 3 |log6|^2/2.
     tau = W w, w the four thrusts [N] (pinddp.multibody.thrusters); inverse dynamics:
     w = W^+ tau and tau's lateral forces (rows 0, 1, no rotor pushes sideways) zero.
-    max_thrust: the thrusts' hard bounds [0, max_thrust] (forward dynamics, for the AL)."""
+    max_thrust: the thrusts' hard bounds [0, max_thrust] (running knots, for the AL)."""
     robot = load_robot("hector")
     state = StateMultibody(robot.model)
     rotors = hector_thrusters(np.inf if max_thrust is None else max_thrust)
@@ -151,7 +152,11 @@ def quadrotor_problem(inverse: bool = False, T: int = 33, dt: float = 3e-2, targ
     running.add("uReg", _effort_term(state, dyn), 1e-6)
     running.add("trackPose", goal, 1e-2)
     terminal.add("goalPose", goal, 3.0)
-    limits = () if max_thrust is None or inverse else (thrust_limits(state, rotors),)
+    limits = ()
+    if max_thrust is not None:  # forward dynamics: bounds on u; inverse: on the effort W^+ tau
+        limits = (ResidualBounds(JointEffortResidual(state, dyn.nu, na=dyn.na), np.zeros(dyn.na),
+                                 np.full(dyn.na, float(max_thrust)), name="thrust_limits") if inverse
+                  else thrust_limits(state, rotors),)
     if x0 is None:
         x0 = np.concatenate([robot.q0, np.zeros(state.nv)])
     return _problem(x0, dyn, running, terminal, dt, T, limits)
@@ -169,14 +174,16 @@ def _pinddp(build, solver: str = "fddp", max_iter: int = MAX_ITER, **options):
     return run
 
 
-# The invdyn equalities are held to 1e-9 (the AL default 1e-6 leaves the cost ~1e-6 off the
-# exactly feasible optimum Intro reaches). Budgets over Crocoddyl's 100 where its own solve
-# does not converge in 100 either: kinova invdyn (FDDP 111 iterations, Intro 168) and the
-# pendulum invdyn (Intro has not converged after 1000).
+# The invdyn equalities are held to 1e-9, Intro's level (measured on the quadrotor: the AL
+# default 1e-6 stops at a violation of 2e-7 and a cost 8e-9 above Intro's; 1e-9: 9e-10 and
+# 1e-11). Budgets over Crocoddyl's 100 where its own solve does not converge in 100 either:
+# kinova invdyn (FDDP 111 iterations, Intro 168) and the pendulum invdyn (Intro has not
+# converged after 1000).
 SOLVES = {
     "kinova_invdyn": dict(max_iter=200),
     # inner DDP: 102 iterations to cost 0.00368 (measured; inner FDDP: 309 to 0.01289), a
-    # swing-up the forward problem's FDDP accepts as converged in one iteration (docs/suite.md)
+    # swing-up the forward dynamics follow (tests/test_suite_free.py), below the fwddyn
+    # FDDP's 0.0206 and Intro's 0.089
     "pendulum_invdyn": dict(solver="al", inner="ddp", max_iter=200, tol_violation=1e-9),
     "quadrotor_invdyn": dict(solver="al", tol_violation=1e-9),
 }
