@@ -40,16 +40,51 @@ def test_phase_meets_the_suite_rule(name):
         np.testing.assert_allclose(p.x_final, c.x_final, atol=1e-4 * max(1.0, np.abs(c.x_final).max()))
 
 
+def crocoddyl_problem_only(croc, x0, state, actuation, costs, dt, T, inverse, terminal_dt=None, unactuated=()):
+    """A `solve=` hook of the Crocoddyl builders: their problem, unsolved."""
+    return free.crocoddyl_problem(croc, x0, state, actuation, costs, dt, T, inverse, terminal_dt)
+
+
+def pinddp_solve(name, T=None):
+    """(problem, result) of pinddp's side of the phase (its solver, options, guess)."""
+    inverse, build, _, solve = free.SPECS[name]
+    problem = build(inverse, **({} if T is None else {"T": T}))
+    opts = dict(solve)
+    solver = opts.pop("solver", "fddp")
+    return problem, SOLVERS[solver](problem, **{"max_iter": free.MAX_ITER, **opts}).solve(*free.zero_guess(problem))
+
+
+def crocoddyl_at(name, xs, us, T=None):
+    """(cost, max |h|) of Crocoddyl's own problem of the phase at (xs, us): its objective and
+    its equality residual (the un-actuated torque rows) over the running knots."""
+    inverse, _, crocoddyl_builder, _ = free.SPECS[name]
+    problem = crocoddyl_builder(inverse, solve=crocoddyl_problem_only, **({} if T is None else {"T": T}))
+    cost = problem.calc(list(xs), list(us))
+    h = [np.abs(np.array(d.h)).max() for d in problem.runningDatas if np.array(d.h).size]
+    return cost, max(h, default=0.0)
+
+
+@pytest.mark.parametrize("name, T", [("arm_manipulation_invdyn/reach", 50), ("quadrotor_invdyn/goal", None)])
+def test_crocoddyl_problem_at_pinddp_optimum(name, T):
+    """The same objective and equality: Crocoddyl's problem evaluated at pinddp's solution
+    gives pinddp's cost (1e-10) and holds its equality (1e-8)."""
+    _, result = pinddp_solve(name, T)
+    cost, h = crocoddyl_at(name, result.xs, result.us, T)
+    assert cost == pytest.approx(result.cost, rel=1e-10)
+    assert h <= 1e-8
+
+
 def test_pendulum_invdyn_optimum_is_a_forward_dynamics_swingup():
     """pinddp's invdyn swing-up costs far less than Crocoddyl's (0.0037 against 0.089 and
     fwddyn's 0.0206): it is a genuine trajectory of the forward problem. The motor torques
     tau_1 = RNEA(q, v, a)_1 through Pinocchio's ABA take each knot's state to the next (one
     symplectic-Euler step, per knot: an open-loop rollout would amplify the 1e-10 equality
-    residual along the unstable swing-up), and the forward problem's cost there is the same."""
-    problem = free.pendulum_problem(True)
-    opts = dict(free.SOLVES["pendulum_invdyn"])
-    result = SOLVERS[opts.pop("solver")](problem, **opts).solve(*free.zero_guess(problem))
+    residual along the unstable swing-up), and the forward problem's cost there is the same;
+    Crocoddyl's own invdyn problem gives that cost too and holds its equality there."""
+    problem, result = pinddp_solve("double_pendulum_invdyn/swingup")
     assert result.converged and result.max_violation <= 1e-8
+    cost, h = crocoddyl_at("double_pendulum_invdyn/swingup", result.xs, result.us)  # Crocoddyl's own problem
+    assert cost == pytest.approx(result.cost, rel=1e-10) and h <= 1e-8
     model, data = problem.state.model, problem.state.model.createData()
     xs = result.xs
     torques = np.array([pin.rnea(model, data, x[:2], x[2:], a)[0] for x, a in zip(xs[:-1], result.us)])

@@ -37,7 +37,7 @@ from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome
 
 __all__ = ["PHASES", "SPECS", "phase", "zero_guess", "kinova_problem", "pendulum_problem", "quadrotor_problem",
            "pendulum_value", "pendulum_jacobian", "hector_thrusters", "crocoddyl_kinova", "crocoddyl_pendulum",
-           "crocoddyl_quadrotor"]
+           "crocoddyl_quadrotor", "crocoddyl_problem"]
 
 MAX_ITER = 100  # Crocoddyl's solve() default
 
@@ -207,9 +207,9 @@ def _torque_violation(model, xs, us, rows) -> float:
     return max(float(np.abs(pin.rnea(model, data, x[:nq], x[nq:], u)[list(rows)]).max()) for x, u in zip(xs, us))
 
 
-def _crocoddyl_solve(croc, x0, state, actuation, costs, dt, T, inverse, terminal_dt=None, unactuated=()):
-    """Euler knots of free forward (FDDP) or inverse (Intro) dynamics, solved from
-    Crocoddyl's default guess with its default budget; the Outcome."""
+def crocoddyl_problem(croc, x0, state, actuation, costs, dt, T, inverse, terminal_dt=None):
+    """Crocoddyl's ShootingProblem of T Euler knots of free forward or inverse dynamics;
+    costs: (running, terminal) CostModelSum; terminal_dt: the terminal model's (default dt)."""
     dam = croc.DifferentialActionModelFreeInvDynamics if inverse else croc.DifferentialActionModelFreeFwdDynamics
     running, terminal = (croc.IntegratedActionModelEuler(dam(state, actuation, c), h)
                          for c, h in zip(costs, (dt, dt if terminal_dt is None else terminal_dt)))
@@ -217,9 +217,17 @@ def _crocoddyl_solve(croc, x0, state, actuation, costs, dt, T, inverse, terminal
     # single-threaded, as pinddp (its default 2 OpenMP threads spin: on a busy machine the
     # process CPU time of a quadrotor solve grew 20x)
     problem.nthreads = 1
+    return problem
+
+
+def _crocoddyl_solve(croc, x0, state, actuation, costs, dt, T, inverse, terminal_dt=None, unactuated=()):
+    """`crocoddyl_problem` solved by FDDP (forward) or Intro (inverse dynamics) from
+    Crocoddyl's default guess with its default budget; the Outcome."""
+    problem = crocoddyl_problem(croc, x0, state, actuation, costs, dt, T, inverse, terminal_dt)
     solver = (croc.SolverIntro if inverse else croc.SolverFDDP)(problem)
     converged, cpu = cpu_timed(solver.solve, [], [], MAX_ITER)
-    viol = _torque_violation(state.pinocchio, np.array(solver.xs), np.array(solver.us), unactuated) if inverse else 0.0
+    xs, us = np.array(solver.xs), np.array(solver.us)  # copies (see crocoddyl_outcome)
+    viol = _torque_violation(state.pinocchio, xs, us, unactuated) if inverse else 0.0
     return crocoddyl_outcome(solver, converged, cpu, viol)
 
 
@@ -231,8 +239,9 @@ def _crocoddyl_effort(croc, state, actuation, nu, inverse):
     return croc.CostModelResidual(state, croc.ResidualModelControl(state, nu))
 
 
-def crocoddyl_kinova(inverse: bool, x0=None, T: int = 100):
-    """Crocoddyl's arm_manipulation_fwddyn / _invdyn (terminal knot dt 0, as there)."""
+def crocoddyl_kinova(inverse: bool, x0=None, solve=None, T: int = 100):
+    """Crocoddyl's arm_manipulation_fwddyn / _invdyn (terminal knot dt 0, as there). solve:
+    instead of _crocoddyl_solve, with its arguments (as for `crocoddyl_quadrotor`)."""
     croc = _crocoddyl()
     import example_robot_data
     model = example_robot_data.load("kinova").model
@@ -248,12 +257,14 @@ def crocoddyl_kinova(inverse: bool, x0=None, T: int = 100):
     running.addCost("xReg", croc.CostModelResidual(state, croc.ResidualModelState(state, x0, nu)), 1e-1)
     running.addCost("uReg", _crocoddyl_effort(croc, state, actuation, nu, inverse), 1e-1)
     terminal.addCost("gripperPose", goal, 1e3)
-    return _crocoddyl_solve(croc, x0, state, actuation, (running, terminal), 1e-2, T, inverse, terminal_dt=0.0)
+    return (solve or _crocoddyl_solve)(croc, x0, state, actuation, (running, terminal), 1e-2, T, inverse,
+                                       terminal_dt=0.0)
 
 
-def crocoddyl_pendulum(inverse: bool, x0=None, T: int = 100):
+def crocoddyl_pendulum(inverse: bool, x0=None, solve=None, T: int = 100):
     """Crocoddyl's double_pendulum_fwddyn / _invdyn (crocoddyl.utils.pendulum's actuation
-    and sin/cos cost); invdyn: its torque on joint 2 is the un-actuated row."""
+    and sin/cos cost); invdyn: its torque on joint 2 is the un-actuated row. solve: as for
+    `crocoddyl_quadrotor`."""
     croc = _crocoddyl()
     import example_robot_data
     from crocoddyl.utils.pendulum import ActuationModelDoublePendulum, CostModelDoublePendulum
@@ -267,8 +278,8 @@ def crocoddyl_pendulum(inverse: bool, x0=None, T: int = 100):
     running.addCost("xGoal", goal, PENDULUM_W["xGoal"])
     terminal.addCost("xGoal", goal, PENDULUM_W["terminal"])
     x0 = PENDULUM_X0 if x0 is None else x0
-    return _crocoddyl_solve(croc, x0, state, actuation, (running, terminal), PENDULUM_DT, T, inverse,
-                            unactuated=(1,))
+    return (solve or _crocoddyl_solve)(croc, x0, state, actuation, (running, terminal), PENDULUM_DT, T, inverse,
+                                       unactuated=(1,))
 
 
 def crocoddyl_quadrotor(inverse: bool, x0=None, solve=None, T: int = 33):
