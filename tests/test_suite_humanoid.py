@@ -21,10 +21,12 @@ def test_phases_are_the_examples_in_order():
 
 @pytest.mark.parametrize("problem, T", [("manipulation", 4), ("taichi", 2)])
 def test_same_cost_as_crocoddyl_at_the_guess_and_a_perturbed_trajectory(problem, T):
-    """The models agree: the total cost of Crocoddyl's problem at the examples' guess and
-    at a perturbed trajectory (every cost term, contact dynamics, barrier rows active)."""
+    """The models agree: the same quasi-static guess, and the total cost of Crocoddyl's
+    problem at it and at a perturbed trajectory (every cost term, contact dynamics,
+    barrier rows active)."""
     ours, theirs = humanoid.pinddp_problem(problem, T=T), humanoid.crocoddyl_problem(problem, T=T)
     xs, us = ours.initial_guess()
+    assert np.allclose(us, np.array(theirs.quasiStatic(list(xs[:-1]))), rtol=1e-9, atol=1e-9 * np.abs(us).max())
     rng = np.random.default_rng(3)
     dx = 0.3 * rng.standard_normal((len(xs), ours.state.ndx))
     xs_p = np.array([pin.integrate(ours.state.model, x[:ours.state.nq], d[:ours.state.nv]).tolist()

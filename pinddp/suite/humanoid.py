@@ -14,13 +14,16 @@ Every problem has the same costs (weights as the examples give them; a = |r|^2_w
   (Crocoddyl's ResidualModelState with reference x0): kept as written, the problem is theirs.
 
 Dynamics: contact forward dynamics on both soles (Contact6D, Kp = 0; Kd = 0 for the
-manipulation problems, 40 for the tai chi), symplectic Euler at dt = 0.05 s. The examples
-start from xs = [x0] * (T+1) and the quasi-static controls (pinddp's default guess too).
+manipulation problems, 40 for the tai chi), symplectic Euler at dt = 0.05 s. Crocoddyl's
+examples express the contact wrenches in the LOCAL frame, pinddp's in world axes: the
+accelerations are the same and no cost reads the forces. The examples start from
+xs = [x0] * (T+1) and the quasi-static controls (pinddp's default guess too).
 
 - humanoid_manipulation/reach: T = 60, FDDP, initial regularization 0.1, 500 iterations.
 - humanoid_manipulation_ubound/reach: the same problem with the torques bounded by the
-  URDF effort limits: Crocoddyl's BoxFDDP (init reg 1e-9) clamps the controls to them;
-  pinddp holds them as hard inequalities (TorqueLimits on u, the AL solver).
+  URDF effort limits: Crocoddyl's BoxFDDP (init reg 1e-9, its default th_stop 5e-5)
+  clamps the controls to them; pinddp holds them as hard inequalities (TorqueLimits on u,
+  the AL around FDDP, pinddp.suite.box's convention: the same th_stop and budget 500).
 - humanoid_taichi/taichi: one problem of 3 x 40 knots solved once by BoxFDDP (th_stop 1e-7,
   init reg 1e-9; torque bounds as above): 40 knots on both feet, then the left foot lifts
   (right sole only) and tracks the placement (0, 0.4, 0) (weights (1, 1, 0.1, 1 x3)^2,
@@ -45,14 +48,14 @@ from ..multibody.contacts import Contact6D, ContactDynamics
 from ..multibody.dynamics import Actuation
 from ..multibody.limits import TorqueLimits
 from ..multibody.residuals import ControlResidual, FramePlacementResidual, StateResidual
-from ..multibody.robots import load_robot
+from ..multibody.robots import Robot, load_robot
 from ..multibody.state import StateMultibody
-from ..solvers import SOLVERS, SolverOptions
+from ..solvers import SOLVERS
+from .box import BoxSolve, solve_crocoddyl
 from .case import Outcome, Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome
 
 __all__ = ["PHASES", "SETTINGS", "Talos", "CrocoddylTalos", "manipulation_problem", "taichi_problem",
-           "pinddp_problem", "pinddp_result", "pinddp_solve", "crocoddyl_problem", "crocoddyl_solve",
-           "bound_violation"]
+           "pinddp_problem", "pinddp_result", "pinddp_solve", "crocoddyl_problem", "crocoddyl_solve"]
 
 DT = 5e-2  # [s]
 HAND, LEFT, RIGHT = "gripper_left_joint", "left_sole_link", "right_sole_link"
@@ -84,7 +87,7 @@ class Talos:
     """Talos as the examples load it: the robot, its state, floating-base actuation, x0 at
     half_sitting with zero velocity (nx,), and the frame ids of the gripper and soles."""
 
-    robot: object
+    robot: Robot
     state: StateMultibody
     actuation: Actuation
     x0: np.ndarray
@@ -154,16 +157,21 @@ def taichi_problem(talos: Talos, T: int = 40, x0=None) -> ShootingProblem:
 
 
 # -- the two sides' solves ----------------------------------------------------------------
-# (T, bounded, th_stop, initial regularization) as the examples solve them, 500 iterations
-SETTINGS = {"manipulation": (60, False, 1e-9, 0.1), "ubound": (60, True, 1e-9, 1e-9),
-            "taichi": (40, True, 1e-7, 1e-9)}
-MAX_ITER = 500
+# problem: (T knots per segment, torque-bounded, how the example solves: its solver, maxiter
+# 500, th_stop (BoxFDDP's default 5e-5 where the example sets none), init reg; pinddp stops
+# on the same th_stop, its AL with the ALOptions given here)
+SETTINGS = {"manipulation": (60, False, BoxSolve("SolverFDDP", 500, th_stop=1e-9, reg_init=0.1), {}),
+            "ubound": (60, True, BoxSolve("SolverBoxFDDP", 500, reg_init=1e-9), {}),
+            # mu_init 100: the default 10 lets the first round's torques overshoot the bounds far
+            # (3 rounds, 108 inner iterations, cost 3.1e-8 above BoxFDDP's); 100: 76 iterations, at
+            # 1.6e-9 below it (1000: 96)
+            "taichi": (40, True, BoxSolve("SolverBoxFDDP", 500, th_stop=1e-7, reg_init=1e-9), {"mu_init": 100.0})}
 
 
 def pinddp_problem(problem: str, x0=None, T: int | None = None) -> ShootingProblem:
     """pinddp's ShootingProblem of `problem` (a SETTINGS key) from x0 (default
     half_sitting at rest) with T knots per segment (default the example's)."""
-    T_default, bounded, _, _ = SETTINGS[problem]
+    T_default, bounded = SETTINGS[problem][:2]
     talos, T = Talos.load(), T_default if T is None else T
     if problem == "taichi":
         return taichi_problem(talos, T, x0)
@@ -173,10 +181,12 @@ def pinddp_problem(problem: str, x0=None, T: int | None = None) -> ShootingProbl
 def pinddp_result(problem: str, x0=None, T: int | None = None):
     """(SolverResult, solve CPU [s]) of pinddp's solve: FDDP, or with the torque bounds the
     AL around FDDP, from the examples' guess (x0 everywhere, quasi-static controls)."""
-    _, bounded, th_stop, reg_init = SETTINGS[problem]
+    _, bounded, how, al_options = SETTINGS[problem]
     shooting = pinddp_problem(problem, x0, T)
-    options = SolverOptions(max_iter=MAX_ITER, th_stop=th_stop, reg_init=reg_init)
-    solver = SOLVERS["al" if bounded else "fddp"](shooting, options)
+    if bounded:
+        solver = SOLVERS["al"](shooting, **how.pinddp_options(), **al_options)
+    else:
+        solver = SOLVERS["fddp"](shooting, max_iter=how.max_iter, th_stop=how.th_stop, reg_init=how.reg_init)
     xs, us = shooting.initial_guess()
     return cpu_timed(solver.solve, xs, us)
 
@@ -197,28 +207,21 @@ def crocoddyl_problem(problem: str, x0=None, T: int | None = None):
 
 
 def crocoddyl_solve(problem: str, x0=None, T: int | None = None) -> Outcome:
-    """Crocoddyl's solve as its example does it: SolverFDDP, or SolverBoxFDDP on the
-    contact dynamics' control bounds (+-effortLimit); max_violation: the largest excess of
-    its controls over those bounds (0 for FDDP: no hard bounds)."""
-    import crocoddyl  # after pinocchio (module level)
-
-    _, bounded, th_stop, reg_init = SETTINGS[problem]
+    """Crocoddyl's solve as its example does it from its guess: SolverFDDP, or SolverBoxFDDP
+    on the contact dynamics' control bounds (+-effortLimit; max_violation: the largest
+    excess of its controls over them; 0 for FDDP: no hard bounds)."""
+    _, bounded, how, _ = SETTINGS[problem]
     shooting = crocoddyl_problem(problem, x0, T)
-    solver = (crocoddyl.SolverBoxFDDP if bounded else crocoddyl.SolverFDDP)(shooting)
-    solver.th_stop = th_stop
     xs = [shooting.x0] * (shooting.T + 1)
     us = shooting.quasiStatic([shooting.x0] * shooting.T)
-    converged, cpu = cpu_timed(solver.solve, xs, us, MAX_ITER, False, reg_init)
-    violation = bound_violation(shooting, np.array(solver.us)) if bounded else 0.0
-    return crocoddyl_outcome(solver, converged, cpu, violation)
+    if bounded:
+        return solve_crocoddyl(shooting, how, xs, us)
+    import crocoddyl  # after pinocchio (module level)
 
-
-def bound_violation(shooting, us) -> float:
-    """The largest violation of the running models' control bounds by us (T, nu), >= 0."""
-    worst = 0.0
-    for model, u in zip(shooting.runningModels, us):
-        worst = max(worst, float(np.max(model.u_lb - u)), float(np.max(u - model.u_ub)))
-    return worst
+    solver = crocoddyl.SolverFDDP(shooting)
+    solver.th_stop = how.th_stop
+    converged, cpu = cpu_timed(solver.solve, xs, us, how.max_iter, False, how.reg_init)
+    return crocoddyl_outcome(solver, converged, cpu)
 
 
 class CrocoddylTalos:
