@@ -190,9 +190,9 @@ class ContactInvDynamics(ContactDynamics):
         Mf[:] = M
         Mf[self.lower] = Mf.T[self.lower]
         for k, (fid, *_) in enumerate(self.frames):
-            data.J[t, k] = pin.getFrameJacobian(model, pdata, fid, _LOCAL)
             data.v_local[t, k] = pin.getFrameVelocity(model, pdata, fid, _LOCAL).vector
-            data.dv_dq[t, k], data.da_dq[t, k], data.da_dv[t, k], _ = \
+            # d(acceleration)/da is the frame's LOCAL Jacobian
+            data.dv_dq[t, k], data.da_dq[t, k], data.da_dv[t, k], data.J[t, k] = \
                 pin.getFrameAccelerationDerivatives(model, pdata, fid, _LOCAL)
 
     def _jacobians(self, data, rows: slice) -> None:
