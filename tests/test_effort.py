@@ -33,10 +33,18 @@ def kinova():
 CASES = {"hector": hector, "pendulum": pendulum, "kinova": kinova}
 
 
+def manifold_step(state, X, dx):
+    """X (+) dx for a stack by Pinocchio itself: q <- pin.integrate(q, dq), v <- v + dv;
+    dx (ndx,) for every knot or (N, ndx)."""
+    nq, nv = state.nq, state.nv
+    dX = np.broadcast_to(dx, (len(X), state.ndx))
+    return np.array([np.concatenate([pin.integrate(state.model, x[:nq], d[:nv]), x[nq:] + d[nv:]])
+                     for x, d in zip(X, dX)])
+
+
 def random_knots(state, N, rng):
     """(X (N, nx), U (N, nv)): configurations neutral (+) a random tangent step."""
-    x0 = state.zero()
-    X = np.array([state.integrate(x0, rng.standard_normal(state.ndx)) for _ in range(N)])
+    X = manifold_step(state, np.tile(state.zero(), (N, 1)), rng.standard_normal((N, state.ndx)))
     return X, rng.standard_normal((N, state.nv))
 
 
@@ -57,8 +65,8 @@ def residuals(state, dyn):
 
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_jacobians_match_finite_differences(case):
-    """Rq, Rv, Ru against central differences: x perturbed through integrate (the tangent
-    space, free flyer included), u directly; step 1e-6, agreement 1e-6 of the scale."""
+    """Rq, Rv, Ru against central differences: x perturbed on the manifold by pin.integrate
+    (the tangent space, free flyer included), u directly; step 1e-6, agreement 1e-6 of the scale."""
     state, actuation = CASES[case]()
     dyn = InverseDynamics(state, actuation)
     rng = np.random.default_rng(3)
@@ -72,8 +80,8 @@ def test_jacobians_match_finite_differences(case):
             if i < state.ndx:
                 e = np.zeros(state.ndx)
                 e[i] = h
-                plus = evaluate(dyn, res, state.integrate(X, e), U, False).r
-                minus = evaluate(dyn, res, state.integrate(X, -e), U, False).r
+                plus = evaluate(dyn, res, manifold_step(state, X, e), U, False).r
+                minus = evaluate(dyn, res, manifold_step(state, X, -e), U, False).r
             else:
                 dU = np.zeros_like(U)
                 dU[:, i - state.ndx] = h
