@@ -131,6 +131,16 @@ def _frame_placement(state, frame_id, q, rotation: bool) -> pin.SE3:
     return pin.SE3(M.rotation if rotation else np.eye(3), M.translation)
 
 
+def _selected_columns(S):
+    """slice(lo, lo + nu) when S (nv, nu) is the identity's columns lo.. lo + nu (tau = S u
+    places u: a floating base), else None."""
+    nv, nu = S.shape
+    for lo in range(nv - nu + 1):
+        if np.array_equal(S, np.eye(nv)[:, lo:lo + nu]):
+            return slice(lo, lo + nu)
+    return None
+
+
 def contact_jacobian(model, pdata, contacts) -> np.ndarray:
     """The stacked contact Jacobian (nc, nv) in world axes, from the frames' placements and
     joint Jacobians already in pdata (3D: the linear rows)."""
@@ -145,20 +155,45 @@ class ContactData(DynamicsData):
     """DynamicsData plus the contact forces: f (N, nc) stacked in the model's contact order,
     df (N, nc, ndx + nu) = [df/dq, df/dv, df/du] and its views df_dx (N, nc, ndx), df_du
     (N, nc, nu) (one buffer: a force residual's Jacobian is one product with it); tau
-    (N, nv) the applied torques."""
+    (N, nv) the applied torques.
+
+    pins[t], cdss[t]: knot t's own Pinocchio data and constraint datas (pins[0] is `pin`),
+    so that a knot's constraintDynamics stays there until that knot is evaluated again;
+    at_X (N, nx), at_U (N, nu): the inputs they hold it for when `evaluated` (set by a
+    values-only pass over all knots, e.g. the forward pass: the linearization at an
+    accepted trial then only adds the derivatives, `ContactDynamics.evaluate`)."""
 
     def __init__(self, model: "ContactDynamics", N: int):
         super().__init__(model, N)
-        ndx, nu, nc = model.state.ndx, model.nu, model.nc
+        st, nu, nc = model.state, model.nu, model.nc
+        ndx = st.ndx
         self.f = np.zeros((N, nc))
         self.df = np.zeros((N, nc, ndx + nu))
         self.df_dx = self.df[:, :, :ndx]
         self.df_du = self.df[:, :, ndx:]
-        self.cds = pin.StdVec_RigidConstraintData()
-        for cm in model.constraint_models:
-            self.cds.append(cm.createData())
         self.prox = pin.ProximalSettings(1e-12, 0.0, 1)  # mu = 0, one iteration: the exact KKT solve
-        pin.initConstraintDynamics(model.state.model, self.pin, model.constraint_models, self.cds)
+        self.pins = [self.pin] + [st.model.createData() for _ in range(N - 1)]
+        self.cdss = []
+        for pdata in self.pins:
+            cds = pin.StdVec_RigidConstraintData()
+            for cm in model.constraint_models:
+                cds.append(cm.createData())
+            pin.initConstraintDynamics(st.model, pdata, model.constraint_models, cds)
+            self.cdss.append(cds)
+        self.cds = self.cdss[0]
+        self.at_X = np.zeros((N, st.nx))
+        self.at_U = np.zeros((N, nu))
+        self.evaluated = False
+
+    def holds(self, X, U) -> bool:
+        """Whether the knots' Pinocchio datas hold constraintDynamics at X (N, nx), U (N, nu)."""
+        return self.evaluated and np.array_equal(X, self.at_X) and np.array_equal(U, self.at_U)
+
+    def hold(self, X, U) -> None:
+        """Record that the knots' datas hold constraintDynamics at X, U (a values-only pass)."""
+        self.at_X[:] = X
+        self.at_U[:] = U
+        self.evaluated = True
 
 
 class ContactDynamics:
@@ -189,6 +224,7 @@ class ContactDynamics:
         self.constraint_models = pin.StdVec_RigidConstraintModel()
         for c in self.contacts:
             self.constraint_models.append(c.constraint_model(state.model))
+        self.columns = _selected_columns(self.actuation.S)
 
     def contact_slice(self, name: str) -> slice:
         """The rows (of f, df_dx, df_du) of the contact called `name`."""
@@ -201,33 +237,56 @@ class ContactDynamics:
 
     def evaluate(self, data: ContactData, X, U, derivatives: bool, on_knot=None, rows=None):
         """Fill data.a, data.f (and with derivatives da_dx, da_du, df_dx, df_du) for
-        X (N, nx), U (N, nu); `rows` (a range) restricts the work to those knots."""
+        X (N, nx), U (N, nu); `rows` (a range) restricts the work to those knots. With
+        derivatives at the inputs a values-only pass left (`ContactData.holds`), only the
+        derivatives are computed (constraintDynamics is 17 of a knot's 54 us on anymal)."""
         nq, knot = self.state.nq, self.knot
+        held = derivatives and rows is None and data.holds(X, U)
+        pins = data.pins
         for t in rows or range(X.shape[0]):
             q, v = X[t, :nq], X[t, nq:]
-            knot(data, t, q, v, U[t], derivatives)
+            if held:
+                self.derivatives(data, t)
+            else:
+                knot(data, t, q, v, U[t], derivatives)
             if on_knot is not None:  # joint placements; the derivatives leave Jacobians and LOCAL velocities
-                on_knot(t, q, v, data.pin, derivatives, True, derivatives)
+                on_knot(t, q, v, pins[t], derivatives, True, derivatives)
+        if rows is None and not derivatives:
+            data.hold(X, U)
+        else:  # (the derivatives may leave Pinocchio's buffers other than constraintDynamics does)
+            data.evaluated = False
         return data
 
     def knot(self, data: ContactData, t: int, q, v, u, derivatives: bool) -> None:
         """Knot t of data at q (nq,), v (nv,), u (nu,): tau, a, f (and with derivatives
-        their Jacobians); leaves the joint placements in data.pin (with derivatives also
-        the joint Jacobians and LOCAL velocities)."""
-        model, pdata, nv, S = self.state.model, data.pin, self.state.nv, self.actuation.S
-        cms, cds, prox = self.constraint_models, data.cds, data.prox
+        their Jacobians); leaves the joint placements in data.pins[t] (with derivatives
+        also the joint Jacobians and LOCAL velocities)."""
         tau = data.tau[t]
-        np.matmul(S, u, out=tau)
-        data.a[t] = pin.constraintDynamics(model, pdata, q, v, tau, cms, cds, prox)
-        data.f[t] = pdata.lambda_c
+        if self.columns is None:
+            np.matmul(self.actuation.S, u, out=tau)
+        else:  # S selects columns: tau = [0; u] (the zeros stay)
+            tau[self.columns] = u
+        data.a[t] = pin.constraintDynamics(self.state.model, data.pins[t], q, v, tau, self.constraint_models,
+                                           data.cdss[t], data.prox)
+        data.f[t] = data.pins[t].lambda_c
         if derivatives:
-            pin.computeConstraintDynamicsDerivatives(model, pdata, cms, cds, prox)
-            data.da_dx[t, :, :nv] = pdata.ddq_dq
-            data.da_dx[t, :, nv:] = pdata.ddq_dv
-            np.matmul(pdata.ddq_dtau, S, out=data.da_du[t])
-            data.df_dx[t, :, :nv] = pdata.dlambda_dq
-            data.df_dx[t, :, nv:] = pdata.dlambda_dv
-            np.matmul(pdata.dlambda_dtau, S, out=data.df_du[t])
+            self.derivatives(data, t)
+
+    def derivatives(self, data: ContactData, t: int) -> None:
+        """da_dx, da_du, df_dx, df_du of knot t, whose constraintDynamics is in data.pins[t]."""
+        pdata, nv = data.pins[t], self.state.nv
+        pin.computeConstraintDynamicsDerivatives(self.state.model, pdata, self.constraint_models, data.cdss[t],
+                                                 data.prox)
+        data.da_dx[t, :, :nv] = pdata.ddq_dq
+        data.da_dx[t, :, nv:] = pdata.ddq_dv
+        data.df_dx[t, :, :nv] = pdata.dlambda_dq
+        data.df_dx[t, :, nv:] = pdata.dlambda_dv
+        if self.columns is None:
+            np.matmul(pdata.ddq_dtau, self.actuation.S, out=data.da_du[t])
+            np.matmul(pdata.dlambda_dtau, self.actuation.S, out=data.df_du[t])
+        else:  # the product with a column selection, exactly
+            data.da_du[t] = pdata.ddq_dtau[:, self.columns]
+            data.df_du[t] = pdata.dlambda_dtau[:, self.columns]
 
     def euler_rollout(self, integ, kin, W, U, dt: float):
         """The forward pass of a run of these knots under symplectic Euler

@@ -208,7 +208,8 @@ class ContactEulerRollout:
         self.dynamics, self.state, self.integ, self.dt = dynamics, dynamics.state, integ, dt
         nq, nx = self.state.nq, self.state.nx
         self.dx = np.empty(self.state.ndx)
-        self.knots = [(W[i, :nq], W[i, nq:nx], U[i], W[i + 1, :nx], integ.xnext[i],
+        self.X, self.U = W[:-1, :nx], U
+        self.knots = [(W[i, :nq], W[i, nq:nx], U[i], W[i + 1, :nx], integ.xnext[i], integ.dyn.pins[i],
                        [(f, kin.H[f][i], kin.J[f][i]) for f in kin.placement_frames])
                       for i in range(U.shape[0])]
 
@@ -217,12 +218,12 @@ class ContactEulerRollout:
         forces, next states (without the gaps) and frame placements in the data (with
         derivatives: the dynamics derivatives and the frames' LOCAL Jacobians too)."""
         st, dyn, data, dt = self.state, self.dynamics, self.integ.dyn, self.dt
-        model, pdata, nq, nv = st.model, data.pin, st.nq, st.nv
+        model, nq, nv = st.model, st.nq, st.nv
         dx, dxv = self.dx, self.dx[nv:]
         dot, add, subtract, difference, integrate = np.dot, np.add, np.subtract, pin.difference, pin.integrate
         update, jac, knot, local = pin.updateFramePlacement, pin.getFrameJacobian, dyn.knot, pin.ReferenceFrame.LOCAL
         ubar = us + alpha * k
-        for i, (q, v, u, xt, xn, frames) in enumerate(self.knots):
+        for i, (q, v, u, xt, xn, pdata, frames) in enumerate(self.knots):
             dx[:nv] = difference(model, xs[i, :nq], q)
             subtract(v, xs[i, nq:], out=dxv)
             add(ubar[i], dot(K[i], dx), out=u)
@@ -234,6 +235,10 @@ class ContactEulerRollout:
             vn = add(v, dt * data.a[i], out=xn[nq:])
             xn[:nq] = integrate(model, q, dt * vn)
             xt[:] = xn if gaps is None else st.integrate(xn, gaps[i])
+        if derivatives:
+            data.evaluated = False
+        else:  # each knot's data keeps its constraintDynamics: an accepted trial's
+            data.hold(self.X, self.U)  # linearization adds the derivatives only
 
 
 def _step_matrix(state, n: int, dt: float):
