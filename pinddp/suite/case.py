@@ -12,6 +12,7 @@ import time
 from typing import Callable
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 __all__ = ["Outcome", "Phase", "KINDS", "cpu_timed", "pinddp_outcome", "crocoddyl_outcome"]
 
@@ -58,10 +59,15 @@ class Phase:
 
 
 def cpu_timed(fn, *args, **kwargs):
-    """(result, process CPU seconds) of fn(*args, **kwargs)."""
-    c0 = time.process_time()
-    out = fn(*args, **kwargs)
-    return out, time.process_time() - c0
+    """(result, process CPU seconds) of fn(*args, **kwargs), run on one thread: the BLAS
+    and OpenMP libraries loaded are limited to one thread (set up outside the timed part).
+    Crocoddyl's Eigen products use OpenMP threads even with problem.nthreads = 1, and on
+    a loaded machine they spin: a Talos reach at T = 10 took 6.64 s of CPU against 0.18 s
+    on one thread. pinddp's solves limit BLAS themselves (pinddp.solvers.threads)."""
+    with threadpool_limits(limits=1):
+        c0 = time.process_time()
+        out = fn(*args, **kwargs)
+        return out, time.process_time() - c0
 
 
 def pinddp_outcome(result, cpu_s: float) -> Outcome:
