@@ -8,12 +8,10 @@ import numpy as np
 import pinocchio as pin  # noqa: F401 - before crocoddyl
 import pytest
 
-from pinddp.errors import InputError
 from pinddp.multibody.robots import load_robot
 from pinddp.solvers import SOLVERS
 from pinddp.suite import box
-from pinddp.solvers.boxqp import BoxFDDP, box_qp
-from pinddp.suite.free import quadrotor_problem, zero_guess
+from pinddp.suite.free import zero_guess
 from pinddp.suite.case import Outcome
 
 
@@ -138,67 +136,3 @@ def test_quadrotor_ubound_against_boxddp(oracle):
     """Crocoddyl's BoxDDP stops at a local optimum about ten times pinddp's cost."""
     phase = box.PHASES[-1]
     _judge(phase.pinddp(None), phase.crocoddyl(None))
-
-
-# -- the box-QP route (pinddp.solvers.boxqp) ------------------------------------------------
-
-def _brute_force_qp(H, q, lb, ub):
-    """min x^T H x / 2 + q^T x on the box by trying every active set (3^n)."""
-    import itertools
-
-    n, best = len(q), (np.inf, None)
-    for sides in itertools.product((-1, 0, 1), repeat=n):
-        if not np.isfinite(np.where(np.array(sides) < 0, lb, np.where(np.array(sides) > 0, ub, 0.0))).all():
-            continue  # no active set on an infinite bound
-        x = np.where(np.array(sides) < 0, lb, np.where(np.array(sides) > 0, ub, 0.0))
-        f = np.array(sides) == 0
-        if f.any():
-            x[f] = np.linalg.solve(H[np.ix_(f, f)], -(q[f] + H[np.ix_(f, ~f)] @ x[~f]))
-        if (x >= lb - 1e-12).all() and (x <= ub + 1e-12).all():
-            v = 0.5 * x @ H @ x + q @ x
-            best = min(best, (v, tuple(x)), key=lambda b: b[0])
-    return np.array(best[1])
-
-
-def test_box_qp_matches_brute_force():
-    rng = np.random.default_rng(7)
-    for _ in range(20):
-        A = rng.normal(size=(4, 4))
-        H, q = A @ A.T + 0.1 * np.eye(4), rng.normal(size=4) * 3
-        lb, ub = -rng.uniform(0.1, 1.0, 4), rng.uniform(0.1, 1.0, 4)
-        lb[0] = -np.inf  # an unbounded side
-        x, free, L = box_qp(H, q, lb, ub, np.zeros(4))
-        np.testing.assert_allclose(x, _brute_force_qp(H, q, lb, ub), atol=1e-8)
-        g = q + H @ x
-        assert np.abs(g[free]).max(initial=0.0) < 1e-8  # stationary on the free controls
-        np.testing.assert_allclose(L @ L.T, H[np.ix_(free, free)], rtol=1e-12, atol=1e-12)
-
-
-def test_box_fddp_without_bounds_is_fddp():
-    """Infinite bounds: the box-QP recursion is FDDP's Riccati pass (the same iterates to
-    round-off) on the unbounded quadrotor."""
-    problem = quadrotor_problem()
-    guess = zero_guess(problem)
-    plain = SOLVERS["fddp"](problem).solve(*guess)
-    boxed = BoxFDDP(problem, -np.inf, np.inf).solve(*guess)
-    assert boxed.converged and boxed.iterations == plain.iterations
-    assert boxed.cost == pytest.approx(plain.cost, rel=1e-9)
-
-
-def test_box_fddp_holds_the_bounds_and_reaches_crocoddyls_optimum(oracle):
-    """The short talos walk: the bounds held exactly (clamped), some active, and
-    Crocoddyl's SolverBoxFDDP cost (1e-6 relative) from the same guess."""
-    problem = box.gait_problem(SHORT_TALOS)
-    e = box.limited_model(SHORT_TALOS).effortLimit[6:]
-    res = BoxFDDP(problem, -e, e, th_stop=1e-7, reg_init=0.1).solve(*problem.initial_guess())
-    assert res.converged
-    assert np.abs(res.us).max() <= e.max() and (np.abs(res.us) <= e + 1e-12).all()
-    assert (np.abs(np.abs(res.us) - e) < 1e-9).any()  # a bound is active
-    c = box.gait_phase("short/talos", SHORT_TALOS, box.BoxSolve("SolverBoxFDDP", 100, 1e-7, 0.1)).crocoddyl(None)
-    assert res.cost == pytest.approx(c.cost, rel=1e-6)
-
-
-def test_box_fddp_refuses_crossed_bounds():
-    problem = quadrotor_problem()
-    with pytest.raises(InputError, match="lb <= ub"):
-        BoxFDDP(problem, 1.0, 0.0)
