@@ -85,7 +85,8 @@ def test_one_phase_on_both_sides_writes_strict_json(tmp_path, capsys):
     p, c = row["pinddp"], row["crocoddyl"]
     assert p["converged"] and c["converged"]
     assert abs(p["cost"] - c["cost"]) <= 1e-6 * abs(c["cost"])
-    assert "bipedal_gaits_fwddyn/0-walking" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "bipedal_gaits_fwddyn/0-walking" in out and "1 of 1 problems ok" in out
 
 
 def test_ctrl_c_stops_the_suite_and_keeps_the_json(tmp_path):

@@ -22,7 +22,7 @@ from .case import Outcome
 from ..tasks.outputs import atomic_write_text, check_output_path, ctrl_c_interrupts, dumps_strict
 from . import box, free, gaits, gaits_invdyn, humanoid
 
-__all__ = ["all_phases", "select", "run", "verdict", "format_table", "main"]
+__all__ = ["all_phases", "select", "run", "verdict", "format_table", "summary_line", "main"]
 
 SAME_COST, BOX_COST, BOUND_TOL = 1e-6, 1e-4, 1e-6
 FAMILIES = (free, gaits, gaits_invdyn, box, humanoid)
@@ -134,6 +134,14 @@ def format_table(rows: list) -> str:
     return "\n".join([HEADER] + [format_row(r) for r in rows])
 
 
+def summary_line(rows: list) -> str:
+    """One line under the table: how many met their bar, and where Crocoddyl did not converge."""
+    ok = sum(r["verdict"] == "ok" for r in rows)
+    failed = [r["name"] for r in rows if r["crocoddyl"] is not None and not r["crocoddyl"]["converged"]]
+    line = f"{ok} of {len(rows)} problems ok"
+    return line + (f"; Crocoddyl did not converge on {len(failed)}: {', '.join(failed)}" if failed else "")
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, as the other commands
         raise InputError(f"pinddp suite: {message}")
@@ -184,6 +192,8 @@ def _main(argv) -> int:
     except KeyboardInterrupt:  # keep the rows done: the table and the JSON say where it stopped
         interrupted = True
         print(f"pinddp suite: interrupted after {len(rows)} of {len(report)} problems", file=sys.stderr)
+    if rows:
+        print(summary_line(rows), flush=True)
     if args.json:
         atomic_write_text(args.json, dumps_strict({"problems": rows, "interrupted": interrupted}, indent=1) + "\n")
     if interrupted:
