@@ -12,6 +12,8 @@ Pinocchio is called per knot.
 """
 from __future__ import annotations
 
+from itertools import repeat
+
 import numpy as np
 import pinocchio as pin
 
@@ -153,6 +155,18 @@ def _tangent_identity_layout(model: pin.Model):
     return lay
 
 
+def _rows(a, b, n: int):
+    """The row pairs of stacks a, b (n|1, ...) broadcast to n knots (views made in C: zip,
+    repeat; np.broadcast_to's set-up costs ~5 us)."""
+    return zip(repeat(a[0], n) if a.shape[0] == 1 else a, repeat(b[0], n) if b.shape[0] == 1 else b)
+
+
+def _per_knot(fun, model, a, b, n: int, res) -> None:
+    """res[t] = fun(model, a[t], b[t]) for the knots of the broadcast stacks a, b."""
+    for t, (x, y) in enumerate(_rows(a, b, n)):
+        res[t] = fun(model, x, y)
+
+
 # below this many knots Pinocchio per knot (0.3 us a call) beats the numpy formulas'
 # fixed cost (about 20 calls); the terminal knot and short horizons
 _SMALL_STACK = 16
@@ -215,10 +229,7 @@ class StateMultibody:
             if out is not None:
                 return out
             return res.reshape(-1) if single else res
-        q2 = np.broadcast_to(q2, (n, self.nq))
-        dq2 = np.broadcast_to(dq2, (n, self.nv))
-        for t in range(n):
-            res[t] = pin.integrate(self.model, q2[t], dq2[t])
+        _per_knot(pin.integrate, self.model, q2, dq2, n, res)
         if out is not None:
             return out
         return res.reshape(-1) if (np.ndim(q) == 1 and np.ndim(dq) == 1) else res
@@ -235,10 +246,7 @@ class StateMultibody:
         res = np.empty((n, self.nv)) if out is None else out.reshape(n, self.nv)
         if self._layout is not None and n >= _SMALL_STACK:
             return self._layout.difference(a, b, res)
-        a = np.broadcast_to(a, (n, self.nq))
-        b = np.broadcast_to(b, (n, self.nq))
-        for t in range(n):
-            res[t] = pin.difference(self.model, a[t], b[t])
+        _per_knot(pin.difference, self.model, a, b, n, res)
         return res.reshape(-1) if (np.ndim(q0) == 1 and np.ndim(q1) == 1 and out is None) else res
 
     def Jintegrate_q(self, q, dq):
@@ -254,17 +262,15 @@ class StateMultibody:
         return self._jacobian_pairs(pin.dDifference, q0, q1)
 
     def _jacobian_pairs(self, jacobian, a, b):
-        """jacobian(model, a[t], b[t], ARG0 / ARG1) for every knot of the broadcast stacks."""
+        """jacobian(model, a[t], b[t], ARG0 / ARG1) for every knot of the broadcast stacks
+        (one call per knot: without an argument Pinocchio returns both)."""
         a, b = np.atleast_2d(a), np.atleast_2d(b)
         n = max(a.shape[0], b.shape[0])
-        a = np.broadcast_to(a, (n, a.shape[1]))
-        b = np.broadcast_to(b, (n, b.shape[1]))
-        J0 = np.empty((n, self.nv, self.nv))
-        J1 = np.empty((n, self.nv, self.nv))
-        for t in range(n):
-            J0[t] = jacobian(self.model, a[t], b[t], pin.ARG0)
-            J1[t] = jacobian(self.model, a[t], b[t], pin.ARG1)
-        return J0, J1
+        J = np.empty((2, n, self.nv, self.nv))
+        model = self.model
+        for t, (x, y) in enumerate(_rows(a, b, n)):
+            J[:, t] = jacobian(model, x, y)
+        return J[0], J[1]
 
     # -- state-level operations ------------------------------------------------------
     def diff(self, x0, x1):
