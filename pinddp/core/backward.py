@@ -32,8 +32,6 @@ class RiccatiBuffers:
     Qu (T, nu), Quu (T, nu, nu) (regularized), k (T, nu), K (T, nu, ndx).
     `ws` is the pass's stacked workspace (`_Workspace`); Vxx, Qu and Quu are views into
     it (no copies: each pass overwrites them, as it overwrites the others).
-    symmetrize: the passes symmetrize V at every knot from the start, set by the first
-    pass that needed it (`backward_pass`); a solver clears it when a solve starts.
     """
 
     Vx: np.ndarray
@@ -43,7 +41,6 @@ class RiccatiBuffers:
     k: np.ndarray
     K: np.ndarray
     ws: object = dataclasses.field(default=None, repr=False, compare=False)
-    symmetrize: bool = False
 
     @classmethod
     def allocate(cls, T: int, ndx: int, nu: int) -> "RiccatiBuffers":
@@ -115,17 +112,13 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
         raise InputError(f"RiccatiBuffers for (T, ndx, nu) = {None if ws is None else ws.shape}, "
                          f"the pass has {(T, ndx, nu)}: use RiccatiBuffers.allocate(T, ndx, nu)")
     _load(ws, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg)
-    fail = -1 if out.symmetrize else _recursion(ws, fs, second_order, False)
-    if out.symmetrize or fail >= 0:
+    fail = _recursion(ws, fs, second_order, False)
+    if fail >= 0:
         # again with V symmetrized at every knot (as Crocoddyl always does): over long
         # horizons with stiff costs the round-off asymmetry of V grows until the triangle
         # of Quu that LAPACK reads is not positive definite (anymal trotting with 25 step
         # knots: FDDP stalled at reg 1e-3 for 100 iterations; symmetrized, 8 iterations at
-        # reg 1e-9 as Crocoddyl). Only failing passes pay for it; a problem where one
-        # failed fails at every iterate (each gait of the bench: from then on every
-        # plain pass failed, 35-80 % of the way), so the next passes start symmetrized
-        # (the failed pass leaves nothing the symmetrized one reads: the same result).
-        out.symmetrize = True
+        # reg 1e-9 as Crocoddyl). Only failing passes pay for it.
         fail = _recursion(ws, fs, second_order, True)
     if fail >= 0:
         return fail
