@@ -31,7 +31,7 @@ from ..multibody.robots import load_robot
 from ..multibody.state import StateMultibody
 from ..multibody.thrusters import thrust_limits
 from ..solvers import SOLVERS
-from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome
+from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome, single_threaded
 from .free import crocoddyl_quadrotor, hector_thrusters, quadrotor_problem, zero_guess
 
 __all__ = ["BoundedGait", "BoxSolve", "limited_model", "with_running_constraints", "gait_problem", "gait_phase",
@@ -148,7 +148,7 @@ def crocoddyl_gait_problem(gait: BoundedGait, x0=None):
     if x0 is None:  # the example's start: the reference posture, at rest
         x0 = (BipedGait if gait.biped else QuadrupedGait)(StateMultibody(model), gait.feet).x0
     problem = getattr(gen, f"create{gait.kind.capitalize()}Problem")(np.asarray(x0, dtype=float), *_args(gait.args))
-    problem.nthreads = 1
+    single_threaded(problem)
     return problem
 
 

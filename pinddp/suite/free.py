@@ -33,7 +33,7 @@ from ..multibody.robots import load_robot
 from ..multibody.state import StateMultibody
 from ..multibody.thrusters import Thruster, thrust_limits, thruster_actuation
 from ..solvers import SOLVERS
-from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome
+from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome, single_threaded
 
 __all__ = ["PHASES", "SPECS", "phase", "zero_guess", "kinova_problem", "pendulum_problem", "quadrotor_problem",
            "pendulum_value", "pendulum_jacobian", "hector_thrusters", "crocoddyl_kinova", "crocoddyl_pendulum",
@@ -216,7 +216,7 @@ def crocoddyl_problem(croc, x0, state, actuation, costs, dt, T, inverse, termina
     problem = croc.ShootingProblem(x0, [running] * T, terminal)
     # single-threaded, as pinddp (its default 2 OpenMP threads spin: on a busy machine the
     # process CPU time of a quadrotor solve grew 20x)
-    problem.nthreads = 1
+    single_threaded(problem)
     return problem
 
 

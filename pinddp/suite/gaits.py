@@ -22,7 +22,7 @@ from ..multibody.gaits import BipedGait, QuadrupedGait
 from ..multibody.robots import load_robot
 from ..multibody.state import StateMultibody
 from ..solvers import FDDP
-from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome
+from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome, single_threaded
 
 __all__ = ["GaitExample", "QUADRUPED", "BIPED", "gait_phases", "PHASES"]
 
@@ -93,7 +93,7 @@ def crocoddyl_problem(example: GaitExample, i: int, x0=None):
     if x0 is None:  # the example's start: the robot's reference posture, at rest
         x0 = example.generator(StateMultibody(model), example.feet).x0
     problem = getattr(gen, f"create{kind.capitalize()}Problem")(np.asarray(x0, dtype=float), *_args(args))
-    problem.nthreads = 1
+    single_threaded(problem)
     return problem
 
 

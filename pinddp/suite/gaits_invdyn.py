@@ -26,7 +26,7 @@ from ..multibody.gaits import BipedGait, QuadrupedGait
 from ..multibody.robots import load_robot
 from ..multibody.state import StateMultibody
 from ..solvers import SOLVERS
-from .case import cpu_timed, crocoddyl_outcome, pinddp_outcome
+from .case import cpu_timed, crocoddyl_outcome, pinddp_outcome, single_threaded
 from .gaits import BIPED, MAX_ITER, QUADRUPED, GaitExample, gait_phases, pinddp_problem
 
 __all__ = ["QUADRUPED_INVDYN", "BIPED_INVDYN", "AL_OPTIONS", "crocoddyl_problem", "equality_violation",
@@ -59,7 +59,7 @@ def crocoddyl_problem(example: GaitExample, i: int, x0=None):
     # a fresh list for a jump length: Crocoddyl's createJumpingProblem writes into it
     args = [list(a) if isinstance(a, tuple) else a for a in args]
     problem = getattr(gen, f"create{kind.capitalize()}Problem")(np.asarray(x0, dtype=float), *args)
-    problem.nthreads = 1
+    single_threaded(problem)
     return problem
 
 

@@ -52,7 +52,7 @@ from ..multibody.robots import Robot, load_robot
 from ..multibody.state import StateMultibody
 from ..solvers import SOLVERS
 from .box import BoxSolve, solve_crocoddyl
-from .case import Outcome, Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome
+from .case import Outcome, Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome, single_threaded
 
 __all__ = ["PHASES", "SETTINGS", "Talos", "CrocoddylTalos", "manipulation_problem", "taichi_problem",
            "pinddp_problem", "pinddp_result", "pinddp_solve", "crocoddyl_problem", "crocoddyl_solve"]
@@ -202,7 +202,7 @@ def crocoddyl_problem(problem: str, x0=None, T: int | None = None):
     T_default = SETTINGS[problem][0]
     croc, T = CrocoddylTalos(Talos.load()), T_default if T is None else T
     shooting = croc.taichi(T, x0) if problem == "taichi" else croc.manipulation(T, x0)
-    shooting.nthreads = 1
+    single_threaded(shooting)
     return shooting
 
 
