@@ -70,13 +70,21 @@ class Rollout:
     def _generic(self, model, a, b, d, xs, us, K, k, alpha, gaps):
         st = model.state
         xt, ut = self.xs_try, self.us_try
-        vec = st.vector_space
         ubar = us[a:b] + alpha * k[a:b]
-        Kdx = np.empty(model.nu)
+        step = model.stepper(d, xt[a:b], ut[a:b])
+        # a trial step that diverges overflows to inf / nan on the way: the line search
+        # rejects it by its cost, so numpy's RuntimeWarnings would only be noise
+        with np.errstate(over="ignore", invalid="ignore"):
+            self._steps(st, a, b, xs, ubar, K, gaps, step)
+
+    def _steps(self, st, a, b, xs, ubar, K, gaps, step):
+        """The knots a..b-1 of `_generic`: the closed-loop control, the step, the gap."""
+        xt, ut = self.xs_try, self.us_try
+        vec = st.vector_space
+        Kdx = np.empty(K.shape[1])
         dot, add, subtract, difference_q = np.dot, np.add, np.subtract, st.difference_q
         nq, nv = st.nq, st.nv
         dx = np.empty(st.ndx)
-        step = model.stepper(d, xt[a:b], ut[a:b])
         for t in range(a, b):
             x, xr = xt[t], xs[t]
             if vec:

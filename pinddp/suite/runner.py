@@ -136,6 +136,9 @@ def format_table(rows: list) -> str:
 
 def summary_line(rows: list) -> str:
     """One line under the table: how many met their bar, and where Crocoddyl did not converge."""
+    if all(r["crocoddyl"] is None for r in rows):  # --no-crocoddyl: nothing to judge against
+        conv = sum(r["pinddp"]["converged"] for r in rows)
+        return f"{conv} of {len(rows)} problems converged (pinddp's side alone: no verdicts)"
     ok = sum(r["verdict"] == "ok" for r in rows)
     failed = [r["name"] for r in rows if r["crocoddyl"] is not None and not r["crocoddyl"]["converged"]]
     line = f"{ok} of {len(rows)} problems ok"
