@@ -25,8 +25,9 @@ QUICK = {
     "reach_inverse.py": ["--T", "60", "--dt", "0.02"],
     "one_step_lookahead.py": ["--starts", "2", "--duration", "1.0", "--no-variants"],
     "mpc_reach.py": ["--steps", "20"],
+    "crocoddyl_suite.py": ["quadrotor_invdyn/goal"],
 }
-HTML = {"reach_forward.py"}
+HTML = {"reach_forward.py", "crocoddyl_suite.py"}
 
 
 def load(path: pathlib.Path):
@@ -153,3 +154,19 @@ def test_constrained_html_calls_a_negative_distance_a_tolerated_penetration():
     assert "BEYOND the tolerated violation" in module.approach_text(-5e-6, 1e-6)
     clear = module.approach_text(2e-3, 1e-6)
     assert clear == "closest approach to the obstacle 2.0000 mm" and "penetration" not in clear
+
+
+def test_crocoddyl_suite_example_saves_a_chained_phase(tmp_path):
+    """A chained gait phase: the phases before it run first, and the saved trajectory
+    starts where the previous phase ended (not at the robot's reference posture)."""
+    import numpy as np
+
+    module = load(EXAMPLES / "crocoddyl_suite.py")
+    save = tmp_path / "pace.npz"
+    assert module.main(["quadrupedal_gaits_fwddyn/1-trotting", "--save", str(save)]) == 0
+    xs = np.load(save)["xs"]
+    walk = module.solve("quadrupedal_gaits_fwddyn/0-walking")
+    np.testing.assert_allclose(xs[0], walk.x_final, rtol=0, atol=1e-12)
+    assert abs(xs[0][0] - xs[-1][0]) > 0.05  # the trot moved the base
+    assert module.main(["quadrupedal_gaits_fwddyn/9-dancing"]) == 2
+

@@ -27,7 +27,8 @@ class Outcome:
     """One side's solve. cost: the objective at the returned trajectory; solve_time_s: the
     solve's process CPU time [s] (building excluded); max_violation: the largest violation
     of the phase's hard constraints (bounds, equalities) at the returned trajectory, 0 for
-    an unconstrained phase; x_final: the last state (nx,), the next phase's start."""
+    an unconstrained phase; x_final: the last state (nx,), the next phase's start;
+    xs, us: pinddp's trajectory (T+1, nx), (T, nu) (None on Crocoddyl's side)."""
 
     cost: float
     converged: bool
@@ -35,6 +36,8 @@ class Outcome:
     solve_time_s: float
     max_violation: float
     x_final: np.ndarray
+    xs: np.ndarray | None = None
+    us: np.ndarray | None = None
 
     def summary(self) -> dict:
         return dict(cost=float(self.cost), converged=bool(self.converged),
@@ -85,7 +88,7 @@ def pinddp_outcome(result, cpu_s: float) -> Outcome:
     if result.status == "interrupted":
         raise KeyboardInterrupt
     return Outcome(float(result.cost), bool(result.converged), int(result.iterations), cpu_s,
-                   float(result.max_violation), np.array(result.xs[-1]))
+                   float(result.max_violation), np.array(result.xs[-1]), np.array(result.xs), np.array(result.us))
 
 
 def crocoddyl_outcome(solver, converged: bool, cpu_s: float, max_violation: float = 0.0) -> Outcome:
