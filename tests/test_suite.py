@@ -107,3 +107,13 @@ def test_ctrl_c_stops_the_suite_and_keeps_the_json(tmp_path):
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "interrupted after 0 of 1" in err
     assert json.loads(out.read_text()) == {"problems": [], "interrupted": True}
+
+
+def test_without_the_oracle_it_says_what_to_install(capsys):
+    from pinddp.bench.timing import crocoddyl_available
+
+    if crocoddyl_available():
+        pytest.skip("the Crocoddyl oracle is installed here (the pin 4.1 CI run has none)")
+    assert main(["suite", "--only", "quadrotor_fwddyn/goal"]) == 2
+    err = capsys.readouterr().err
+    assert "pip install 'pinddp[bench]'" in err and "--no-crocoddyl" in err

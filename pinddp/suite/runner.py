@@ -176,11 +176,11 @@ def _main(argv) -> int:
         return 0
     if args.json:
         check_output_path(args.json, "--json")
+    todo, report = select(phases, args.only)  # a mistyped name first, with the names
     with_croc = not args.no_crocoddyl
     if with_croc and not crocoddyl_available():
         raise InputError("pinddp suite compares against Crocoddyl: pip install 'pinddp[bench]' "
                          "(or pass --no-crocoddyl for pinddp's side alone)")
-    todo, report = select(phases, args.only)
     print(HEADER, flush=True)
     rows = []
 
