@@ -25,7 +25,7 @@ import numpy as np
 
 from .timing import calls, median, time_crocoddyl, time_pinddp
 
-__all__ = ["GaitTask", "GAIT_TASKS", "QUICK_GAITS", "build", "run_gaits", "format_gaits"]
+__all__ = ["GaitTask", "GAIT_TASKS", "QUICK_GAITS", "build", "fresh_args", "run_gaits", "format_gaits"]
 
 ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
 TALOS_FEET = ("right_sole_link", "left_sole_link")
@@ -70,9 +70,10 @@ QUICK_GAITS = {
 }
 
 
-def _args(task: GaitTask) -> list:
-    # a fresh list for the jump length: Crocoddyl's createJumpingProblem writes into it
-    return [list(a) if isinstance(a, tuple) else a for a in task.args]
+def fresh_args(args) -> list:
+    """A gait builder's arguments with each tuple (a jump length) a fresh list:
+    Crocoddyl's createJumpingProblem writes into the list it is given."""
+    return [list(a) if isinstance(a, tuple) else a for a in args]
 
 
 def build(task: GaitTask, with_croc: bool = True):
@@ -86,14 +87,14 @@ def build(task: GaitTask, with_croc: bool = True):
     feet = TALOS_FEET if task.biped else ANYMAL_FEET
     gen = (BipedGait if task.biped else QuadrupedGait)(StateMultibody(model), feet)
     x0 = gen.x0
-    problem = getattr(gen, task.kind)(x0, *_args(task))
+    problem = getattr(gen, task.kind)(x0, *fresh_args(task.args))
     if not with_croc:
         return problem, None
     from crocoddyl.utils.biped import SimpleBipedGaitProblem
     from crocoddyl.utils.quadruped import SimpleQuadrupedalGaitProblem
 
     cgen = (SimpleBipedGaitProblem if task.biped else SimpleQuadrupedalGaitProblem)(model, *feet)
-    cproblem = getattr(cgen, task.crocoddyl_method())(x0, *_args(task))
+    cproblem = getattr(cgen, task.crocoddyl_method())(x0, *fresh_args(task.args))
     cproblem.nthreads = 1
     return problem, cproblem
 

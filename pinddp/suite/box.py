@@ -28,10 +28,10 @@ from ..core.problem import ShootingProblem
 from ..multibody.gaits import BipedGait, QuadrupedGait
 from ..multibody.limits import TorqueLimits
 from ..multibody.robots import load_robot
-from ..multibody.state import StateMultibody
 from ..multibody.thrusters import thrust_limits
 from ..solvers import SOLVERS
-from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome, single_threaded
+from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome
+from .gaits import crocoddyl_gait, pinddp_gait
 from .free import crocoddyl_quadrotor, hector_thrusters, quadrotor_problem, zero_guess
 
 __all__ = ["BoundedGait", "BoxSolve", "limited_model", "with_running_constraints", "gait_problem", "gait_phase",
@@ -110,23 +110,12 @@ def with_running_constraints(problem: ShootingProblem, make) -> ShootingProblem:
     return ShootingProblem(problem.x0, [bounded(m) for m in problem.running_models], problem.terminal_model)
 
 
-def _start(gait: BoundedGait, gen, x0):
-    return gen.x0 if x0 is None else np.asarray(x0, dtype=float)
-
-
 def gait_problem(gait: BoundedGait, x0=None) -> ShootingProblem:
     """pinddp's problem from x0 (None: the robot's reference posture): Crocoddyl's gait,
     each running contact knot's controls bounded by -/+ the scaled effortLimit."""
-    state = StateMultibody(limited_model(gait))
-    gen = (BipedGait if gait.biped else QuadrupedGait)(state, gait.feet)
-    kw = {} if gait.kind == "jumping" else {"first_step": gait.first_step}
-    problem = getattr(gen, gait.kind)(_start(gait, gen, x0), *_args(gait.args), **kw)
-    return with_running_constraints(problem, lambda m: [TorqueLimits(state, m.dynamics)])
-
-
-def _args(args) -> list:
-    # a fresh list for a jump length: Crocoddyl's createJumpingProblem writes into it
-    return [list(a) if isinstance(a, tuple) else a for a in args]
+    problem = pinddp_gait(BipedGait if gait.biped else QuadrupedGait, limited_model(gait), gait.feet, gait.kind,
+                          gait.args, x0, gait.first_step)
+    return with_running_constraints(problem, lambda m: [TorqueLimits(problem.state, m.dynamics)])
 
 
 def _crocoddyl():
@@ -136,20 +125,9 @@ def _crocoddyl():
 
 
 def crocoddyl_gait_problem(gait: BoundedGait, x0=None):
-    """Crocoddyl's problem from its generator (crocoddyl.utils.quadruped / biped) on the
-    scaled model, single-threaded as pinddp runs; x0 None: the reference posture."""
-    _crocoddyl()
-    from crocoddyl.utils.biped import SimpleBipedGaitProblem
-    from crocoddyl.utils.quadruped import SimpleQuadrupedalGaitProblem
-
-    model = limited_model(gait)
-    gen = (SimpleBipedGaitProblem if gait.biped else SimpleQuadrupedalGaitProblem)(model, *gait.feet)
-    gen.firstStep = gait.first_step
-    if x0 is None:  # the example's start: the reference posture, at rest
-        x0 = (BipedGait if gait.biped else QuadrupedGait)(StateMultibody(model), gait.feet).x0
-    problem = getattr(gen, f"create{gait.kind.capitalize()}Problem")(np.asarray(x0, dtype=float), *_args(gait.args))
-    single_threaded(problem)
-    return problem
+    """Crocoddyl's problem from its generator on the scaled model (its running models'
+    u_lb / u_ub: -/+ that effortLimit); x0 None: the reference posture."""
+    return crocoddyl_gait(limited_model(gait), gait.feet, gait.kind, gait.args, x0, gait.first_step)
 
 
 def box_violation(problem, us) -> float:

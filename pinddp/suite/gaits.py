@@ -17,14 +17,15 @@ import dataclasses
 
 import numpy as np
 
-from ..bench.gaits import ANYMAL_FEET, TALOS_FEET
+from ..bench.gaits import ANYMAL_FEET, TALOS_FEET, fresh_args
 from ..multibody.gaits import BipedGait, QuadrupedGait
 from ..multibody.robots import load_robot
 from ..multibody.state import StateMultibody
 from ..solvers import FDDP
 from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome, single_threaded
 
-__all__ = ["GaitExample", "QUADRUPED", "BIPED", "gait_phases", "PHASES"]
+__all__ = ["GaitExample", "QUADRUPED", "BIPED", "pinddp_gait", "crocoddyl_gait", "pinddp_problem",
+           "crocoddyl_problem", "gait_phases", "PHASES"]
 
 MAX_ITER = 100  # both examples' solve(xs, us, 100, False)
 FIRST_STEP_KINDS = ("walking", "trotting", "pacing")  # the ones that halve a first step
@@ -32,69 +33,68 @@ FIRST_STEP_KINDS = ("walking", "trotting", "pacing")  # the ones that halve a fi
 
 @dataclasses.dataclass(frozen=True)
 class GaitExample:
-    """One gait example: robot, feet, the generators (pinddp's class; Crocoddyl's module
-    and class names), the phases (kind, the builder's arguments after x0 in Crocoddyl's
-    order) and the stop tolerance."""
+    """One gait example: robot, feet (four: Crocoddyl's quadruped generator, two: its
+    biped one), pinddp's generator class, the phases (kind, the builder's arguments after
+    x0 in Crocoddyl's order) and the stop tolerance."""
 
     stem: str
     robot: str
     feet: tuple
     generator: type
-    crocoddyl_generator: tuple
     phases: tuple
     th_stop: float
 
 
 QUADRUPED = GaitExample(
     "quadrupedal_gaits_fwddyn", "anymal", ANYMAL_FEET, QuadrupedGait,
-    ("crocoddyl.utils.quadruped", "SimpleQuadrupedalGaitProblem"),
     (("walking", (0.25, 0.15, 1e-2, 25, 2)), ("trotting", (0.15, 0.1, 1e-2, 25, 2)),
      ("pacing", (0.15, 0.1, 1e-2, 25, 5)), ("bounding", (0.15, 0.1, 1e-2, 25, 5)),
      ("jumping", (0.15, (0.0, 0.3, 0.0), 1e-2, 10, 20))),
     1e-9)
 BIPED = GaitExample(
     "bipedal_gaits_fwddyn", "talos_legs", TALOS_FEET, BipedGait,
-    ("crocoddyl.utils.biped", "SimpleBipedGaitProblem"),
     (("walking", (0.6, 0.1, 0.03, 15, 4)), ("jumping", (0.1, (0.0, 0.3, 0.0), 0.03, 9, 6)),
      ("walking", (0.6, 0.1, 0.03, 15, 2))),
     1e-7)
 
 
-def _args(args) -> list:
-    # a fresh list for a jump length: Crocoddyl's createJumpingProblem writes into it
-    return [list(a) if isinstance(a, tuple) else a for a in args]
+def pinddp_gait(generator, model, feet, kind: str, args, x0=None, first_step: bool = True):
+    """pinddp's gait problem: generator(StateMultibody(model), feet).kind(x0, *args) (x0
+    None: the reference posture at rest); first_step: whether a walk, trot or pace halves
+    its first step (a generator's first call does, in Crocoddyl's examples)."""
+    gen = generator(StateMultibody(model), feet)
+    x0 = gen.x0 if x0 is None else np.asarray(x0, dtype=float)
+    kw = {"first_step": first_step} if kind in FIRST_STEP_KINDS else {}
+    return getattr(gen, kind)(x0, *fresh_args(args), **kw)
 
 
-def _model(example: GaitExample):
-    return load_robot(example.robot).model
+def crocoddyl_gait(model, feet, kind: str, args, x0=None, first_step: bool = True, fwddyn: bool = True):
+    """The same problem by Crocoddyl's own generator (crocoddyl.utils.quadruped for four
+    feet, .biped for two; fwddyn False: its inverse-dynamics form), single-threaded as
+    pinddp runs; x0 None: the reference posture at rest."""
+    import pinocchio  # noqa: F401  (before crocoddyl)
+    from crocoddyl.utils.biped import SimpleBipedGaitProblem
+    from crocoddyl.utils.quadruped import SimpleQuadrupedalGaitProblem
+
+    biped = len(feet) == 2
+    gen = (SimpleBipedGaitProblem if biped else SimpleQuadrupedalGaitProblem)(model, *feet, fwddyn=fwddyn)
+    gen.firstStep = first_step
+    if x0 is None:
+        x0 = (BipedGait if biped else QuadrupedGait)(StateMultibody(model), feet).x0
+    problem = getattr(gen, f"create{kind.capitalize()}Problem")(np.asarray(x0, dtype=float), *fresh_args(args))
+    return single_threaded(problem)
 
 
 def pinddp_problem(example: GaitExample, i: int, x0=None):
     """pinddp's ShootingProblem of phase i from x0 (None: the robot's reference posture)."""
-    gen = example.generator(StateMultibody(_model(example)), example.feet)
     kind, args = example.phases[i]
-    x0 = gen.x0 if x0 is None else np.asarray(x0, dtype=float)
-    kw = {"first_step": i == 0} if kind in FIRST_STEP_KINDS else {}
-    return getattr(gen, kind)(x0, *_args(args), **kw)
+    return pinddp_gait(example.generator, load_robot(example.robot).model, example.feet, kind, args, x0, i == 0)
 
 
 def crocoddyl_problem(example: GaitExample, i: int, x0=None):
-    """Crocoddyl's ShootingProblem of phase i from x0 (None: the reference posture),
-    single-threaded as pinddp runs."""
-    import importlib
-
-    import pinocchio  # noqa: F401  (before crocoddyl)
-
-    module, name = example.crocoddyl_generator
-    model = _model(example)
-    gen = getattr(importlib.import_module(module), name)(model, *example.feet)
-    gen.firstStep = i == 0
+    """Crocoddyl's ShootingProblem of phase i from x0 (None: the reference posture)."""
     kind, args = example.phases[i]
-    if x0 is None:  # the example's start: the robot's reference posture, at rest
-        x0 = example.generator(StateMultibody(model), example.feet).x0
-    problem = getattr(gen, f"create{kind.capitalize()}Problem")(np.asarray(x0, dtype=float), *_args(args))
-    single_threaded(problem)
-    return problem
+    return crocoddyl_gait(load_robot(example.robot).model, example.feet, kind, args, x0, i == 0)
 
 
 def _solve_pinddp(example: GaitExample, i: int):

@@ -18,16 +18,14 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import importlib
 
 import numpy as np
 
 from ..multibody.gaits import BipedGait, QuadrupedGait
 from ..multibody.robots import load_robot
-from ..multibody.state import StateMultibody
 from ..solvers import SOLVERS
-from .case import cpu_timed, crocoddyl_outcome, pinddp_outcome, single_threaded
-from .gaits import BIPED, MAX_ITER, QUADRUPED, GaitExample, gait_phases, pinddp_problem
+from .case import cpu_timed, crocoddyl_outcome, pinddp_outcome
+from .gaits import BIPED, MAX_ITER, QUADRUPED, GaitExample, crocoddyl_gait, gait_phases, pinddp_problem
 
 __all__ = ["QUADRUPED_INVDYN", "BIPED_INVDYN", "AL_OPTIONS", "crocoddyl_problem", "equality_violation",
            "al_outcome", "invdyn_phases", "PHASES"]
@@ -46,21 +44,9 @@ AL_OPTIONS = dict(inner="fddp", max_iter=500, tol_violation=1e-8, mu_init=1e4)
 
 def crocoddyl_problem(example: GaitExample, i: int, x0=None):
     """Crocoddyl's ShootingProblem of phase i from x0 (None: the reference posture), built
-    by its generator with fwddyn=False, single-threaded as pinddp runs."""
-    import pinocchio  # noqa: F401  (before crocoddyl)
-
-    module, name = example.crocoddyl_generator
-    model = load_robot(example.robot).model
-    gen = getattr(importlib.import_module(module), name)(model, *example.feet, fwddyn=False)
-    gen.firstStep = i == 0
+    by its generator with fwddyn=False."""
     kind, args = example.phases[i]
-    if x0 is None:  # the example's start: the robot's reference posture, at rest
-        x0 = example.generator(StateMultibody(model), example.feet).x0
-    # a fresh list for a jump length: Crocoddyl's createJumpingProblem writes into it
-    args = [list(a) if isinstance(a, tuple) else a for a in args]
-    problem = getattr(gen, f"create{kind.capitalize()}Problem")(np.asarray(x0, dtype=float), *args)
-    single_threaded(problem)
-    return problem
+    return crocoddyl_gait(load_robot(example.robot).model, example.feet, kind, args, x0, i == 0, fwddyn=False)
 
 
 def equality_violation(problem, solver) -> float:
