@@ -27,7 +27,7 @@ import pinocchio as pin
 from ..core.linalg import dposv
 from ..errors import InputError
 from .euler import BATCH_ABA, EulerRollout, accelerations
-from .state import StateMultibody
+from .state import FREE_FLYER, StateMultibody, root_joint
 
 __all__ = ["Actuation", "ForwardDynamics", "InverseDynamics", "DynamicsData"]
 
@@ -55,11 +55,10 @@ class Actuation:
         """tau = [0_6; u], nu = nv - 6 (Crocoddyl's ActuationModelFloatingBase): every joint
         but the root free flyer is driven. InputError when joint 1 is not a free flyer."""
         model = state.model
-        root = model.joints[1] if model.njoints > 1 else None
-        if root is None or root.shortname() != "JointModelFreeFlyer":
-            kind = "none" if root is None else root.shortname()
+        kind = root_joint(model)
+        if kind != FREE_FLYER:
             raise InputError(f"a floating-base actuation needs a free-flyer root joint (JointModelFreeFlyer); "
-                             f"this model's joint 1 ({model.names[1] if root is not None else '-'}) is {kind}: "
+                             f"this model's joint 1 ({model.names[1] if model.njoints > 1 else '-'}) is {kind}: "
                              "load the robot with its floating base, or use Actuation(state) / actuated=...")
         if model.nv <= 6:
             raise InputError(f"a floating-base actuation needs actuated joints besides the root; nv = {model.nv}")

@@ -24,18 +24,18 @@ from ..core.constraints import ResidualEquality
 from ..core.residuals import Residual
 from ..errors import InputError
 from ..validation import as_int, as_vector
+from .state import FREE_FLYER, root_joint
 
 __all__ = ["JointEffortResidual", "ActuationResidual", "actuation_equality", "floating_base_rows"]
 
 
 def floating_base_rows(state) -> np.ndarray:
     """The velocity indices (6,) of a free-flyer root joint (InputError without one)."""
-    model = state.model
-    root = model.joints[1] if model.njoints > 1 else None
-    if root is None or root.shortname() != "JointModelFreeFlyer":
-        kind = "none" if root is None else root.shortname()
+    kind = root_joint(state.model)
+    if kind != FREE_FLYER:
         raise InputError(f"the default un-actuated rows are a free-flyer root's; this model's joint 1 is {kind}: "
                          "give the un-actuated velocity indices")
+    root = state.model.joints[1]
     return np.arange(root.idx_v, root.idx_v + root.nv)
 
 
@@ -117,8 +117,7 @@ class ActuationResidual(Residual):
 
 def _root_nv(state) -> int:
     """6 for a free-flyer root joint, else 0 (the commands of the default actuation)."""
-    model = state.model
-    return 6 if model.njoints > 1 and model.joints[1].shortname() == "JointModelFreeFlyer" else 0
+    return 6 if root_joint(state.model) == FREE_FLYER else 0
 
 
 def actuation_equality(dynamics, name: str = "tau"):

@@ -21,7 +21,15 @@ from ..errors import InputError
 from ..validation import as_array
 from .kinematics import KinematicsData
 
-__all__ = ["StateMultibody"]
+__all__ = ["StateMultibody", "root_joint", "FREE_FLYER"]
+
+FREE_FLYER = "JointModelFreeFlyer"  # the root joint of a floating base
+
+
+def root_joint(model: pin.Model) -> str:
+    """The short name of joint 1, the root under the universe (FREE_FLYER for a
+    floating base), "none" for a model without joints."""
+    return model.joints[1].shortname() if model.njoints > 1 else "none"
 
 
 def _is_vector_space(model: pin.Model) -> bool:

@@ -26,7 +26,7 @@ from ..errors import InputError
 from .contact_residuals import ResidualBounds
 from .dynamics import Actuation
 from .residuals import ControlResidual
-from .state import StateMultibody
+from .state import FREE_FLYER, StateMultibody, root_joint
 
 __all__ = ["Thruster", "SPINS", "thrust_matrix", "thruster_actuation", "thrust_limits"]
 
@@ -61,12 +61,11 @@ class Thruster:
 
 def _root_nv(model: pin.Model) -> int:
     """6: joint 1 must be a free flyer (InputError otherwise)."""
-    root = model.joints[1] if model.njoints > 1 else None
-    if root is None or root.shortname() != "JointModelFreeFlyer":
-        kind = "none" if root is None else root.shortname()
+    kind = root_joint(model)
+    if kind != FREE_FLYER:
         raise InputError(f"a thruster actuation needs a free-flyer root joint (JointModelFreeFlyer); "
                          f"this model's joint 1 is {kind}: load the robot with its floating base")
-    return root.nv
+    return model.joints[1].nv
 
 
 def thrust_matrix(model: pin.Model, thrusters) -> np.ndarray:

@@ -35,7 +35,7 @@ from ..core.problem import ShootingProblem
 from ..errors import FrameNotFound, InputError, TaskError, closest, names_list
 from ..multibody.gaits import BipedGait, QuadrupedGait, phases_horizon
 from ..multibody.robots import Robot
-from ..multibody.state import StateMultibody
+from ..multibody.state import FREE_FLYER, StateMultibody, root_joint
 from ..validation import TaskTable, kind_table, table_vector
 from .phases import PHASE_GAIT_KEYS, PHASES, parse_phases, phase_builder
 
@@ -131,8 +131,8 @@ def build_gait(spec: GaitSpec, robot: Robot, x0) -> ShootingProblem:
     """The gait's ShootingProblem from x0 (nx,) on `robot`; TaskError for a fixed-base
     robot or a missing reference configuration, FrameNotFound for an unknown foot."""
     model = robot.model
-    if model.njoints < 2 or model.joints[1].shortname() != "JointModelFreeFlyer":
-        root = model.joints[1].shortname() if model.njoints > 1 else "none"
+    root = root_joint(model)
+    if root != FREE_FLYER:
         raise TaskError(f"{spec.where}: a gait needs a floating-base robot (a free-flyer root joint); "
                         f"{robot.name!r} is fixed-base (root joint: {root})")
     cls = phase_builder(spec.feet, spec.where) if spec.kind == PHASES else GAIT_KINDS[spec.kind][0]
