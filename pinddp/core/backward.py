@@ -32,6 +32,8 @@ class RiccatiBuffers:
     Qu (T, nu), Quu (T, nu, nu) (regularized), k (T, nu), K (T, nu, ndx).
     `ws` is the pass's stacked workspace (`_Workspace`); Vxx, Qu and Quu are views into
     it (no copies: each pass overwrites them, as it overwrites the others).
+    symmetrize: set by the first pass whose plain recursion failed; later passes then
+    symmetrize V from the start (a solver clears it when a solve starts).
     """
 
     Vx: np.ndarray
@@ -41,6 +43,7 @@ class RiccatiBuffers:
     k: np.ndarray
     K: np.ndarray
     ws: object = dataclasses.field(default=None, repr=False, compare=False)
+    symmetrize: bool = False
 
     @classmethod
     def allocate(cls, T: int, ndx: int, nu: int) -> "RiccatiBuffers":
@@ -112,13 +115,16 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
         raise InputError(f"RiccatiBuffers for (T, ndx, nu) = {None if ws is None else ws.shape}, "
                          f"the pass has {(T, ndx, nu)}: use RiccatiBuffers.allocate(T, ndx, nu)")
     _load(ws, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg)
-    fail = _recursion(ws, fs, second_order, False)
-    if fail >= 0:
+    fail = _recursion(ws, fs, second_order, out.symmetrize)
+    if fail >= 0 and not out.symmetrize:
         # again with V symmetrized at every knot (as Crocoddyl always does): over long
         # horizons with stiff costs the round-off asymmetry of V grows until the triangle
         # of Quu that LAPACK reads is not positive definite (anymal trotting with 25 step
         # knots: FDDP stalled at reg 1e-3 for 100 iterations; symmetrized, 8 iterations at
-        # reg 1e-9 as Crocoddyl). Only failing passes pay for it.
+        # reg 1e-9 as Crocoddyl). Only problems whose plain pass failed pay for it, and
+        # they pay the failed pass once: a pass failing once fails again at the next
+        # iterate (every gait's did, 35-80% of the way down).
+        out.symmetrize = True
         fail = _recursion(ws, fs, second_order, True)
     if fail >= 0:
         return fail

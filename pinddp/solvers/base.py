@@ -277,6 +277,7 @@ class ShootingSolver:
         run = SolveState(max_iter)
         self.xs, self.us = self.prepare(xs, us)
         self.reg = self.options.reg_init
+        self.riccati.symmetrize = False  # each solve finds out whether it needs to
         run.cost = self.linearize(run)
         return run
 
