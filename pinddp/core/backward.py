@@ -75,13 +75,10 @@ class _Workspace:
         self.Xt = self.AX[:, nu:, :]
         self.FtV = np.zeros((nz, ndx + 1))
         self.Vs = np.zeros((ndx + 1, ndx + 1))  # V + V^T, to symmetrize V
-        # Y = [-X; I]: the Schur complement Q_xx - Q_xu X as one product of contiguous
-        # operands, Q[nu:, :] Y (the strided blocks of Q cost more than the flops)
-        self.Y = np.zeros((nz, ndx + 1))
-        self.Y[nu:] = np.eye(ndx + 1)
+        self.QX = np.zeros((ndx + 1, ndx + 1))  # Q_xu X, of the Schur complement
         F, Q = self.F, self.Q
         self.knots = [
-            (F[t], F[t].T, Q[t], Q[t, :nu], Q[t, nu:],
+            (F[t], F[t].T, Q[t], Q[t, :nu], Q[t, nu:, :nu], Q[t, nu:, nu:],
              self.L[t], self.V[t], self.V[t + 1], self.AX[t].T, self.AX[t, :nu].T, self.Xt[t].T)
             for t in range(T)
         ]
@@ -174,14 +171,13 @@ def _recursion(ws, fs, second_order, symmetric: bool) -> int:
     knot where Quu + reg I is not positive definite."""
     T, ndx, nu = ws.shape
     x_ = slice(nu, nu + ndx)
-    FtV, Y, Vs = ws.FtV, ws.Y, ws.Vs
-    Ytop = Y[:nu]
+    FtV, QX, Vs = ws.FtV, ws.QX, ws.Vs
     # np.dot, not np.matmul: for 2-D operands it skips the gufunc machinery (0.25 us less
     # per call here, three calls per knot); every `out` is C-contiguous, as dot requires,
     # and passed by position (keyword parsing costs 10-20 ns a call)
-    dot, add, negative, multiply = np.dot, np.add, np.negative, np.multiply
+    dot, add, subtract, multiply = np.dot, np.add, np.subtract, np.multiply
     for t in range(T - 1, -1, -1):
-        Ft, FtT, Qt, Qtop, Qbot, Lt, Vt, Vn, AX, A, X = ws.knots[t]
+        Ft, FtT, Qt, Qtop, Qxu, Qxx, Lt, Vt, Vn, AX, A, X = ws.knots[t]
         dot(FtT, Vn, FtV)
         dot(FtV, Ft, Qt)
         add(Qt, Lt, Qt)
@@ -203,8 +199,11 @@ def _recursion(ws, fs, second_order, symmetric: bool) -> int:
             return t
         # not symmetrized on the first try (2 more calls per knot): LAPACK reads one
         # triangle of Quu, and the round-off asymmetry mostly only propagates, as V does
-        negative(X, Ytop)
-        dot(Qbot, Y, Vt)
+        # V = Q_xx - Q_xu X on the strided blocks of Q (BLAS reads them in place): a
+        # quarter of the flops of one product over all of Q's columns, which the gaits'
+        # wide controls (nu = 12, ndx = 36) pay for; the same cost on the arms
+        dot(Qxu, X, QX)
+        subtract(Qxx, QX, Vt)
         if symmetric:
             add(Vt, Vt.T, Vs)
             multiply(Vs, 0.5, Vt)

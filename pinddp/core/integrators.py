@@ -13,6 +13,8 @@ import functools
 
 import numpy as np
 
+from .residuals import diagonals
+
 __all__ = ["Euler", "RK4", "Impulse", "IntegratorData", "INTEGRATORS"]
 
 
@@ -106,10 +108,11 @@ class Euler:
         """evaluated: the dynamics and their derivatives at (X, U), the next states and the
         frames are in data already: a forward pass computed them (pinddp.solvers.rollout)."""
         nq, nv = state.nq, state.nv
-        if evaluated:  # the forward pass left the next states too
+        if not evaluated:
+            dynamics.evaluate(data.dyn, X, U, True, on_knot)
+        if evaluated or getattr(data.dyn, "reused", False):  # the forward pass left the next states too
             vnext = data.xnext[:, nq:]
         else:
-            dynamics.evaluate(data.dyn, X, U, True, on_knot)
             vnext = self._next(data, state, X, dt)
         d = data.dyn
         Fx, Fu = data.Fx, data.Fu
@@ -123,7 +126,7 @@ class Euler:
             Fx += _euler_constant(nv, dt)
             return
         # configuration rows: q+ = q (+) dt v+ (Lie-group Jacobians: free flyers, spherical joints)
-        Fx[:, nv:, nv:] += np.eye(nv)
+        diagonals(Fx)[:, nv:] += 1.0  # dv+/dv = I + dt da/dv
         Jq, Jdq = state.Jintegrate_q(X[:, :nq], dt * vnext)
         np.matmul(Jdq, Fx[:, nv:, :] * dt, out=Fx[:, :nv, :])
         Fx[:, :nv, :nv] += Jq

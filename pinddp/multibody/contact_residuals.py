@@ -123,26 +123,35 @@ class ContactForceResidual(Residual):
     def calc_diff(self, data, kin, X, U):
         dyn = self._dynamics(kin)
         self.calc(data, kin, X, U)
-        np.matmul(self.A, dyn.df[:, self.cols], out=data.R)
+        data.df = dyn.df[:, self.cols]  # (N, nc, ndx + nu): the Gauss-Newton terms read it
+        np.matmul(self.A, data.df, out=data.R)
 
     def add_gauss_newton(self, data, w: float, L):
         self.add_activation_gauss_newton(data, w, data.r, np.ones_like(data.r), L)
 
     def add_activation_gauss_newton(self, data, w: float, Ar, Arr, L):
-        """The Gauss-Newton terms (see Residual) from the whole Jacobian R at once: one
-        product R^T diag(w Arr) R (N, ndx + nu, ndx + nu) split into Lxx, Lxu, Luu.
-        Nothing to add where the activation is flat (a cone's barrier inside the cone)."""
-        if not (Arr.any() or Ar.any()):
+        """The Gauss-Newton terms (see Residual) through the force Jacobian D = df_c (R = A D):
+        g = D^T A^T (w Ar), H = D^T (A^T diag(w Arr) A) D (N, ndx + nu, ndx + nu), split
+        into Lxx, Lxu, Luu. The middle factor is nc x nc (a wrench cone's 17 rows act
+        through 6 columns: a third of the products' flops). Only the knots where the
+        activation is not flat are computed (a cone's barrier is flat inside the cone)."""
+        curved = np.count_nonzero(Arr)  # (count_nonzero: a fifth of ndarray.any's cost)
+        if not curved and not np.count_nonzero(Ar):
             return
-        R, ndx = data.R, 2 * self.nv
-        g = np.einsum("nri,nr->ni", R, w * Ar)
-        H = np.matmul(np.ascontiguousarray(R.transpose(0, 2, 1)), (w * Arr)[:, :, None] * R)
-        L.Lx += g[:, :ndx]
-        L.Lxx += H[:, :ndx, :ndx]
+        D, A, ndx = data.df, self.A, 2 * self.nv
+        rows = slice(None)
+        if curved < Arr.shape[0] // 2:  # most knots inside the cone (a trot's): the others only
+            rows = np.flatnonzero(((Arr != 0) | (Ar != 0)).any(axis=1))
+            D, Ar, Arr = D[rows], Ar[rows], Arr[rows]
+        Dt = np.ascontiguousarray(D.transpose(0, 2, 1))  # (numpy's matmul loops in C on strided operands)
+        g = np.matmul(Dt, np.matmul(w * Ar, A)[:, :, None])[:, :, 0]
+        H = np.matmul(Dt, np.matmul(np.matmul(A.T * (w * Arr)[:, None, :], A), D))
+        L.Lx[rows] += g[:, :ndx]
+        L.Lxx[rows] += H[:, :ndx, :ndx]
         if L.Lu is not None:
-            L.Lu += g[:, ndx:]
-            L.Lxu += H[:, :ndx, ndx:]
-            L.Luu += H[:, ndx:, ndx:]
+            L.Lu[rows] += g[:, ndx:]
+            L.Lxu[rows] += H[:, :ndx, ndx:]
+            L.Luu[rows] += H[:, ndx:, ndx:]
 
 
 def friction_cone(mu: float = 0.7, nf: int = 4, rotation=None, inner: bool = False,

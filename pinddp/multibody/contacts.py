@@ -241,7 +241,7 @@ class ContactDynamics:
         derivatives at the inputs a values-only pass left (`ContactData.holds`), only the
         derivatives are computed (constraintDynamics is 17 of a knot's 54 us on anymal)."""
         nq, knot = self.state.nq, self.knot
-        held = derivatives and rows is None and data.holds(X, U)
+        held = data.reused = derivatives and rows is None and data.holds(X, U)
         pins = data.pins
         for t in rows or range(X.shape[0]):
             q, v = X[t, :nq], X[t, nq:]

@@ -84,7 +84,10 @@ class Actuation:
 
 class DynamicsData:
     """Per-stack buffers. a: (N, nv); da_dx: (N, nv, ndx) = [da/dq, da/dv]; da_du: (N, nv, nu).
-    Inverse dynamics also fills tau (N, nv) and dtau_dx (N, nv, ndx), dtau_du (N, nv, nu)."""
+    Inverse dynamics also fills tau (N, nv) and dtau_dx (N, nv, ndx), dtau_du (N, nv, nu).
+    reused: the last `evaluate` with derivatives took the values from the values-only pass
+    before it at the same inputs (a forward pass's, which left the next states in the
+    integrator's data too: pinddp.multibody.contacts)."""
 
     def __init__(self, model, N: int):
         nv, ndx, nu = model.state.nv, model.state.ndx, model.nu
@@ -98,6 +101,7 @@ class DynamicsData:
         self.M = np.zeros((nv, nv), order="F")  # mass-matrix scratch for LAPACK
         # M^-1 per knot when da/du = M^-1 S is not M^-1 itself (under-actuated)
         self.minv = self.da_du if nu == nv else np.zeros((N, nv, nv))
+        self.reused = False
 
 
 class ForwardDynamics:

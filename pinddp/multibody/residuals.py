@@ -276,7 +276,7 @@ class StateResidual(Residual):
         g = w * Ar
         Jq = data.Rq[:, :nv, :]
         Jt = np.ascontiguousarray(Jq.transpose(0, 2, 1))
-        L.Lx[:, :nv] += np.einsum("nri,nr->ni", Jq, g[:, :nv])
+        L.Lx[:, :nv] += np.matmul(Jt, g[:, :nv, None])[:, :, 0]
         L.Lx[:, nv:] += g[:, nv:]
         if Arr is None:
             H = np.matmul(Jt, Jq)

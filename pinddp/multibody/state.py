@@ -169,6 +169,17 @@ def _rows(a, b, n: int):
     return zip(repeat(a[0], n) if a.shape[0] == 1 else a, repeat(b[0], n) if b.shape[0] == 1 else b)
 
 
+def _array(x) -> np.ndarray:
+    """x as a float array (arrays pass through: np.asarray's dispatch costs ~1 us a call)."""
+    return x if type(x) is np.ndarray else np.asarray(x, dtype=float)
+
+
+def _stack(x: np.ndarray) -> np.ndarray:
+    """A state-level array as a stack (N, n): one row (1, n) for a vector (np.atleast_2d's
+    Python set-up costs ~1.5 us)."""
+    return x.reshape(1, -1) if x.ndim == 1 else x
+
+
 def _per_knot(fun, model, a, b, n: int, res) -> None:
     """res[t] = fun(model, a[t], b[t]) for the knots of the broadcast stacks a, b."""
     for t, (x, y) in enumerate(_rows(a, b, n)):
@@ -226,36 +237,36 @@ class StateMultibody:
         """q (+) dq."""
         if self.vector_space:
             return np.add(q, dq, out=out)
-        single = np.ndim(q) == 1 and np.ndim(dq) == 1
+        q, dq = _array(q), _array(dq)
+        single = q.ndim == 1 and dq.ndim == 1
         if single and out is None:  # one Pinocchio call beats the numpy set-up for one state
             return pin.integrate(self.model, q, dq)
-        q2, dq2 = np.atleast_2d(q), np.atleast_2d(dq)
+        q2, dq2 = _stack(q), _stack(dq)
         n = max(q2.shape[0], dq2.shape[0])  # one q or one dq broadcasts over a stack
         res = np.empty((n, self.nq)) if out is None else out.reshape(n, self.nq)
         if self._layout is not None:
             self._layout.integrate(q2, dq2, res)
-            if out is not None:
-                return out
-            return res.reshape(-1) if single else res
-        _per_knot(pin.integrate, self.model, q2, dq2, n, res)
+        else:
+            _per_knot(pin.integrate, self.model, q2, dq2, n, res)
         if out is not None:
             return out
-        return res.reshape(-1) if (np.ndim(q) == 1 and np.ndim(dq) == 1) else res
+        return res.reshape(-1) if single else res
 
     def difference_q(self, q0, q1, out=None):
         """q1 (-) q0, the tangent vector taking q0 to q1."""
         if self.vector_space:
             return np.subtract(q1, q0, out=out)
-        single = np.ndim(q0) == 1 and np.ndim(q1) == 1
+        q0, q1 = _array(q0), _array(q1)
+        single = q0.ndim == 1 and q1.ndim == 1
         if single and out is None:
             return pin.difference(self.model, q0, q1)
-        a, b = np.atleast_2d(q0), np.atleast_2d(q1)
+        a, b = _stack(q0), _stack(q1)
         n = max(a.shape[0], b.shape[0])
         res = np.empty((n, self.nv)) if out is None else out.reshape(n, self.nv)
         if self._layout is not None and n >= _SMALL_STACK:
             return self._layout.difference(a, b, res)
         _per_knot(pin.difference, self.model, a, b, n, res)
-        return res.reshape(-1) if (np.ndim(q0) == 1 and np.ndim(q1) == 1 and out is None) else res
+        return res.reshape(-1) if (single and out is None) else res
 
     def Jintegrate_q(self, q, dq):
         """(d(q (+) dq)/dq, d(q (+) dq)/d dq), each (N, nv, nv); None when the identity."""
@@ -272,7 +283,7 @@ class StateMultibody:
     def _jacobian_pairs(self, jacobian, a, b):
         """jacobian(model, a[t], b[t], ARG0 / ARG1) for every knot of the broadcast stacks
         (one call per knot: without an argument Pinocchio returns both)."""
-        a, b = np.atleast_2d(a), np.atleast_2d(b)
+        a, b = _stack(_array(a)), _stack(_array(b))
         n = max(a.shape[0], b.shape[0])
         J = np.empty((2, n, self.nv, self.nv))
         model = self.model
