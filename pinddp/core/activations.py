@@ -64,7 +64,7 @@ class Quadratic(Activation):
     is_quadratic = True
 
     def calc(self, data, r):
-        data.a[:] = 0.5 * np.einsum("nr,nr->n", r, r)
+        data.a[:] = 0.5 * np.vecdot(r, r)
         return data.a
 
     def calc_diff(self, data, r):
@@ -84,12 +84,12 @@ class WeightedQuadratic(Activation):
         self.nr = self.weights.size
 
     def calc(self, data, r):  # the same operations as calc_diff: the same value to the bit
-        data.a[:] = 0.5 * np.einsum("nr,nr->n", r, r * self.weights)
+        data.a[:] = 0.5 * np.vecdot(r, r * self.weights)
         return data.a
 
     def calc_diff(self, data, r):
         np.multiply(r, self.weights, out=data.Ar)
-        data.a[:] = 0.5 * np.einsum("nr,nr->n", r, data.Ar)
+        data.a[:] = 0.5 * np.vecdot(r, data.Ar)
         data.Arr[:] = self.weights
 
     def __repr__(self):
@@ -110,12 +110,12 @@ class QuadraticBarrier(Activation):
 
     def calc(self, data, r):
         e = self._violation(r)
-        data.a[:] = 0.5 * np.einsum("nr,nr->n", e, e)
+        data.a[:] = 0.5 * np.vecdot(e, e)
         return data.a
 
     def calc_diff(self, data, r):
         data.Ar[:] = self._violation(r)
-        data.a[:] = 0.5 * np.einsum("nr,nr->n", data.Ar, data.Ar)
+        data.a[:] = 0.5 * np.vecdot(data.Ar, data.Ar)
         data.Arr[:] = (r <= self.lower) | (r >= self.upper)
 
     def __repr__(self):
@@ -135,13 +135,13 @@ class WeightedQuadraticBarrier(QuadraticBarrier):
 
     def calc(self, data, r):
         e = self._violation(r)
-        data.a[:] = 0.5 * np.einsum("nr,nr->n", e, e * self.weights)
+        data.a[:] = 0.5 * np.vecdot(e, e * self.weights)
         return data.a
 
     def calc_diff(self, data, r):
         e = self._violation(r)
         np.multiply(e, self.weights, out=data.Ar)
-        data.a[:] = 0.5 * np.einsum("nr,nr->n", e, data.Ar)
+        data.a[:] = 0.5 * np.vecdot(e, data.Ar)
         np.multiply((r <= self.lower) | (r >= self.upper), self.weights, out=data.Arr)
 
     def __repr__(self):

@@ -141,7 +141,7 @@ class CostSum:
             rd = data.residuals[term.name]
             term.residual.calc(rd, kin, X, U)
             if term.activation.is_quadratic:
-                data.cost += (0.5 * term.weight * scale) * np.einsum("nr,nr->n", rd.r, rd.r)
+                data.cost += (0.5 * term.weight * scale) * np.vecdot(rd.r, rd.r)
             else:
                 data.cost += (term.weight * scale) * term.activation.calc(data.activations[term.name], rd.r)
         return data.cost
@@ -161,7 +161,7 @@ class CostSum:
             term.residual.calc_diff(rd, kin, X, U)
             w = term.weight * scale
             if term.activation.is_quadratic:
-                data.cost += (0.5 * w) * np.einsum("nr,nr->n", rd.r, rd.r)
+                data.cost += (0.5 * w) * np.vecdot(rd.r, rd.r)
                 term.residual.add_gauss_newton(rd, w, data)
             else:
                 ad = data.activations[term.name]

@@ -298,7 +298,8 @@ class ShootingSolver:
     def linearize(self, run: SolveState, **kw) -> float:
         """problem.calc_diff at the iterate into self.data (timed); its total cost."""
         t0 = clock()
-        cost = self.problem.calc_diff(self.data, self.xs, self.us, **kw)
+        with np.errstate(over="ignore", invalid="ignore"):  # non-finite: the solve reports it
+            cost = self.problem.calc_diff(self.data, self.xs, self.us, **kw)
         run.timings.calc_diff += clock() - t0
         return cost
 
@@ -336,10 +337,10 @@ class ShootingSolver:
         vanish when feasible."""
         R = self.riccati
         dg = -float(np.vdot(R.Qu, R.k))
-        dq = -float(np.vdot(R.k, np.einsum("tij,tj->ti", R.Quu, R.k)))
+        dq = -float(np.vdot(R.k, np.matmul(R.Quu, R.k[:, :, None])[:, :, 0]))
         if not feasible:
-            dg -= float(np.einsum("ti,ti->", R.Vx, fs))
-            dq += float(np.vdot(fs, np.einsum("tij,tj->ti", R.Vxx, fs)))  # (3-operand einsum: 5x slower)
+            dg -= float(np.vdot(R.Vx, fs))
+            dq += float(np.vdot(fs, np.matmul(R.Vxx, fs[:, :, None])[:, :, 0]))  # (3-operand einsum: 5x slower)
         return dg, dq
 
     # -- the step ------------------------------------------------------------------------
@@ -380,7 +381,7 @@ class ShootingSolver:
         dv = 0.0
         if not d.feasible:
             dx = self.problem.state.diff(self.xs, self.xs_try)
-            dv = -float(np.vdot(d.fs, np.einsum("tij,tj->ti", R.Vxx, dx)))
+            dv = -float(np.vdot(d.fs, np.matmul(R.Vxx, dx[:, :, None])[:, :, 0]))
         d1, d2 = d.dg + dv, d.dq - 2.0 * dv
         dV_exp = alpha * (d1 + 0.5 * alpha * d2)
         dV = cost - cost_try
@@ -432,12 +433,14 @@ class ShootingSolver:
         xt, ut = self.xs_try, self.us_try
         if not (np.isfinite(xt).all() and np.isfinite(ut).all()):
             return np.inf
-        if self.trial_derivatives:  # the whole linearization at the trial: nothing left to
-            # compute if it is accepted (most are); the current iterate's is then overwritten
-            self.stale = True
-            cost = problem.calc_diff(self.data, xt, ut, dynamics_ready=True, gaps=False)
-        else:
-            cost = problem.costs_after_steps(self.data, xt, ut)
+        # a diverging trial's costs overflow: the line search rejects it by its cost
+        with np.errstate(over="ignore", invalid="ignore"):
+            if self.trial_derivatives:  # the whole linearization at the trial: nothing left to
+                # compute if it is accepted (most are); the current iterate's is then overwritten
+                self.stale = True
+                cost = problem.calc_diff(self.data, xt, ut, dynamics_ready=True, gaps=False)
+            else:
+                cost = problem.costs_after_steps(self.data, xt, ut)
         return cost if np.isfinite(cost) else np.inf
 
     # -- bookkeeping ---------------------------------------------------------------------

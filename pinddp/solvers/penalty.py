@@ -50,7 +50,7 @@ class ALPenalty:
             (c.calc_diff if derivatives else c.calc)(cd, ad, X, U)
             shifted = cd.g - lam / mu
             r = shifted if c.equality else np.minimum(shifted, 0.0)
-            self.value += 0.5 * mu * np.einsum("nc,nc->n", r, r)
+            self.value += 0.5 * mu * np.vecdot(r, r)
             if cd.g.size:
                 viol = max(viol, float(violation(c, cd.g).max()))
             if derivatives:
@@ -66,10 +66,10 @@ def _add_derivatives(ad, cd, r, w, mu, nu_ok: bool) -> None:
     # contiguous transposes: numpy's batched matmul is ~4x slower on transposed views
     GxT = None if Gx is None else np.ascontiguousarray(Gx.transpose(0, 2, 1))
     if Gx is not None:
-        ad.Lx += mu * np.einsum("nci,nc->ni", Gx, r)
+        ad.Lx += mu * np.matmul(r[:, None, :], Gx)[:, 0]
         ad.Lxx += np.matmul(GxT, w * Gx)
     if Gu is not None and nu_ok:
-        ad.Lu += mu * np.einsum("nci,nc->ni", Gu, r)
+        ad.Lu += mu * np.matmul(r[:, None, :], Gu)[:, 0]
         WGu = w * Gu
         ad.Luu += np.matmul(np.ascontiguousarray(Gu.transpose(0, 2, 1)), WGu)
         if Gx is not None:
