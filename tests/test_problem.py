@@ -225,6 +225,13 @@ def test_input_errors():
     bad[2, 0] = np.nan
     with pytest.raises(InputError, match="non-finite"):
         p.check_trajectory(bad, us)
+    # the evaluations check too: one line naming the shapes, not numpy's broadcasting error
+    data = p.create_data()
+    with pytest.raises(InputError, match=r"trajectory xs must have shape \(T\+1, nx\) = \(9, 14\), got \(8, 14\)"):
+        p.calc(data, xs[:-1], us)
+    with pytest.raises(InputError, match=r"trajectory us must have shape \(T, nu\) = \(8, 7\), got \(8, 3\)"):
+        p.calc_diff(data, xs, us[:, :3])
+    assert p.calc(data, [list(x) for x in xs], us.tolist()) == p.calc(data, xs, us)  # lists are converted
     with pytest.raises(InputError, match="horizon T"):
         ShootingProblem(p.x0, p.running_models[0], p.terminal_model)
     with pytest.raises(InputError, match="terminal=True"):

@@ -137,11 +137,22 @@ class ShootingProblem:
         return ProblemData(self)
 
     # -- guesses ---------------------------------------------------------------------
-    def check_trajectory(self, xs, us):
+    def check_trajectory(self, xs, us, what: str = "warm start"):
+        """(xs, us) as float arrays of shapes (T+1, nx), (T, nu); InputError naming `what`
+        and the shapes otherwise."""
         T, nx, nu = self.T, self.state.nx, self.nu
-        xs = as_array(xs, "warm start xs", (T + 1, nx), shape_text=f"(T+1, nx) = ({T + 1}, {nx})")
-        us = as_array(us, "warm start us", (T, nu), shape_text=f"(T, nu) = ({T}, {nu})")
+        xs = as_array(xs, f"{what} xs", (T + 1, nx), shape_text=f"(T+1, nx) = ({T + 1}, {nx})")
+        us = as_array(us, f"{what} us", (T, nu), shape_text=f"(T, nu) = ({T}, {nu})")
         return xs, us
+
+    def _trajectory(self, xs, us):
+        """(xs, us) for an evaluation: arrays of the right shapes pass at the cost of a
+        shape comparison (the solvers call this every iteration); anything else goes
+        through `check_trajectory` (a clear error, not numpy's broadcasting one)."""
+        if (type(xs) is np.ndarray and type(us) is np.ndarray and xs.shape == (self.T + 1, self.state.nx)
+                and us.shape == (self.T, self.nu)):
+            return xs, us
+        return self.check_trajectory(xs, us, "trajectory")
 
     def warm_start(self, xs=None, us=None):
         """Checked copies of a warm start; a missing part comes from `initial_guess`."""
@@ -183,6 +194,7 @@ class ShootingProblem:
 
     def _evaluate(self, data: ProblemData, xs, us, derivatives: bool, dynamics_ready: bool = False,
                   gaps: bool = True) -> float:
+        xs, us = self._trajectory(xs, us)
         for m, a, b, d in data.segments:
             if derivatives:
                 m.calc_diff(d, xs[a:b], us[a:b], dynamics_ready)
@@ -224,6 +236,7 @@ class ShootingProblem:
 
     def costs_after_steps(self, data: ProblemData, xs, us) -> float:
         """Total cost once `step` has run every knot of (xs, us)."""
+        xs, us = self._trajectory(xs, us)
         for m, a, b, d in data.segments:
             m.calc_costs(d, xs[a:b], us[a:b])
         self.terminal_model.calc(data.terminal, xs[-1:])
