@@ -36,7 +36,7 @@ from ..core.residuals import Residual
 from ..errors import InputError
 from ..validation import as_int
 from .contacts import ContactDynamics, contact_jacobian
-from .dynamics import Actuation, DynamicsData
+from .dynamics import Actuation, DynamicsData, triangle_indices
 from .impulses import ImpulseDynamics
 from .state import StateMultibody
 
@@ -114,7 +114,7 @@ class ContactInvDynamics(ContactDynamics):
                         self.slices[c.name], c.gains[1], c.nc == 6) for c in self.contacts]
         joints = [fr[1] for fr in self.frames]
         self.shared_joints = sorted({j for j in joints if joints.count(j) > 1})
-        self.lower = np.tril_indices(state.nv, -1)
+        self.triangles = triangle_indices(state.nv)
 
     def create_data(self, N: int) -> ContactInvData:
         return ContactInvData(self, N)
@@ -188,7 +188,8 @@ class ContactInvDynamics(ContactDynamics):
         data.dtau_dx[t, :, nv:] = dv
         Mf = data.dtau_du[t, :, :nv]
         Mf[:] = M
-        Mf[self.lower] = Mf.T[self.lower]
+        low, up = self.triangles
+        Mf[low] = Mf[up]
         for k, (fid, *_) in enumerate(self.frames):
             data.v_local[t, k] = pin.getFrameVelocity(model, pdata, fid, _LOCAL).vector
             # d(acceleration)/da is the frame's LOCAL Jacobian

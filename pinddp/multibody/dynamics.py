@@ -183,8 +183,9 @@ class ForwardDynamics:
 
 
 @functools.lru_cache(maxsize=16)
-def _lower_upper(n: int):
-    """(rows, cols) of the strict lower triangle of an (n, n) matrix and of its mirror."""
+def triangle_indices(n: int):
+    """(rows, cols) of the strict lower triangle of an (n, n) matrix and of its mirror
+    (M[low] = M[up] completes a matrix of which Pinocchio filled the upper triangle)."""
     low = np.tril_indices(n, -1)
     return low, (low[1], low[0])
 
@@ -248,7 +249,7 @@ class InverseDynamics:
                 if on_knot is not None:  # RNEA derivatives: placements, Jacobians, velocities
                     on_knot(t, q, v, pdata, True, True, True)
             # Pinocchio fills M's upper triangle: the lower one mirrored for the whole stack
-            low, up = _lower_upper(nv)
+            low, up = triangle_indices(nv)
             M[sl, low[0], low[1]] = M[sl, up[0], up[1]]
         else:
             rnea, tau = pin.rnea, data.tau
