@@ -8,7 +8,9 @@ A phase the example chains (the gait examples' later phases) is solved after the
 before it, from their last state, as the example does. Only pinddp solves here (`pinddp
 suite --only NAME` puts Crocoddyl's solve beside it). To change a problem, start from its
 module in pinddp.suite (docs/suite.md lists which module holds which example): each
-builds the problem with pinddp's public API. Exit status 0 when the solve converged.
+builds the problem with pinddp's public API. The page of a phase with contacts (the
+gaits, the humanoid's feet) draws the floor, the feet's paths and the contact forces as
+arrows coloured by their friction cone. Exit status 0 when the solve converged.
 """
 from __future__ import annotations
 
@@ -23,6 +25,7 @@ from pinddp.multibody.robots import load_robot
 from pinddp.suite.runner import all_phases, select
 from pinddp.tasks.outputs import atomic_path, atomic_write_text, check_output_path, dumps_strict
 from pinddp.viz.html import export_html
+from pinddp.viz.report import contact_tracks
 
 # the robot and knot length [s] of each example family (the stems' first word)
 ROBOTS = {"arm": ("kinova", 1e-2), "double": ("double_pendulum", 1e-2), "quadrotor": ("hector", 3e-2),
@@ -75,7 +78,7 @@ def main(argv=None) -> int:
         robot_name, dt = ROBOTS[args.name.split("_", 1)[0]]
         robot = load_robot(robot_name)
         export_html(args.html, robot.model, robot.visual_model, out.xs, dt, title=args.name,
-                    collision_model=robot.collision_model)
+                    collision_model=robot.collision_model, contacts=contact_tracks(out.problem, out.xs, out.us))
     return 0 if out.converged else 3
 
 

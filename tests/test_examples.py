@@ -170,3 +170,16 @@ def test_crocoddyl_suite_example_saves_a_chained_phase(tmp_path):
     assert abs(xs[0][0] - xs[-1][0]) > 0.05  # the trot moved the base
     assert module.main(["quadrupedal_gaits_fwddyn/9-dancing"]) == 2
 
+
+
+def test_crocoddyl_suite_example_draws_a_gaits_contact_forces(tmp_path):
+    """A legged phase's page carries its contact forces (the arrows' legend, one foot path
+    per foot); a phase without contacts (the quadrotor) has none."""
+    module = load(EXAMPLES / "crocoddyl_suite.py")
+    walk, fly = tmp_path / "walk.html", tmp_path / "fly.html"
+    assert module.main(["quadrupedal_gaits_fwddyn/0-walking", "--html", str(walk)]) == 0
+    page = walk.read_text()
+    assert 'id="pinddp-legend"' in page and "Contact forces" in page
+    assert all(foot in page for foot in ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT"))
+    assert module.main(["quadrotor_fwddyn/goal", "--html", str(fly)]) == 0
+    assert 'id="pinddp-legend"' not in fly.read_text()

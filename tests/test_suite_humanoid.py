@@ -72,7 +72,7 @@ def test_reach_fddp_matches_crocoddyl(crocoddyl):
 def test_torque_bounded_problems_hold_the_bounds_at_no_higher_cost(crocoddyl, problem, T):
     """The box criterion: pinddp's AL converges with |u| <= effortLimit (the actuated
     joints') to 1e-6 N m at a cost no worse than BoxFDDP's (1e-4 relative)."""
-    result, _ = humanoid.pinddp_result(problem, T=T)
+    result, _, _ = humanoid.pinddp_result(problem, T=T)
     theirs = humanoid.crocoddyl_solve(problem, T=T)
     assert result.converged and theirs.converged
     excess = np.abs(result.us) - humanoid.Talos.load().state.model.effortLimit[6:]

@@ -156,7 +156,7 @@ def gait_phase(name: str, gait: BoundedGait, how: BoxSolve, chained: bool = Fals
         problem = gait_problem(gait, x0)
         xs, us = problem.initial_guess()  # the examples': [x0] * (T + 1), quasi-static controls
         result, cpu = cpu_timed(SOLVERS["al"](problem, **how.pinddp_options()).solve, xs, us)
-        return pinddp_outcome(result, cpu)
+        return pinddp_outcome(result, cpu, problem)
 
     def crocoddyl_side(x0):
         problem = crocoddyl_gait_problem(gait, x0)
@@ -183,7 +183,7 @@ def _quadrotor_pinddp(x0):
     problem = bounded_quadrotor(x0)
     # the example's solve([], [], 200): Crocoddyl's default guess
     result, cpu = cpu_timed(SOLVERS["al"](problem, **QUADROTOR.pinddp_options()).solve, *zero_guess(problem))
-    return pinddp_outcome(result, cpu)
+    return pinddp_outcome(result, cpu, problem)
 
 
 def _box_hector(croc, x0, state, actuation, costs, dt, T, inverse, unactuated=()):

@@ -28,7 +28,8 @@ class Outcome:
     solve's process CPU time [s] (building excluded); max_violation: the largest violation
     of the phase's hard constraints (bounds, equalities) at the returned trajectory, 0 for
     an unconstrained phase; x_final: the last state (nx,), the next phase's start;
-    xs, us: pinddp's trajectory (T+1, nx), (T, nu) (None on Crocoddyl's side)."""
+    xs, us: pinddp's trajectory (T+1, nx), (T, nu), problem: the ShootingProblem it solves
+    (None on Crocoddyl's side; e.g. for its contact forces, pinddp.viz.report.contact_tracks)."""
 
     cost: float
     converged: bool
@@ -38,6 +39,7 @@ class Outcome:
     x_final: np.ndarray
     xs: np.ndarray | None = None
     us: np.ndarray | None = None
+    problem: object = None
 
     def summary(self) -> dict:
         return dict(cost=float(self.cost), converged=bool(self.converged),
@@ -82,13 +84,14 @@ def single_threaded(problem):
     return problem
 
 
-def pinddp_outcome(result, cpu_s: float) -> Outcome:
-    """The Outcome of a pinddp SolverResult (its max_violation: the AL's, 0 without
-    constraints). A solve stopped by Ctrl-C stops the suite: KeyboardInterrupt again."""
+def pinddp_outcome(result, cpu_s: float, problem=None) -> Outcome:
+    """The Outcome of a pinddp SolverResult of `problem` (its max_violation: the AL's, 0
+    without constraints). A solve stopped by Ctrl-C stops the suite: KeyboardInterrupt again."""
     if result.status == "interrupted":
         raise KeyboardInterrupt
     return Outcome(float(result.cost), bool(result.converged), int(result.iterations), cpu_s,
-                   float(result.max_violation), np.array(result.xs[-1]), np.array(result.xs), np.array(result.us))
+                   float(result.max_violation), np.array(result.xs[-1]), np.array(result.xs), np.array(result.us),
+                   problem)
 
 
 def crocoddyl_outcome(solver, converged: bool, cpu_s: float, max_violation: float = 0.0) -> Outcome:

@@ -169,7 +169,7 @@ def _pinddp(build, solver: str = "fddp", max_iter: int = MAX_ITER, **options):
     def run(x0):
         problem = build(x0=x0)
         result, cpu = cpu_timed(SOLVERS[solver](problem, max_iter=max_iter, **options).solve, *zero_guess(problem))
-        return pinddp_outcome(result, cpu)
+        return pinddp_outcome(result, cpu, problem)
 
     return run
 

@@ -103,7 +103,7 @@ def _solve_pinddp(example: GaitExample, i: int):
         xs0, us0 = problem.initial_guess()  # [x0] * (T + 1), quasi-static controls
         solver = FDDP(problem, max_iter=MAX_ITER, th_stop=example.th_stop)
         res, cpu = cpu_timed(solver.solve, xs0, us0)
-        return pinddp_outcome(res, cpu)
+        return pinddp_outcome(res, cpu, problem)
     return solve
 
 

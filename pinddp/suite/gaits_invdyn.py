@@ -62,7 +62,7 @@ def al_outcome(example: GaitExample, i: int, x0=None):
     problem = pinddp_problem(example, i, x0)
     solver = SOLVERS["al"](problem, th_stop=example.th_stop, **AL_OPTIONS)
     res, cpu = cpu_timed(solver.solve, *problem.initial_guess())
-    return pinddp_outcome(res, cpu)
+    return pinddp_outcome(res, cpu, problem)
 
 
 def _solve_pinddp(example: GaitExample, i: int):

@@ -179,8 +179,9 @@ def pinddp_problem(problem: str, x0=None, T: int | None = None) -> ShootingProbl
 
 
 def pinddp_result(problem: str, x0=None, T: int | None = None):
-    """(SolverResult, solve CPU [s]) of pinddp's solve: FDDP, or with the torque bounds the
-    AL around FDDP, from the examples' guess (x0 everywhere, quasi-static controls)."""
+    """(SolverResult, solve CPU [s], the ShootingProblem) of pinddp's solve: FDDP, or with
+    the torque bounds the AL around FDDP, from the examples' guess (x0 everywhere,
+    quasi-static controls)."""
     _, bounded, how, al_options = SETTINGS[problem]
     shooting = pinddp_problem(problem, x0, T)
     if bounded:
@@ -188,7 +189,7 @@ def pinddp_result(problem: str, x0=None, T: int | None = None):
     else:
         solver = SOLVERS["fddp"](shooting, max_iter=how.max_iter, th_stop=how.th_stop, reg_init=how.reg_init)
     xs, us = shooting.initial_guess()
-    return cpu_timed(solver.solve, xs, us)
+    return (*cpu_timed(solver.solve, xs, us), shooting)
 
 
 def pinddp_solve(problem: str, x0=None, T: int | None = None) -> Outcome:
