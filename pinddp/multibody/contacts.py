@@ -187,7 +187,9 @@ class ContactData(DynamicsData):
 
     def holds(self, X, U) -> bool:
         """Whether the knots' Pinocchio datas hold constraintDynamics at X (N, nx), U (N, nu)."""
-        return self.evaluated and np.array_equal(X, self.at_X) and np.array_equal(U, self.at_U)
+        # exact equality (NaN never holds), by count_nonzero: a third of np.array_equal's cost
+        return (self.evaluated and X.shape == self.at_X.shape and U.shape == self.at_U.shape
+                and not np.count_nonzero(X != self.at_X) and not np.count_nonzero(U != self.at_U))
 
     def hold(self, X, U) -> None:
         """Record that the knots' datas hold constraintDynamics at X, U (a values-only pass)."""

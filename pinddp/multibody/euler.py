@@ -209,8 +209,9 @@ class ContactEulerRollout:
         nq, nx = self.state.nq, self.state.nx
         self.dx = np.empty(self.state.ndx)
         self.X, self.U = W[:-1, :nx], U
-        self.knots = [(W[i, :nq], W[i, nq:nx], U[i], W[i + 1, :nx], integ.xnext[i], integ.dyn.pins[i],
-                       [(f, kin.H[f][i], kin.J[f][i]) for f in kin.placement_frames])
+        xnext, a = integ.xnext, integ.dyn.a
+        self.knots = [(i, W[i, :nq], W[i, nq:nx], U[i], W[i + 1, :nx], xnext[i], xnext[i, :nq], xnext[i, nq:],
+                       a[i], integ.dyn.pins[i], [(f, kin.H[f][i], kin.J[f][i]) for f in kin.placement_frames])
                       for i in range(U.shape[0])]
 
     def run(self, xs, us, K, k, alpha: float, gaps, derivatives: bool) -> None:
@@ -223,17 +224,19 @@ class ContactEulerRollout:
         dot, add, subtract, difference, integrate = np.dot, np.add, np.subtract, pin.difference, pin.integrate
         update, jac, knot, local = pin.updateFramePlacement, pin.getFrameJacobian, dyn.knot, pin.ReferenceFrame.LOCAL
         ubar = us + alpha * k
-        for i, (q, v, u, xt, xn, pdata, frames) in enumerate(self.knots):
-            dx[:nv] = difference(model, xs[i, :nq], q)
-            subtract(v, xs[i, nq:], out=dxv)
-            add(ubar[i], dot(K[i], dx), out=u)
+        # zip yields the rows of xs, K, ubar as views made in C (indexing costs more)
+        for xq, xv, Kt, ub, (i, q, v, u, xt, xn, xn_q, xn_v, a, pdata, frames) in zip(
+                xs[:, :nq], xs[:, nq:], K, ubar, self.knots):
+            dx[:nv] = difference(model, xq, q)
+            subtract(v, xv, out=dxv)
+            add(ub, dot(Kt, dx), out=u)
             knot(data, i, q, v, u, derivatives)
             for f, H, J in frames:
                 H[:] = update(model, pdata, f).homogeneous
                 if derivatives:
                     J[:] = jac(model, pdata, f, local)
-            vn = add(v, dt * data.a[i], out=xn[nq:])
-            xn[:nq] = integrate(model, q, dt * vn)
+            vn = add(v, dt * a, out=xn_v)
+            xn_q[:] = integrate(model, q, dt * vn)
             xt[:] = xn if gaps is None else st.integrate(xn, gaps[i])
         if derivatives:
             data.evaluated = False
