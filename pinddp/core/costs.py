@@ -62,16 +62,19 @@ def _activation(activation, name, residual) -> Activation:
 class CostData:
     """cost: (N,); Lx (N, ndx); Lu (N, nu) or None (terminal); Lxx (N, ndx, ndx);
     Lxu (N, ndx, nu); Luu (N, nu, nu); residual data per term name; ActivationData (a (N,),
-    Ar, Arr (N, nr)) per name of a term whose activation is not Quadratic (that path needs none)."""
+    Ar, Arr (N, nr)) per name of a term whose activation is not Quadratic (that path needs none).
+    The cost and its derivatives are contiguous views of one buffer, `sums`, which a
+    linearization clears in one call."""
 
     def __init__(self, costs: "CostSum", N: int, terminal: bool):
         ndx, nu = costs.state.ndx, costs.nu
-        self.cost = np.zeros(N)
-        self.Lx = np.zeros((N, ndx))
-        self.Lxx = np.zeros((N, ndx, ndx))
-        self.Lu = None if terminal else np.zeros((N, nu))
-        self.Luu = None if terminal else np.zeros((N, nu, nu))
-        self.Lxu = None if terminal else np.zeros((N, ndx, nu))
+        shapes = [(N,), (N, ndx), (N, ndx, ndx)] + ([] if terminal else [(N, nu), (N, nu, nu), (N, ndx, nu)])
+        sizes = [int(np.prod(s)) for s in shapes]
+        self.sums = np.zeros(sum(sizes))
+        ends = np.cumsum(sizes)
+        views = [self.sums[e - n:e].reshape(s) for s, n, e in zip(shapes, sizes, ends)]
+        self.cost, self.Lx, self.Lxx = views[:3]
+        self.Lu, self.Luu, self.Lxu = (None, None, None) if terminal else views[3:]
         self.residuals = {t.name: t.residual.create_data(N) for t in costs.terms.values()}
         self.activations: dict[str, ActivationData] = {
             t.name: t.activation.create_data(N, t.residual.nr) for t in costs.terms.values()
@@ -149,13 +152,7 @@ class CostSum:
     def calc_diff(self, data: CostData, kin, X, U, scale: float = 1.0) -> None:
         """The cost and its Gauss-Newton derivatives, all times scale (the weights carry it:
         no pass over the stacks afterwards)."""
-        data.cost[:] = 0.0
-        data.Lx[:] = 0.0
-        data.Lxx[:] = 0.0
-        if data.Lu is not None:
-            data.Lu[:] = 0.0
-            data.Luu[:] = 0.0
-            data.Lxu[:] = 0.0
+        data.sums[:] = 0.0  # cost, Lx, Lxx, Lu, Luu, Lxu
         for term in self._active():
             rd = data.residuals[term.name]
             term.residual.calc_diff(rd, kin, X, U)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
+import math
 import threading
 import time
 from typing import Callable
@@ -494,8 +495,11 @@ class ShootingSolver:
 
 
 def _finite_derivatives(data) -> bool:
-    return bool(
-        np.isfinite(data.Lx).all() and np.isfinite(data.Lxx).all() and np.isfinite(data.Fx).all()
-        and np.isfinite(data.Fu).all() and np.isfinite(data.Lu).all() and np.isfinite(data.Luu).all()
-        and np.isfinite(data.fs).all()
-    )
+    """Whether every derivative and gap is finite: their sum is (an inf or NaN anywhere
+    makes it inf or NaN; finite entries could only overflow it beyond 1e308), one pass
+    over each array and no temporaries."""
+    total = 0.0
+    with np.errstate(over="ignore", invalid="ignore"):
+        for a in (data.Lx, data.Lxx, data.Fx, data.Fu, data.Lu, data.Luu, data.fs):
+            total += float(np.add.reduce(a, axis=None))
+    return math.isfinite(total)
