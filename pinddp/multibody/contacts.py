@@ -181,6 +181,11 @@ class ContactData(DynamicsData):
             pin.initConstraintDynamics(st.model, pdata, model.constraint_models, cds)
             self.cdss.append(cds)
         self.cds = self.cdss[0]
+        # knot t's Pinocchio datas and the rows its derivatives go to, as views made once
+        nv = st.nv
+        self.sinks = [(self.pins[t], self.cdss[t], self.da_dx[t, :, :nv], self.da_dx[t, :, nv:],
+                       self.df_dx[t, :, :nv], self.df_dx[t, :, nv:], self.da_du[t], self.df_du[t])
+                      for t in range(N)]
         self.at_X = np.zeros((N, st.nx))
         self.at_U = np.zeros((N, nu))
         self.evaluated = False
@@ -276,19 +281,18 @@ class ContactDynamics:
 
     def derivatives(self, data: ContactData, t: int) -> None:
         """da_dx, da_du, df_dx, df_du of knot t, whose constraintDynamics is in data.pins[t]."""
-        pdata, nv = data.pins[t], self.state.nv
-        pin.computeConstraintDynamicsDerivatives(self.state.model, pdata, self.constraint_models, data.cdss[t],
-                                                 data.prox)
-        data.da_dx[t, :, :nv] = pdata.ddq_dq
-        data.da_dx[t, :, nv:] = pdata.ddq_dv
-        data.df_dx[t, :, :nv] = pdata.dlambda_dq
-        data.df_dx[t, :, nv:] = pdata.dlambda_dv
+        pdata, cds, da_dq, da_dv, df_dq, df_dv, da_du, df_du = data.sinks[t]
+        pin.computeConstraintDynamicsDerivatives(self.state.model, pdata, self.constraint_models, cds, data.prox)
+        da_dq[:] = pdata.ddq_dq
+        da_dv[:] = pdata.ddq_dv
+        df_dq[:] = pdata.dlambda_dq
+        df_dv[:] = pdata.dlambda_dv
         if self.columns is None:
-            np.matmul(pdata.ddq_dtau, self.actuation.S, out=data.da_du[t])
-            np.matmul(pdata.dlambda_dtau, self.actuation.S, out=data.df_du[t])
+            np.matmul(pdata.ddq_dtau, self.actuation.S, out=da_du)
+            np.matmul(pdata.dlambda_dtau, self.actuation.S, out=df_du)
         else:  # the product with a column selection, exactly
-            data.da_du[t] = pdata.ddq_dtau[:, self.columns]
-            data.df_du[t] = pdata.dlambda_dtau[:, self.columns]
+            da_du[:] = pdata.ddq_dtau[:, self.columns]
+            df_du[:] = pdata.dlambda_dtau[:, self.columns]
 
     def euler_rollout(self, integ, kin, W, U, dt: float):
         """The forward pass of a run of these knots under symplectic Euler
