@@ -495,9 +495,9 @@ class ShootingSolver:
 
 
 def _finite_derivatives(data) -> bool:
-    """Whether every derivative and gap is finite: their sum is (an inf or NaN anywhere
-    makes it inf or NaN; finite entries could only overflow it beyond 1e308), one pass
-    over each array and no temporaries."""
+    """Whether every derivative and gap is finite, by their sum (an inf or NaN anywhere
+    makes it inf or NaN; finite entries only if they add up beyond 1e308, derivatives no
+    backward pass could use): one pass over each array and no temporaries."""
     total = 0.0
     with np.errstate(over="ignore", invalid="ignore"):
         for a in (data.Lx, data.Lxx, data.Fx, data.Fu, data.Lu, data.Luu, data.fs):
