@@ -100,7 +100,19 @@ def test_backward_pass_reports_the_failing_knot(arm10):
     R = RiccatiBuffers.allocate(10, 14, 7)
     fail = backward_pass(data.Fx, data.Fu, data.Lx, data.Lu, data.Lxx, data.Lxu, Luu, data.fs, 0.0, R)
     assert fail == 6
+    # the failed plain pass left the buffers symmetrizing: the next pass starts so, and
+    # gives what a symmetrized pass gives (a fresh buffer's plain pass: round-off apart)
+    assert R.symmetrize
     assert backward_pass(data.Fx, data.Fu, data.Lx, data.Lu, data.Lxx, data.Lxu, Luu, data.fs, 1e4, R) == -1
+    assert R.symmetrize
+    fresh = RiccatiBuffers.allocate(10, 14, 7)
+    assert backward_pass(data.Fx, data.Fu, data.Lx, data.Lu, data.Lxx, data.Lxu, Luu, data.fs, 1e4, fresh) == -1
+    assert not fresh.symmetrize
+    np.testing.assert_allclose(R.K, fresh.K, rtol=1e-9, atol=1e-12 * np.abs(fresh.K).max())
+    solver = FDDP(arm10)  # a solve starts plain again (this one never needs to symmetrize)
+    solver.riccati.symmetrize = True
+    solver.solve(max_iter=2)
+    assert not solver.riccati.symmetrize
     with pytest.raises(SolverError, match="not positive definite"):
         newton_step(arm10, arm10.rollout(us), us, reg=-1e6)
 

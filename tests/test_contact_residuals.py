@@ -237,3 +237,38 @@ def test_hard_friction_cones_through_the_al(anymal):
     hard = SOLVERS["al"](ShootingProblem(x0, knot(False, True), knot(True, True), 10)).solve()
     assert hard.converged and hard.max_violation <= 1e-6
     assert worst(hard.xs, hard.us) <= 1e-6 and hard.cost > soft.cost
+
+
+@pytest.mark.parametrize("curved_knots", [[1], [0, 2, 3, 4]])
+def test_force_gauss_newton_terms_equal_the_dense_product(talos, curved_knots):
+    """A cone's Gauss-Newton terms (through the force Jacobian, on the curved knots only
+    when they are few) equal R^T diag(w Arr) R and R^T (w Ar) of its whole Jacobian R."""
+    state, q, dyn = talos
+    res = WrenchConeResidual(state, dyn.nu, dyn, "left_sole_link_contact", mu=0.7, box=(0.1, 0.05))
+    model = knot_model(state, dyn, {"cone": res})
+    N, ndx, nu = 5, state.ndx, dyn.nu
+    rng = np.random.default_rng(3)
+    X = np.array([random_knot(state, q, nu, seed=i)[0] for i in range(N)])
+    U = np.array([random_knot(state, q, nu, seed=i)[1] for i in range(N)])
+    data = model.create_data(N)
+    model.calc_diff(data, X, U)
+    rd = data.costs.residuals["cone"]
+    Ar, Arr = np.zeros((N, res.nr)), np.zeros((N, res.nr))
+    Ar[curved_knots] = rng.standard_normal((len(curved_knots), res.nr))
+    Arr[curved_knots] = rng.uniform(0.5, 2.0, (len(curved_knots), res.nr))
+
+    class Sums:
+        Lx, Lxx = np.zeros((N, ndx)), np.zeros((N, ndx, ndx))
+        Lu, Luu, Lxu = np.zeros((N, nu)), np.zeros((N, nu, nu)), np.zeros((N, ndx, nu))
+
+    res.add_activation_gauss_newton(rd, 0.3, Ar, Arr, Sums)
+    R = rd.R  # (N, nr, ndx + nu)
+    H = np.einsum("nri,nr,nrj->nij", R, 0.3 * Arr, R)
+    g = np.einsum("nri,nr->ni", R, 0.3 * Ar)
+    scale = np.abs(H).max()
+    for got, want in ((Sums.Lxx, H[:, :ndx, :ndx]), (Sums.Lxu, H[:, :ndx, ndx:]), (Sums.Luu, H[:, ndx:, ndx:])):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(Sums.Lx, g[:, :ndx], rtol=0, atol=1e-12 * np.abs(g).max())
+    np.testing.assert_allclose(Sums.Lu, g[:, ndx:], rtol=0, atol=1e-12 * np.abs(g).max())
+    flat = [t for t in range(N) if t not in curved_knots]
+    assert not Sums.Lxx[flat].any() and not Sums.Lx[flat].any()

@@ -341,7 +341,7 @@ class ShootingSolver:
         dq = -float(np.vdot(R.k, np.matmul(R.Quu, R.k[:, :, None])[:, :, 0]))
         if not feasible:
             dg -= float(np.vdot(R.Vx, fs))
-            dq += float(np.vdot(fs, np.matmul(R.Vxx, fs[:, :, None])[:, :, 0]))  # (3-operand einsum: 5x slower)
+            dq += float(np.vdot(fs, np.matmul(R.Vxx, fs[:, :, None])[:, :, 0]))
         return dg, dq
 
     # -- the step ------------------------------------------------------------------------
@@ -434,11 +434,9 @@ class ShootingSolver:
         xt, ut = self.xs_try, self.us_try
         if not (np.isfinite(xt).all() and np.isfinite(ut).all()):
             return np.inf
-        # a diverging trial's costs overflow: the line search rejects it by its cost
-        with np.errstate(over="ignore", invalid="ignore"):
-            if self.trial_derivatives:  # the whole linearization at the trial: nothing left to
-                # compute if it is accepted (most are); the current iterate's is then overwritten
-                self.stale = True
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging trial: rejected by its cost
+            if self.trial_derivatives:  # the whole linearization at the trial: nothing left if it
+                self.stale = True  # is accepted (most are); the iterate's is then overwritten
                 cost = problem.calc_diff(self.data, xt, ut, dynamics_ready=True, gaps=False)
             else:
                 cost = problem.costs_after_steps(self.data, xt, ut)
@@ -495,11 +493,8 @@ class ShootingSolver:
 
 
 def _finite_derivatives(data) -> bool:
-    """Whether every derivative and gap is finite, by their sum (an inf or NaN anywhere
-    makes it inf or NaN; finite entries only if they add up beyond 1e308, derivatives no
-    backward pass could use): one pass over each array and no temporaries."""
-    total = 0.0
+    """Whether every derivative and gap is finite, by their sum (inf or NaN anywhere makes it
+    so; finite entries only past 1e308, unusable anyway): one pass per array, no temporaries."""
     with np.errstate(over="ignore", invalid="ignore"):
-        for a in (data.Lx, data.Lxx, data.Fx, data.Fu, data.Lu, data.Luu, data.fs):
-            total += float(np.add.reduce(a, axis=None))
-    return math.isfinite(total)
+        arrays = (data.Lx, data.Lxx, data.Fx, data.Fu, data.Lu, data.Luu, data.fs)
+        return math.isfinite(sum(float(np.add.reduce(a, axis=None)) for a in arrays))
