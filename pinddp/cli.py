@@ -36,7 +36,7 @@ from .tasks.catalogue import bundled_tasks, robot_info, task_template
 from .tasks.loader import load_task, solve_task
 from .validation import option_value
 from .tasks.outputs import atomic_path, check_output_path, strict
-from .tasks.results import load_init, load_result, save_result
+from .tasks.results import load_init, load_multipliers, load_result, save_result
 from .viz.html import GEOMETRIES, export_task_html
 from .viz.plot import HAVE_MATPLOTLIB, plot_solution
 
@@ -73,7 +73,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--json", metavar="FILE|-", help="write the result summary as JSON ('-': stdout)")
     s.add_argument("--save", metavar="FILE.npz", help="write the result and its task (xs, us, K, k, "
                    "multipliers, history, ...: pinddp.tasks.results; 'pinddp render' reads it)")
-    s.add_argument("--init", metavar="FILE.npz", help="warm start from the xs, us of a saved result")
+    s.add_argument("--init", metavar="FILE.npz", help="warm start from the xs, us (and AL multipliers) of a saved result")
     s.add_argument("--html", metavar="FILE.html", help="write a self-contained MeshCat animation")
     s.add_argument("--geometry", choices=GEOMETRIES, default="auto", help="what --html draws the robot "
                    "with: auto (visual meshes, decimated above 250k triangles), its visual meshes, its collision "
@@ -199,11 +199,13 @@ def _solve(args) -> int:
         raise _BadInput("--plot needs matplotlib: pip install pinddp[plot]")
     task = load_task(args.task)
     xs, us = load_init(args.init, task) if args.init else (None, None)
+    multipliers = load_multipliers(args.init, task) if args.init else None
     stream = sys.stderr if args.json == "-" else sys.stdout  # keep stdout pure JSON
     interrupt = _Interrupt()
     callbacks = (*(() if args.quiet else (CallbackVerbose(stream),)), interrupt)
     with interrupt.installed():  # through the writes too: a first Ctrl-C there lets them finish
-        result = solve_task(task, solver=args.solver, max_iter=args.max_iter, callbacks=callbacks, xs=xs, us=us)
+        result = solve_task(task, solver=args.solver, max_iter=args.max_iter, callbacks=callbacks, xs=xs, us=us,
+                            multipliers=multipliers)
         title = f"{task.name}: {result.status}, cost {result.cost:.6g}"
         written, failed = _write_outputs([o for o in (
             ("--json", args.json, _json_writer(result.to_json())),

@@ -109,6 +109,28 @@ def test_joint_limits_hold_and_kkt(panda, joint_limit_solution):
     assert np.abs(lam * g).max() < 1e-5
 
 
+def test_warm_start_from_a_solution_and_its_multipliers(panda, joint_limit_solution):
+    """From a converged solution and its multipliers the AL converges again at once (a
+    round at the final tolerance); from the solution alone it restarts its multipliers
+    and takes rounds. Multipliers that do not fit the problem are one clear error."""
+    _, problem, res = joint_limit_solution
+    al = AugmentedLagrangian(problem, inner="fddp", max_iter=400)
+    warm = al.solve(res.xs, res.us, multipliers=res.multipliers)
+    assert warm.converged and warm.al_rounds == 1, warm.message
+    assert abs(warm.cost - res.cost) <= 1e-7 * abs(res.cost) and warm.max_violation <= 1e-6
+    np.testing.assert_allclose(warm.multipliers["joint_position_limits"], res.multipliers["joint_position_limits"],
+                               rtol=0, atol=1e-4 * res.multipliers["joint_position_limits"].max())
+    cold = al.solve(res.xs, res.us)  # (31 iterations in 8 rounds against 5 in 1, measured)
+    assert cold.converged and cold.iterations >= 4 * warm.iterations and cold.al_rounds > 1
+    lam = res.multipliers["joint_position_limits"]
+    for bad, expected in (({"joint_limits": lam}, "no constraint 'joint_limits'"),
+                          ({"joint_position_limits": lam[:-1]}, r"shape \(T\+1, nc\) = \(101, 14\)"),
+                          ({"joint_position_limits": -lam - 1.0}, "must be >= 0"),
+                          ({"joint_position_limits": np.full_like(lam, np.nan)}, "non-finite")):
+        with pytest.raises(InputError, match=expected):
+            al.solve(res.xs, res.us, multipliers=bad)
+
+
 def test_ddp_inner_reaches_the_same_constrained_optimum(panda, joint_limit_solution):
     _, _, ref = joint_limit_solution
     problem = reach_problem(panda, TARGET, [limits], [limits])

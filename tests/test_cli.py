@@ -258,14 +258,18 @@ def test_save_init_and_render(tmp_path):
     """--save writes the result with its task; --init from it converges at once; render
     draws it without solving, with the task from the file or another one."""
     npz, page, again = tmp_path / "p.npz", tmp_path / "p.html", tmp_path / "again.json"
-    # the bundled panda without its limit constraints: an FDDP solve (the AL restarts its
-    # multipliers from zero, so a warm start of a constrained task takes a few rounds)
+    limited, limited_again = tmp_path / "limited.npz", tmp_path / "limited_again.json"
+    # the bundled panda without its limit constraints (an FDDP solve), and with them (the
+    # AL: its multipliers are saved, and --init starts from them too)
     task = tmp_path / "panda_free.toml"
     task.write_text(re.sub(r'\[\[constraint\]\]\nkind = "\w+"\n', "", bundled_tasks()["panda"].read_text()))
     r = pinddp("solve", task, "--quiet", "--save", npz)
     assert r.returncode == 0, r.stderr
+    r = pinddp("solve", "panda", "--quiet", "--save", limited)
+    assert r.returncode == 0, r.stderr
     runs = pinddp_many({
         "init": ["solve", task, "--quiet", "--init", npz, "--json", again],
+        "limited": ["solve", "panda", "--quiet", "--init", limited, "--json", limited_again],
         "render": ["render", npz, "--html", page],
         "other": ["solve", "talos_arm", "--init", npz],
         "nothing": ["render", npz],
@@ -274,6 +278,10 @@ def test_save_init_and_render(tmp_path):
     assert r.returncode == 0, r.stderr
     doc = json.loads(again.read_text())
     assert doc["converged"] and doc["iterations"] <= 2
+    r = runs["limited"]
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(limited_again.read_text())
+    assert doc["converged"] and doc["iterations"] <= 2 and doc["max_violation"] <= 1e-6
     with np.load(npz) as z:  # the keys of the earlier format are kept
         assert z["xs"].shape == (101, 14) and z["us"].shape == (100, 7) and "meta" in z.files
     r = runs["render"]

@@ -13,7 +13,10 @@ round's. Each inner solve is warm-started from the last; early rounds use a loos
 tolerance (`th_stop_init`), tightened by `th_stop_factor` per round to the final
 `options.th_stop`. Multipliers and penalties start from zero and mu_init in every solve
 (in MPC too: the previous solve's multipliers without its grown penalties, shifted, were
-measured to pull the first round far outside the constraints).
+measured to pull the first round far outside the constraints), unless the caller gives
+multipliers, a converged solve's (`solve(xs, us, multipliers=result.multipliers)`, what
+`pinddp solve --init` does with a saved result): the rounds then start from them, at the
+final inner tolerance.
 
     al = AugmentedLagrangian(problem, inner="fddp", max_iter=300)   # SOLVERS["al"]
     res = al.solve()          # SolverResult: xs, us, cost (without penalties), max_violation,
@@ -171,16 +174,17 @@ class AugmentedLagrangian:
         return self.penalty.multipliers()
 
     # -- the loop --------------------------------------------------------------------------
-    def solve(self, xs=None, us=None, max_iter: int | None = None) -> SolverResult:
+    def solve(self, xs=None, us=None, max_iter: int | None = None, multipliers: dict | None = None) -> SolverResult:
         """Solve from the warm start (xs, us) (default: docs/design.md section 1's guess);
-        max_iter: the budget of inner iterations over all rounds."""
+        max_iter: the budget of inner iterations over all rounds; multipliers: {name: (T+1,
+        nc)} to start from (a converged result's `multipliers`), else zeros."""
         budget = as_int(self.options.max_iter if max_iter is None else max_iter, "max_iter", low=0)
         with exclusive(self.solving), one_blas_thread():
-            return self.run_rounds(xs, us, budget)
+            return self.run_rounds(xs, us, budget, multipliers)
 
-    def run_rounds(self, xs, us, budget: int) -> SolverResult:
+    def run_rounds(self, xs, us, budget: int, multipliers: dict | None = None) -> SolverResult:
         """The AL rounds of one solve (solve holds the lock)."""
-        run = self.start(*self.problem.warm_start(xs, us), int(budget))
+        run = self.start(*self.problem.warm_start(xs, us), int(budget), multipliers)
         for rnd in range(1, self.al.max_rounds + 1):
             try:
                 if not self.round(run, rnd):
@@ -192,11 +196,16 @@ class AugmentedLagrangian:
             run.status, run.message = "max_rounds", f"reached max_rounds = {self.al.max_rounds} AL rounds"
         return self.finish(run)
 
-    def start(self, xs, us, budget: int) -> ALState:
-        """Multipliers zero, penalties at mu_init, the measures at the warm start."""
+    def start(self, xs, us, budget: int, multipliers: dict | None = None) -> ALState:
+        """Multipliers zero (or `multipliers`), penalties at mu_init, the measures at the
+        warm start."""
         o, al = self.options, self.al
         self.penalty.reset(al.mu_init)
-        th = o.th_stop if not self.penalty.models else max(o.th_stop, al.th_stop_init)
+        warm = bool(multipliers) and bool(self.penalty.models)
+        if multipliers:
+            self.penalty.set_multipliers(multipliers)
+        # the loose early rounds are for multipliers still far from the solution's
+        th = o.th_stop if warm or not self.penalty.models else max(o.th_stop, al.th_stop_init)
         cap = max(AL_MIN_ROUND_ITERATIONS, int(np.ceil(al.round_fraction * budget)))
         run = ALState(budget=budget, xs=xs, us=us, th=th, round_cap=cap)
         run.start, _ = self.evaluate(xs, us, update=False)

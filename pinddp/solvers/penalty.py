@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.constraints import violation
+from ..errors import InputError, closest, names_list
 
 __all__ = ["ALPenalty", "PenaltyState"]
 
@@ -128,21 +129,56 @@ class PenaltyState:
     def largest_mu(self) -> float:
         return max((float(self.mu[id(m)].max()) for m in self.models), default=0.0)
 
+    def _places(self):
+        """(key, constraint, the solve's multiplier rows, knot rows of the (T+1, nc) array)
+        of every constraint of every knot stretch: the layout of `multipliers` (a terminal
+        constraint whose name or size clashes gets the key name@terminal)."""
+        problem, T = self.problem, self.problem.T
+        places, width = [], {}
+        for m, a, b in problem.segments:
+            for c, L in zip(m.constraints, self.lam.get(id(m), [])):
+                width.setdefault(c.name, c.nc)
+                if width[c.name] == c.nc:
+                    places.append((c.name, c, L[a:b], slice(a, b)))
+        m = problem.terminal_model
+        for c, L in zip(m.constraints, self.lam.get(id(m), [])):
+            key = c.name if width.get(c.name, c.nc) == c.nc else f"{c.name}@terminal"
+            width.setdefault(key, c.nc)
+            places.append((key, c, L, slice(T, T + 1)))
+        return places, width
+
     def multipliers(self) -> dict:
         """name -> (T+1, nc) multipliers, zero at knots where the constraint is absent
         (a terminal constraint whose name or size clashes gets the key name@terminal)."""
-        problem, T = self.problem, self.problem.T
-        out = {}
-        for m, a, b in problem.segments:
-            for c, L in zip(m.constraints, self.lam.get(id(m), [])):
-                arr = out.setdefault(c.name, np.zeros((T + 1, c.nc)))
-                if arr.shape[1] == c.nc:
-                    arr[a:b] = L[a:b]
-        m = problem.terminal_model
-        for c, L in zip(m.constraints, self.lam.get(id(m), [])):
-            key = c.name
-            if key in out and out[key].shape[1] != c.nc:
-                key = f"{c.name}@terminal"
-            arr = out.setdefault(key, np.zeros((T + 1, c.nc)))
-            arr[T] = L[0]
+        places, width = self._places()
+        out = {key: np.zeros((self.problem.T + 1, nc)) for key, nc in width.items()}
+        for key, _, L, rows in places:
+            out[key][rows] = L
         return out
+
+    def set_multipliers(self, multipliers: dict) -> None:
+        """Start from `multipliers` (as `multipliers` returns them, e.g. a saved result's);
+        a constraint they do not name keeps zeros. InputError for an unknown name, a shape
+        other than (T+1, nc), a non-finite entry or a negative inequality multiplier."""
+        places, width = self._places()
+        T = self.problem.T
+        if not isinstance(multipliers, dict):
+            raise InputError(f"multipliers must be a dict name -> (T+1, nc) array, got {type(multipliers).__name__}")
+        for key, value in multipliers.items():
+            if key not in width:
+                raise InputError(f"multipliers: no constraint {key!r}{closest(str(key), width)}; the problem's "
+                                 f"constraints: {names_list(width) if width else 'none'}")
+            arr = np.asarray(value, dtype=float)
+            if arr.shape != (T + 1, width[key]):
+                raise InputError(f"multipliers {key!r} must have shape (T+1, nc) = {(T + 1, width[key])}, "
+                                 f"got {arr.shape}")
+            if not np.isfinite(arr).all():
+                raise InputError(f"multipliers {key!r} have non-finite entries")
+        for key, c, L, rows in places:
+            if key not in multipliers:
+                continue
+            arr = np.asarray(multipliers[key], dtype=float)[rows]
+            if not c.equality and (arr < 0).any():
+                raise InputError(f"multipliers {key!r}: an inequality's multipliers must be >= 0, "
+                                 f"got {float(arr.min()):.3g}")
+            L[:] = arr

@@ -327,17 +327,21 @@ def jsonable(v):
 
 
 def solve_task(task, solver: str | None = None, max_iter: int | None = None,
-               callbacks: Sequence[Callable] = (), xs=None, us=None) -> TaskResult:
+               callbacks: Sequence[Callable] = (), xs=None, us=None, multipliers=None) -> TaskResult:
     """Load (if needed), build and solve a task from the default guess (docs/design.md section 1).
 
     solver / max_iter override the task's [solver] table; callbacks: `cb(solver, record)`
     called after every iteration with the iteration's history record; xs (T+1, nx), us
-    (T, nu): a warm start instead of the task's initial_guess (pinddp.tasks.results.load_init).
+    (T, nu): a warm start instead of the task's initial_guess (pinddp.tasks.results.load_init);
+    multipliers: with it, the AL's multipliers to start from (load_multipliers; a solver
+    without constraints has none to start).
     """
     t = load_task(task)
     problem, s = t.build(solver, max_iter, callbacks)
     if xs is None and us is None:
         res, guess = solve_with_guess(s, problem, t.initial_guess)
+    elif multipliers and isinstance(s, SOLVERS["al"]):
+        res, guess = s.solve(xs, us, multipliers=multipliers), "init"
     else:
         res, guess = s.solve(xs, us), "init"
     forces = knot_forces(problem, res.xs, res.us)  # once, for both contact outputs
