@@ -19,7 +19,7 @@ import dataclasses
 import numpy as np
 
 from ..errors import InputError
-from .linalg import cholesky_solve, dposv
+from .linalg import cholesky_solve, dposv, matvec
 
 __all__ = ["RiccatiBuffers", "backward_pass"]
 
@@ -136,7 +136,7 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
     # out.Vxx, Qu, Quu are views of V and Q; Vxx is symmetric to round-off (the quadratic
     # forms that read it see only its symmetric part)
     if fs.any():  # gap-aware
-        np.add(V[:, :ndx, ndx], np.matmul(out.Vxx, fs[:, :, None])[:, :, 0], out=out.Vx)
+        np.add(V[:, :ndx, ndx], matvec(out.Vxx, fs), out=out.Vx)
     else:
         out.Vx[:] = V[:, :ndx, ndx]
     return -1

@@ -13,7 +13,18 @@ try:
 except ImportError:  # pragma: no cover - scipy is optional
     dposv = None
 
-__all__ = ["dposv", "cholesky_solve"]
+__all__ = ["dposv", "cholesky_solve", "matvec", "vecmat"]
+
+
+def matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """M[t] @ v[t] of stacks M (N, m, n), v (N, n): (N, m), one batched matmul (einsum's
+    Python set-up costs 5-9 us a call)."""
+    return np.matmul(M, v[..., None])[..., 0]
+
+
+def vecmat(v: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """v[t] @ M[t] of stacks v (N, m), M (N, m, n): (N, n), one batched matmul."""
+    return np.matmul(v[..., None, :], M)[..., 0, :]
 
 
 def cholesky_solve(A: np.ndarray, B: np.ndarray):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .linalg import vecmat
 from .request import KinematicsRequest
 
 __all__ = ["Residual", "ResidualData", "diagonals"]
@@ -66,7 +67,7 @@ class Residual:
         blocks = [(B, np.ascontiguousarray(B.transpose(0, 2, 1)), sl)
                   for B, sl in ((data.Rq, slice(0, nv)), (data.Rv, slice(nv, 2 * nv))) if B is not None]
         for B, _, sl in blocks:
-            L.Lx[:, sl] += w * np.matmul(r[:, None, :], B)[:, 0]
+            L.Lx[:, sl] += w * vecmat(r, B)
         for i, (_, Bti, si) in enumerate(blocks):
             for Bj, _, sj in blocks[i:]:
                 H = np.matmul(Bti, Bj)
@@ -76,7 +77,7 @@ class Residual:
                     L.Lxx[:, sj, si] += H.transpose(0, 2, 1)
         if data.Ru is not None and L.Lu is not None:
             Ru = data.Ru
-            L.Lu += w * np.matmul(r[:, None, :], Ru)[:, 0]
+            L.Lu += w * vecmat(r, Ru)
             L.Luu += w * np.matmul(np.ascontiguousarray(Ru.transpose(0, 2, 1)), Ru)
             for _, Bt, sl in blocks:
                 L.Lxu[:, sl, :] += w * np.matmul(Bt, Ru)
@@ -91,7 +92,7 @@ class Residual:
         blocks = [(B, np.ascontiguousarray(B.transpose(0, 2, 1)), S * B, sl)
                   for B, sl in ((data.Rq, slice(0, nv)), (data.Rv, slice(nv, 2 * nv))) if B is not None]
         for B, _, _, sl in blocks:
-            L.Lx[:, sl] += np.matmul(g[:, None, :], B)[:, 0]
+            L.Lx[:, sl] += vecmat(g, B)
         for i, (_, Bti, _, si) in enumerate(blocks):
             for _, _, SBj, sj in blocks[i:]:
                 H = np.matmul(Bti, SBj)
@@ -101,7 +102,7 @@ class Residual:
         if data.Ru is not None and L.Lu is not None:
             Ru = data.Ru
             SRu = S * Ru
-            L.Lu += np.matmul(g[:, None, :], Ru)[:, 0]
+            L.Lu += vecmat(g, Ru)
             L.Luu += np.matmul(np.ascontiguousarray(Ru.transpose(0, 2, 1)), SRu)
             for _, Bt, _, sl in blocks:
                 L.Lxu[:, sl, :] += np.matmul(Bt, SRu)

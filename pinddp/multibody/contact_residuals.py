@@ -18,6 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..core.constraints import ResidualConstraint
+from ..core.linalg import matvec
 from ..core.residuals import Residual
 from ..errors import InputError
 from ..validation import as_float, as_int, as_rotation, as_vector
@@ -144,7 +145,7 @@ class ContactForceResidual(Residual):
             rows = np.flatnonzero(((Arr != 0) | (Ar != 0)).any(axis=1))
             D, Ar, Arr = D[rows], Ar[rows], Arr[rows]
         Dt = np.ascontiguousarray(D.transpose(0, 2, 1))  # (numpy's matmul loops in C on strided operands)
-        g = np.matmul(Dt, np.matmul(w * Ar, A)[:, :, None])[:, :, 0]
+        g = matvec(Dt, np.matmul(w * Ar, A))
         H = np.matmul(Dt, np.matmul(np.matmul(A.T * (w * Arr)[:, None, :], A), D))
         L.Lx[rows] += g[:, :ndx]
         L.Lxx[rows] += H[:, :ndx, :ndx]

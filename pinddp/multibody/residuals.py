@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ..core.linalg import matvec
 from ..core.request import KinematicsRequest
 from ..core.residuals import Residual, ResidualData, diagonals
 from ..errors import InputError
@@ -276,7 +277,7 @@ class StateResidual(Residual):
         g = w * Ar
         Jq = data.Rq[:, :nv, :]
         Jt = np.ascontiguousarray(Jq.transpose(0, 2, 1))
-        L.Lx[:, :nv] += np.matmul(Jt, g[:, :nv, None])[:, :, 0]
+        L.Lx[:, :nv] += matvec(Jt, g[:, :nv])
         L.Lx[:, nv:] += g[:, nv:]
         if Arr is None:
             H = np.matmul(Jt, Jq)

@@ -34,6 +34,7 @@ from typing import Callable
 import numpy as np
 
 from ..core.backward import RiccatiBuffers, backward_pass
+from ..core.linalg import matvec
 from ..errors import InputError, SolverError, closest, names_list
 from ..validation import as_float, as_int
 from .result import SolverResult
@@ -337,11 +338,10 @@ class ShootingSolver:
         """(dg, dq) of the backward pass just run (Mastalli et al. 2020); the gap terms
         vanish when feasible."""
         R = self.riccati
-        dg = -float(np.vdot(R.Qu, R.k))
-        dq = -float(np.vdot(R.k, np.matmul(R.Quu, R.k[:, :, None])[:, :, 0]))
+        dg, dq = -float(np.vdot(R.Qu, R.k)), -float(np.vdot(R.k, matvec(R.Quu, R.k)))
         if not feasible:
             dg -= float(np.vdot(R.Vx, fs))
-            dq += float(np.vdot(fs, np.matmul(R.Vxx, fs[:, :, None])[:, :, 0]))
+            dq += float(np.vdot(fs, matvec(R.Vxx, fs)))
         return dg, dq
 
     # -- the step ------------------------------------------------------------------------
@@ -382,7 +382,7 @@ class ShootingSolver:
         dv = 0.0
         if not d.feasible:
             dx = self.problem.state.diff(self.xs, self.xs_try)
-            dv = -float(np.vdot(d.fs, np.matmul(R.Vxx, dx[:, :, None])[:, :, 0]))
+            dv = -float(np.vdot(d.fs, matvec(R.Vxx, dx)))
         d1, d2 = d.dg + dv, d.dq - 2.0 * dv
         dV_exp = alpha * (d1 + 0.5 * alpha * d2)
         dV = cost - cost_try

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.constraints import violation
+from ..core.linalg import vecmat
 from ..errors import InputError, closest, names_list
 
 __all__ = ["ALPenalty", "PenaltyState"]
@@ -67,10 +68,10 @@ def _add_derivatives(ad, cd, r, w, mu, nu_ok: bool) -> None:
     # contiguous transposes: numpy's batched matmul is ~4x slower on transposed views
     GxT = None if Gx is None else np.ascontiguousarray(Gx.transpose(0, 2, 1))
     if Gx is not None:
-        ad.Lx += mu * np.matmul(r[:, None, :], Gx)[:, 0]
+        ad.Lx += mu * vecmat(r, Gx)
         ad.Lxx += np.matmul(GxT, w * Gx)
     if Gu is not None and nu_ok:
-        ad.Lu += mu * np.matmul(r[:, None, :], Gu)[:, 0]
+        ad.Lu += mu * vecmat(r, Gu)
         WGu = w * Gu
         ad.Luu += np.matmul(np.ascontiguousarray(Gu.transpose(0, 2, 1)), WGu)
         if Gx is not None:
