@@ -36,7 +36,7 @@ from .tasks.catalogue import bundled_tasks, robot_info, task_template
 from .tasks.loader import load_task, solve_task
 from .validation import option_value
 from .tasks.outputs import atomic_path, check_output_path, strict
-from .tasks.results import load_init, load_multipliers, load_result, save_result
+from .tasks.results import load_init, load_result, load_warm_start, save_result
 from .viz.html import GEOMETRIES, export_task_html
 from .viz.plot import HAVE_MATPLOTLIB, plot_solution
 
@@ -198,8 +198,7 @@ def _solve(args) -> int:
     if args.plot and not HAVE_MATPLOTLIB:  # before the solve, not after
         raise _BadInput("--plot needs matplotlib: pip install pinddp[plot]")
     task = load_task(args.task)
-    xs, us = load_init(args.init, task) if args.init else (None, None)
-    multipliers = load_multipliers(args.init, task) if args.init else None
+    xs, us, multipliers = load_warm_start(args.init, task) if args.init else (None, None, None)
     stream = sys.stderr if args.json == "-" else sys.stdout  # keep stdout pure JSON
     interrupt = _Interrupt()
     callbacks = (*(() if args.quiet else (CallbackVerbose(stream),)), interrupt)

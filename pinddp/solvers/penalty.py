@@ -175,11 +175,11 @@ class PenaltyState:
                                  f"got {arr.shape}")
             if not np.isfinite(arr).all():
                 raise InputError(f"multipliers {key!r} have non-finite entries")
-        for key, c, L, rows in places:
-            if key not in multipliers:
-                continue
-            arr = np.asarray(multipliers[key], dtype=float)[rows]
+        writes = [(L, np.asarray(multipliers[key], dtype=float)[rows], key, c)
+                  for key, c, L, rows in places if key in multipliers]
+        for _, arr, key, c in writes:  # all checked before any is written
             if not c.equality and (arr < 0).any():
                 raise InputError(f"multipliers {key!r}: an inequality's multipliers must be >= 0, "
                                  f"got {float(arr.min()):.3g}")
+        for L, arr, _, _ in writes:
             L[:] = arr

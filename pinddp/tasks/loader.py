@@ -333,7 +333,7 @@ def solve_task(task, solver: str | None = None, max_iter: int | None = None,
     solver / max_iter override the task's [solver] table; callbacks: `cb(solver, record)`
     called after every iteration with the iteration's history record; xs (T+1, nx), us
     (T, nu): a warm start instead of the task's initial_guess (pinddp.tasks.results.load_init);
-    multipliers: with it, the AL's multipliers to start from (load_multipliers; a solver
+    multipliers: with it, the AL's multipliers to start from (pinddp.tasks.results.load_warm_start; a solver
     without constraints has none to start).
     """
     t = load_task(task)

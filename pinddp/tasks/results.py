@@ -36,7 +36,7 @@ from ..solvers.result import SolverResult
 from .loader import Task, TaskResult, load_task
 from .outputs import atomic_path, dumps_strict, unstrict
 
-__all__ = ["SavedResult", "save_result", "load_result", "load_init", "load_multipliers", "FORMAT"]
+__all__ = ["SavedResult", "save_result", "load_result", "load_init", "load_warm_start", "FORMAT"]
 
 FORMAT = "pinddp-result-1"
 _SCALARS = ("task", "robot", "solver", "converged", "status", "iterations", "cost", "max_gap",
@@ -155,6 +155,14 @@ def load_init(path, task: Task):
     """(xs (T+1, nx), us (T, nu)) of the .npz file `path` (any file with xs and us, e.g.
     `--save`'s) checked against `task` (a warm start, or the task a saved result is drawn
     with): InputError naming the shapes expected and found."""
+    return load_warm_start(path, task)[:2]
+
+
+def load_warm_start(path, task: Task):
+    """(xs, us, multipliers) of the .npz file `path`: xs, us as `load_init` checks them;
+    multipliers: the AL multipliers {name: (T+1, nc)} (`--save`'s `multipliers_NAME`) of
+    the constraints `task` has (a file from another task may name others: those are left
+    out), or None; the AL checks their shapes and signs (PenaltyState.set_multipliers)."""
     arrays, _ = _read(path)
     problem = task.build_problem()
     T, nx, nu = problem.T, problem.state.nx, problem.nu
@@ -164,18 +172,7 @@ def load_init(path, task: Task):
                          f"expected xs (T+1, nx) = {(T + 1, nx)} and us (T, nu) = {(T, nu)}")
     if not (np.isfinite(xs).all() and np.isfinite(us).all()):
         raise InputError(f"{path}: xs or us has non-finite entries")
-    return xs, us
-
-
-def load_multipliers(path, task: Task) -> dict | None:
-    """The AL multipliers {name: (T+1, nc)} in the .npz file `path` (`--save`'s
-    `multipliers_NAME`) of the constraints `task` has (a file from another task may name
-    others: those are left out), or None when there are none; the AL checks their shapes
-    and signs (pinddp.solvers.penalty.PenaltyState.set_multipliers)."""
-    arrays, _ = _read(path)
-    problem = task.build_problem()
     names = {c.name for m in [*problem.running_models, problem.terminal_model] for c in m.constraints}
-    found = {k[len("multipliers_"):]: np.asarray(v, dtype=float) for k, v in arrays.items()
-             if k.startswith("multipliers_")}
-    kept = {k: v for k, v in found.items() if k.split("@")[0] in names}
-    return kept or None
+    multipliers = {k[len("multipliers_"):]: np.asarray(v, dtype=float) for k, v in arrays.items()
+                   if k.startswith("multipliers_") and k[len("multipliers_"):].split("@")[0] in names}
+    return xs, us, multipliers or None
