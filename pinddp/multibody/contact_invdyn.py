@@ -32,6 +32,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..core.constraints import ResidualEquality
+from ..core.linalg import matvec
 from ..core.residuals import Residual
 from ..errors import InputError
 from ..validation import as_int
@@ -210,9 +211,9 @@ class ContactInvDynamics(ContactDynamics):
             hr = slice(nu6 + sl.start, nu6 + sl.stop)
             # the forces are fixed in world axes: their local components turn with the frame,
             # d f_local / dq = [f_local]x J_angular (the RNEA derivatives hold them fixed locally)
-            turn = J[:, :3].transpose(0, 2, 1) @ _skews(np.einsum("nij,nj->ni", Rt, f[:, sl.start:sl.start + 3]))
+            turn = J[:, :3].transpose(0, 2, 1) @ _skews(matvec(Rt, f[:, sl.start:sl.start + 3]))
             if six:
-                turn += Jw.transpose(0, 2, 1) @ _skews(np.einsum("nij,nj->ni", Rt, f[:, sl.start + 3:sl.stop]))
+                turn += Jw.transpose(0, 2, 1) @ _skews(matvec(Rt, f[:, sl.start + 3:sl.stop]))
                 dy_dq, dy_dv = da_dq + kd * dv_dq, da_dv + kd * J
                 blocks = ((slice(0, 3), hr.start), (slice(3, 6), hr.start + 3))
             else:  # the classical acceleration's w x v term
