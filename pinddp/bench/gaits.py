@@ -23,12 +23,14 @@ import time
 
 import numpy as np
 
-from .timing import calls, median, time_crocoddyl, time_pinddp
+from .timing import calls, median, single_threaded, time_crocoddyl, time_pinddp
 
-__all__ = ["GaitTask", "GAIT_TASKS", "QUICK_GAITS", "build", "fresh_args", "run_gaits", "format_gaits"]
+__all__ = ["GaitTask", "GAIT_TASKS", "QUICK_GAITS", "build", "fresh_args", "pinddp_gait", "crocoddyl_gait",
+           "run_gaits", "format_gaits"]
 
 ANYMAL_FEET = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
 TALOS_FEET = ("right_sole_link", "left_sole_link")
+FIRST_STEP_KINDS = ("walking", "trotting", "pacing")  # the ones that halve a first step
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,9 +49,6 @@ class GaitTask:
     @property
     def biped(self) -> bool:
         return self.robot == "talos_legs"
-
-    def crocoddyl_method(self) -> str:
-        return f"create{self.kind.capitalize()}Problem"
 
 
 GAIT_TASKS = {
@@ -76,27 +75,50 @@ def fresh_args(args) -> list:
     return [list(a) if isinstance(a, tuple) else a for a in args]
 
 
+def pinddp_gait(generator, model, feet, kind: str, args, x0=None, first_step: bool = True):
+    """pinddp's gait problem: generator(StateMultibody(model), feet).kind(x0, *args) (x0
+    None: the reference posture at rest); first_step: whether a walk, trot or pace halves
+    its first step (a generator's first call does, in Crocoddyl's examples)."""
+    from ..multibody.state import StateMultibody
+
+    gen = generator(StateMultibody(model), feet)
+    x0 = gen.x0 if x0 is None else np.asarray(x0, dtype=float)
+    kw = {"first_step": first_step} if kind in FIRST_STEP_KINDS else {}
+    return getattr(gen, kind)(x0, *fresh_args(args), **kw)
+
+
+def crocoddyl_gait(model, feet, kind: str, args, x0=None, first_step: bool = True, fwddyn: bool = True):
+    """The same problem by Crocoddyl's own generator (crocoddyl.utils.quadruped for four
+    feet, .biped for two; fwddyn False: its inverse-dynamics form), single-threaded as
+    pinddp runs; x0 None: the reference posture at rest."""
+    import pinocchio  # noqa: F401  (before crocoddyl)
+    from crocoddyl.utils.biped import SimpleBipedGaitProblem
+    from crocoddyl.utils.quadruped import SimpleQuadrupedalGaitProblem
+
+    from ..multibody.gaits import BipedGait, QuadrupedGait
+    from ..multibody.state import StateMultibody
+
+    biped = len(feet) == 2
+    gen = (SimpleBipedGaitProblem if biped else SimpleQuadrupedalGaitProblem)(model, *feet, fwddyn=fwddyn)
+    gen.firstStep = first_step
+    if x0 is None:
+        x0 = (BipedGait if biped else QuadrupedGait)(StateMultibody(model), feet).x0
+    problem = getattr(gen, f"create{kind.capitalize()}Problem")(np.asarray(x0, dtype=float), *fresh_args(args))
+    return single_threaded(problem)
+
+
 def build(task: GaitTask, with_croc: bool = True):
     """(pinddp ShootingProblem, Crocoddyl ShootingProblem or None) of `task`, both from
     the robot's reference posture; Crocoddyl's single-threaded."""
     from ..multibody.gaits import BipedGait, QuadrupedGait
     from ..multibody.robots import load_robot
-    from ..multibody.state import StateMultibody
 
     model = load_robot(task.robot).model
     feet = TALOS_FEET if task.biped else ANYMAL_FEET
-    gen = (BipedGait if task.biped else QuadrupedGait)(StateMultibody(model), feet)
-    x0 = gen.x0
-    problem = getattr(gen, task.kind)(x0, *fresh_args(task.args))
+    problem = pinddp_gait(BipedGait if task.biped else QuadrupedGait, model, feet, task.kind, task.args)
     if not with_croc:
         return problem, None
-    from crocoddyl.utils.biped import SimpleBipedGaitProblem
-    from crocoddyl.utils.quadruped import SimpleQuadrupedalGaitProblem
-
-    cgen = (SimpleBipedGaitProblem if task.biped else SimpleQuadrupedalGaitProblem)(model, *feet)
-    cproblem = getattr(cgen, task.crocoddyl_method())(x0, *fresh_args(task.args))
-    cproblem.nthreads = 1
-    return problem, cproblem
+    return problem, crocoddyl_gait(model, feet, task.kind, task.args, problem.x0)
 
 
 def crocoddyl_controls(problem, us) -> list:

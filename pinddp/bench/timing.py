@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-__all__ = ["time_pinddp", "time_crocoddyl", "calls", "median", "crocoddyl_available"]
+__all__ = ["time_pinddp", "time_crocoddyl", "calls", "median", "crocoddyl_available", "single_threaded"]
 
 
 def crocoddyl_available() -> bool:
@@ -19,6 +19,15 @@ def crocoddyl_available() -> bool:
     except Exception:
         return False
     return True
+
+
+def single_threaded(problem):
+    """Crocoddyl's `problem` with nthreads = 1 (its OpenMP threads per knot, as pinddp runs),
+    set only when it is not 1 already: a wheel built without multithreading prints a
+    warning line on every setting."""
+    if problem.nthreads != 1:
+        problem.nthreads = 1
+    return problem
 
 
 def median(v) -> float:

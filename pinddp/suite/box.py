@@ -22,7 +22,7 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 
-from ..bench.gaits import ANYMAL_FEET, TALOS_FEET
+from ..bench.gaits import ANYMAL_FEET, TALOS_FEET, crocoddyl_gait, pinddp_gait
 from ..core.action import ActionModel
 from ..core.problem import ShootingProblem
 from ..multibody.gaits import BipedGait, QuadrupedGait
@@ -31,7 +31,6 @@ from ..multibody.robots import load_robot
 from ..multibody.thrusters import thrust_limits
 from ..solvers import SOLVERS
 from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome
-from .gaits import crocoddyl_gait, pinddp_gait
 from .free import crocoddyl_quadrotor, hector_thrusters, quadrotor_problem, zero_guess
 
 __all__ = ["BoundedGait", "BoxSolve", "limited_model", "with_running_constraints", "gait_problem", "gait_phase",

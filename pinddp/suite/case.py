@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-__all__ = ["Outcome", "Phase", "KINDS", "cpu_timed", "single_threaded", "pinddp_outcome", "crocoddyl_outcome"]
+__all__ = ["Outcome", "Phase", "KINDS", "cpu_timed", "pinddp_outcome", "crocoddyl_outcome"]
 
 # how a phase is judged against Crocoddyl (pinddp.suite.runner.verdict):
 #   "same": Crocoddyl's FDDP/DDP/Intro optimum, cost within 1e-6 relative
@@ -73,15 +73,6 @@ def cpu_timed(fn, *args, **kwargs):
         c0 = time.process_time()
         out = fn(*args, **kwargs)
         return out, time.process_time() - c0
-
-
-def single_threaded(problem):
-    """Crocoddyl's `problem` with nthreads = 1 (its OpenMP threads per knot, as pinddp runs),
-    set only when it is not 1 already: a wheel built without multithreading prints a
-    warning line on every setting."""
-    if problem.nthreads != 1:
-        problem.nthreads = 1
-    return problem
 
 
 def pinddp_outcome(result, cpu_s: float, problem=None) -> Outcome:

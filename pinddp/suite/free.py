@@ -22,6 +22,7 @@ import pinocchio as pin
 
 from ..core.action import ActionModel
 from ..core.activations import WeightedQuadratic
+from ..bench.timing import single_threaded
 from ..core.costs import CostSum
 from ..core.problem import ShootingProblem
 from ..core.user_residual import PythonResidual
@@ -33,7 +34,7 @@ from ..multibody.robots import load_robot
 from ..multibody.state import StateMultibody
 from ..multibody.thrusters import Thruster, thrust_limits, thruster_actuation
 from ..solvers import SOLVERS
-from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome, single_threaded
+from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome
 
 __all__ = ["PHASES", "SPECS", "phase", "zero_guess", "kinova_problem", "pendulum_problem", "quadrotor_problem",
            "pendulum_value", "pendulum_jacobian", "hector_thrusters", "crocoddyl_kinova", "crocoddyl_pendulum",

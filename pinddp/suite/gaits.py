@@ -17,18 +17,15 @@ import dataclasses
 
 import numpy as np
 
-from ..bench.gaits import ANYMAL_FEET, TALOS_FEET, fresh_args
+from ..bench.gaits import ANYMAL_FEET, TALOS_FEET, crocoddyl_gait, pinddp_gait
 from ..multibody.gaits import BipedGait, QuadrupedGait
 from ..multibody.robots import load_robot
-from ..multibody.state import StateMultibody
 from ..solvers import FDDP
-from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome, single_threaded
+from .case import Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome
 
-__all__ = ["GaitExample", "QUADRUPED", "BIPED", "pinddp_gait", "crocoddyl_gait", "pinddp_problem",
-           "crocoddyl_problem", "gait_phases", "PHASES"]
+__all__ = ["GaitExample", "QUADRUPED", "BIPED", "pinddp_problem", "crocoddyl_problem", "gait_phases", "PHASES"]
 
 MAX_ITER = 100  # both examples' solve(xs, us, 100, False)
-FIRST_STEP_KINDS = ("walking", "trotting", "pacing")  # the ones that halve a first step
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,33 +53,6 @@ BIPED = GaitExample(
     (("walking", (0.6, 0.1, 0.03, 15, 4)), ("jumping", (0.1, (0.0, 0.3, 0.0), 0.03, 9, 6)),
      ("walking", (0.6, 0.1, 0.03, 15, 2))),
     1e-7)
-
-
-def pinddp_gait(generator, model, feet, kind: str, args, x0=None, first_step: bool = True):
-    """pinddp's gait problem: generator(StateMultibody(model), feet).kind(x0, *args) (x0
-    None: the reference posture at rest); first_step: whether a walk, trot or pace halves
-    its first step (a generator's first call does, in Crocoddyl's examples)."""
-    gen = generator(StateMultibody(model), feet)
-    x0 = gen.x0 if x0 is None else np.asarray(x0, dtype=float)
-    kw = {"first_step": first_step} if kind in FIRST_STEP_KINDS else {}
-    return getattr(gen, kind)(x0, *fresh_args(args), **kw)
-
-
-def crocoddyl_gait(model, feet, kind: str, args, x0=None, first_step: bool = True, fwddyn: bool = True):
-    """The same problem by Crocoddyl's own generator (crocoddyl.utils.quadruped for four
-    feet, .biped for two; fwddyn False: its inverse-dynamics form), single-threaded as
-    pinddp runs; x0 None: the reference posture at rest."""
-    import pinocchio  # noqa: F401  (before crocoddyl)
-    from crocoddyl.utils.biped import SimpleBipedGaitProblem
-    from crocoddyl.utils.quadruped import SimpleQuadrupedalGaitProblem
-
-    biped = len(feet) == 2
-    gen = (SimpleBipedGaitProblem if biped else SimpleQuadrupedalGaitProblem)(model, *feet, fwddyn=fwddyn)
-    gen.firstStep = first_step
-    if x0 is None:
-        x0 = (BipedGait if biped else QuadrupedGait)(StateMultibody(model), feet).x0
-    problem = getattr(gen, f"create{kind.capitalize()}Problem")(np.asarray(x0, dtype=float), *fresh_args(args))
-    return single_threaded(problem)
 
 
 def pinddp_problem(example: GaitExample, i: int, x0=None):

@@ -21,11 +21,12 @@ import functools
 
 import numpy as np
 
+from ..bench.gaits import crocoddyl_gait
 from ..multibody.gaits import BipedGait, QuadrupedGait
 from ..multibody.robots import load_robot
 from ..solvers import SOLVERS
 from .case import cpu_timed, crocoddyl_outcome, pinddp_outcome
-from .gaits import BIPED, MAX_ITER, QUADRUPED, GaitExample, crocoddyl_gait, gait_phases, pinddp_problem
+from .gaits import BIPED, MAX_ITER, QUADRUPED, GaitExample, gait_phases, pinddp_problem
 
 __all__ = ["QUADRUPED_INVDYN", "BIPED_INVDYN", "AL_OPTIONS", "crocoddyl_problem", "equality_violation",
            "al_outcome", "invdyn_phases", "PHASES"]

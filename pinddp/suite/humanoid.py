@@ -42,6 +42,7 @@ import pinocchio as pin
 
 from ..core.action import ActionModel
 from ..core.activations import QuadraticBarrier, WeightedQuadratic
+from ..bench.timing import single_threaded
 from ..core.costs import CostSum
 from ..core.problem import ShootingProblem
 from ..multibody.contacts import Contact6D, ContactDynamics
@@ -52,7 +53,7 @@ from ..multibody.robots import Robot, load_robot
 from ..multibody.state import StateMultibody
 from ..solvers import SOLVERS
 from .box import BoxSolve, solve_crocoddyl
-from .case import Outcome, Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome, single_threaded
+from .case import Outcome, Phase, cpu_timed, crocoddyl_outcome, pinddp_outcome
 
 __all__ = ["PHASES", "SETTINGS", "Talos", "CrocoddylTalos", "manipulation_problem", "taichi_problem",
            "pinddp_problem", "pinddp_result", "pinddp_solve", "crocoddyl_problem", "crocoddyl_solve"]
