@@ -171,7 +171,6 @@ def test_crocoddyl_suite_example_saves_a_chained_phase(tmp_path):
     assert module.main(["quadrupedal_gaits_fwddyn/9-dancing"]) == 2
 
 
-
 def test_crocoddyl_suite_example_draws_a_gaits_contact_forces(tmp_path):
     """A legged phase's page carries its contact forces (the arrows' legend, one foot path
     per foot); a phase without contacts (the quadrotor) has none."""
