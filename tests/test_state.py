@@ -8,6 +8,7 @@ import pinocchio as pin
 import pytest
 
 from _core_helpers import assert_jacobian, humanoid_model, random_states, robot, state_diff
+import pinddp
 from pinddp import InputError, StateMultibody
 
 MODELS = ["talos_arm", "kinova", "unaligned", "humanoid"]
@@ -70,6 +71,40 @@ def test_lie_groups_beyond_so2_keep_the_pinocchio_path(extra):
         np.testing.assert_array_equal(J1[t], pin.dDifference(st.model, X0[t, : st.nq], X1[t, : st.nq], pin.ARG1))
         np.testing.assert_array_equal(st.diff(X0, X1)[t, : st.nv],
                                       pin.difference(st.model, X0[t, : st.nq], X1[t, : st.nq]))
+
+
+@pytest.mark.parametrize("name, lie_nv", [("talos_arm", 0), ("unaligned", 0), ("humanoid", 6),
+                                          ("anymal", 6), ("floating", 12), ("planar", 9)])
+def test_the_lead_block_holds_every_jacobian_entry_that_is_not_the_identity(name, lie_nv):
+    """A free-flyer root over joints of identity Jacobians: Pinocchio's full Jacobians are
+    diag(the root model's block, +-I); a Lie group deeper in the chain: the whole nv."""
+    if name in ("floating", "planar"):
+        st = StateMultibody(unaligned_model(name))
+    elif name == "anymal":
+        st = StateMultibody(pinddp.load_robot("anymal").model)
+    else:
+        st = _state(name)
+    assert st.lie_nv == lie_nv
+    if not lie_nv:
+        assert st.Jintegrate_lead(np.zeros((1, st.nq)), np.zeros((1, st.nv))) == (None, None)
+        return
+    rng = np.random.default_rng(11)
+    X0, X1 = random_states(st, 3, rng), random_states(st, 3, rng)
+    dq = 3.0 * rng.standard_normal((3, st.nv))
+    c, cq = lie_nv, st.lead_nq
+    Jq, Jdq = st.Jintegrate_lead(X0[:, :st.nq], dq)
+    for t in range(3):
+        q0, q1 = X0[t, :st.nq], X1[t, :st.nq]
+        for full, block, sign in (
+                (pin.dIntegrate(st.model, q0, dq[t], pin.ARG0), Jq[t], 1.0),
+                (pin.dIntegrate(st.model, q0, dq[t], pin.ARG1), Jdq[t], 1.0),
+                (pin.dDifference(st.model, q0, q1, pin.ARG1),
+                 pin.dDifference(st.lead_model, q0[:cq], q1[:cq], pin.ARG1), 1.0),
+                (pin.dDifference(st.model, q0, q1, pin.ARG0),
+                 pin.dDifference(st.lead_model, q0[:cq], q1[:cq], pin.ARG0), -1.0)):
+            expected = sign * np.eye(st.nv)
+            expected[:c, :c] = block
+            np.testing.assert_allclose(full, expected, rtol=0, atol=1e-12 * max(1.0, np.abs(full).max()))
 
 
 def _unit_angles(st, Q, angles):

@@ -125,12 +125,16 @@ class Euler:
             np.multiply(Fx[:, nv:, :], dt, out=Fx[:, :nv, :])
             Fx += _euler_constant(nv, dt)
             return
-        # configuration rows: q+ = q (+) dt v+ (Lie-group Jacobians: free flyers, spherical joints)
+        # configuration rows: q+ = q (+) dt v+, whose Lie-group Jacobians (free flyers,
+        # spherical joints) differ from the identity on the first c tangent entries only
         diagonals(Fx)[:, nv:] += 1.0  # dv+/dv = I + dt da/dv
-        Jq, Jdq = state.Jintegrate_q(X[:, :nq], dt * vnext)
-        np.matmul(Jdq, Fx[:, nv:, :] * dt, out=Fx[:, :nv, :])
-        Fx[:, :nv, :nv] += Jq
-        np.matmul(Jdq, Fu[:, nv:, :] * dt, out=Fu[:, :nv, :])
+        np.multiply(Fx[:, nv:, :], dt, out=Fx[:, :nv, :])  # the identity rows; Fu's are set above
+        c = state.lie_nv
+        Jq, Jdq = state.Jintegrate_lead(X[:, :nq], dt * vnext)
+        Fx[:, :c, :] = np.matmul(Jdq, Fx[:, :c, :])
+        Fx[:, :c, :c] += Jq
+        diagonals(Fx)[:, c:nv] += 1.0
+        Fu[:, :c, :] = np.matmul(Jdq, Fu[:, :c, :])
 
 
 @functools.lru_cache(maxsize=64)

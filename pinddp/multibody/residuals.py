@@ -252,11 +252,12 @@ class StateResidual(Residual):
 
     def calc_diff(self, data, kin, X, U):
         self.calc(data, kin, X, U)
-        if not self.state.tangent_identity:  # d(q (-) q_ref)/dq only (half of Jdifference_q's calls)
-            model, nq, Rq = self.state.model, self.state.nq, data.Rq
+        c = self.state.lie_nv
+        if c:  # d(q (-) q_ref)/dq on its first c entries, the identity elsewhere (create_data)
+            model, nq, Rq = self.state.lead_model, self.state.lead_nq, data.Rq
             qref, dd, arg1 = self.reference[:nq], pin.dDifference, pin.ARG1
             for t in range(X.shape[0]):
-                Rq[t, : self.nv, :] = dd(model, qref, X[t, :nq], arg1)
+                Rq[t, :c, :c] = dd(model, qref, X[t, :nq], arg1)
 
     def add_gauss_newton(self, data, w, L):
         if not self.state.tangent_identity:
@@ -270,24 +271,26 @@ class StateResidual(Residual):
         return self._add_block_diagonal(data, w, Ar, Arr, L)
 
     def _add_block_diagonal(self, data, w, Ar, Arr, L):
-        """The Gauss-Newton terms for the Jacobian [[Jq, 0], [0, I]] (Jq (N, nv, nv): the
-        top of data.Rq), the generic products with its zero and identity blocks left out
-        (free flyer: 24 -> 8 us a knot on anymal); Arr None: the quadratic (Arr = 1)."""
-        nv = self.nv
+        """The Gauss-Newton terms for the Jacobian diag(Jc, I) (Jc (N, c, c): the top left
+        of data.Rq, c = state.lie_nv), the generic products with its zero and identity
+        blocks left out (free flyer: 24 -> 8 us a knot on anymal; products of the root's
+        6 x 6 block only, not nv x nv: 44 -> 26 us on a 9-knot talos_legs segment); Arr
+        None: the quadratic (Arr = 1)."""
+        c = self.state.lie_nv
         g = w * Ar
-        Jq = data.Rq[:, :nv, :]
-        Jt = np.ascontiguousarray(Jq.transpose(0, 2, 1))
-        L.Lx[:, :nv] += matvec(Jt, g[:, :nv])
-        L.Lx[:, nv:] += g[:, nv:]
+        Jc = data.Rq[:, :c, :c]
+        Jt = np.ascontiguousarray(Jc.transpose(0, 2, 1))
+        L.Lx[:, :c] += matvec(Jt, g[:, :c])
+        L.Lx[:, c:] += g[:, c:]
         if Arr is None:
-            H = np.matmul(Jt, Jq)
+            H = np.matmul(Jt, Jc)
             H *= w
-            diagonals(L.Lxx)[:, nv:] += w
+            diagonals(L.Lxx)[:, c:] += w
         else:
             S = w * Arr
-            H = np.matmul(Jt, S[:, :nv, None] * Jq)
-            diagonals(L.Lxx)[:, nv:] += S[:, nv:]
-        L.Lxx[:, :nv, :nv] += H
+            H = np.matmul(Jt, S[:, :c, None] * Jc)
+            diagonals(L.Lxx)[:, c:] += S[:, c:]
+        L.Lxx[:, :c, :c] += H
 
 
 class ControlResidual(Residual):

@@ -8,7 +8,9 @@ joint is a vector space or an unbounded revolute joint (q = (cos, sin), nq 2, nv
 Lie-group Jacobians of integrate / difference on the tangent space are still exactly the
 identity (`tangent_identity`), and stacks of values are computed with numpy formulas that
 reproduce Pinocchio's SO(2) operations. Otherwise (free flyer, spherical, planar, ...)
-Pinocchio is called per knot.
+Pinocchio is called per knot. A floating base is a free-flyer root over such joints: its
+Jacobians differ from the identity only on the root's first 6 tangent entries (`lie_nv`),
+and those blocks come from a Pinocchio model of the root joint alone (`lead_model`).
 """
 from __future__ import annotations
 
@@ -163,6 +165,37 @@ def _tangent_identity_layout(model: pin.Model):
     return lay
 
 
+def _lead_block(model: pin.Model):
+    """(c, root model): when the integrate / difference Jacobians of `model` are the
+    identity outside the first c tangent entries, which joint 1 (the root) owns, the
+    root's c and a Pinocchio model of that joint alone (the same joint code: the same
+    blocks); None otherwise. Checked numerically, as _tangent_identity_layout."""
+    if model.njoints < 3:
+        return None
+    root = model.joints[1]
+    if root.idx_q != 0 or root.idx_v != 0 or root.nq == root.nv:
+        return None
+    if any(j.nq != j.nv and (j.nq, j.nv) != (2, 1) for j in model.joints[2:]):
+        return None
+    lead = pin.Model()
+    lead.addJoint(0, root, pin.SE3.Identity(), "root")
+    c, cq = root.nv, root.nq
+    rng = np.random.default_rng(1)
+    for scale in (1.0, 20.0):
+        q0 = pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq))
+        dq = scale * rng.uniform(-1, 1, model.nv)
+        q1 = pin.integrate(model, q0, dq)
+        pairs = ((pin.dIntegrate, q0, dq, dq[:c], 1.0), (pin.dDifference, q0, q1, q1[:cq], None),
+                 (pin.dDifference, q1, q0, q0[:cq], None))
+        for jacobian, a, b, b_lead, sign in pairs:
+            for arg in (pin.ARG0, pin.ARG1):
+                expected = np.diag(np.full(model.nv, sign or (-1.0 if arg == pin.ARG0 else 1.0)))
+                expected[:c, :c] = jacobian(lead, a[:cq], b_lead, arg)
+                if not np.allclose(jacobian(model, a, b, arg), expected, rtol=0, atol=1e-12):
+                    return None
+    return c, lead
+
+
 def _rows(a, b, n: int):
     """The row pairs of stacks a, b (n|1, ...) broadcast to n knots (views made in C: zip,
     repeat; np.broadcast_to's set-up costs ~5 us)."""
@@ -204,6 +237,12 @@ class StateMultibody:
         # vector spaces and for unbounded revolute joints (SO(2)); _layout: numpy values
         self._layout = None if self.vector_space else _tangent_identity_layout(model)
         self.tangent_identity = self.vector_space or self._layout is not None
+        # the Jacobians differ from the identity on the first lie_nv tangent entries only
+        # (0: nowhere; a free-flyer root: 6); lead_model computes those blocks
+        lead = None if self.tangent_identity else _lead_block(model)
+        self.lie_nv, self.lead_model = (0, None) if self.tangent_identity else (
+            (self.nv, model) if lead is None else lead)
+        self.lead_nq = 0 if self.lead_model is None else self.lead_model.nq
 
     # -- construction ---------------------------------------------------------------
     def zero(self) -> np.ndarray:
@@ -280,13 +319,21 @@ class StateMultibody:
             return None, None
         return self._jacobian_pairs(pin.dDifference, q0, q1)
 
-    def _jacobian_pairs(self, jacobian, a, b):
+    def Jintegrate_lead(self, q, dq):
+        """The blocks (N, c, c) of d(q (+) dq)/dq and d(q (+) dq)/d dq on the first
+        c = lie_nv tangent entries; elsewhere both are the identity. None when c = 0."""
+        if not self.lie_nv:
+            return None, None
+        return self._jacobian_pairs(pin.dIntegrate, q[..., :self.lead_nq], dq[..., :self.lie_nv],
+                                    self.lead_model)
+
+    def _jacobian_pairs(self, jacobian, a, b, model=None):
         """jacobian(model, a[t], b[t], ARG0 / ARG1) for every knot of the broadcast stacks
         (one call per knot: without an argument Pinocchio returns both)."""
         a, b = _stack(_array(a)), _stack(_array(b))
         n = max(a.shape[0], b.shape[0])
-        J = np.empty((2, n, self.nv, self.nv))
-        model = self.model
+        model = model or self.model
+        J = np.empty((2, n, model.nv, model.nv))
         for t, (x, y) in enumerate(_rows(a, b, n)):
             J[:, t] = jacobian(model, x, y)
         return J[0], J[1]
