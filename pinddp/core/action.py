@@ -129,10 +129,11 @@ class ActionModel:
         step = self.integrator.calc_diff if derivatives else self.integrator.calc
         step(data.integ, self.state, self.dynamics, X, U, self.dt, on_knot)
 
-    def calc(self, data: ActionData, X, U=None) -> np.ndarray:
-        """Next states and costs of N knots. X: (N, nx), U: (N, nu) or None (terminal)."""
+    def calc(self, data: ActionData, X, U=None, skip=()) -> np.ndarray:
+        """Next states and costs of N knots. X: (N, nx), U: (N, nu) or None (terminal);
+        skip: names of cost terms left out (the problem evaluates them: pinddp.core.shared)."""
         self._knots(data, X, U, False)
-        return self.calc_costs(data, X, U)
+        return self.calc_costs(data, X, U, skip)
 
     def step(self, data: ActionData, X, U, t: int) -> np.ndarray:
         """Dynamics of knot t alone: returns data.xnext[t] and gathers knot t's frames.
@@ -160,19 +161,19 @@ class ActionModel:
             return None
         return self.integrator.lean_rollout(data.integ, data.kin, self.state, self.dynamics, W, U, self.dt)
 
-    def calc_costs(self, data: ActionData, X, U=None) -> np.ndarray:
+    def calc_costs(self, data: ActionData, X, U=None, skip=()) -> np.ndarray:
         """Costs of N knots whose dynamics/frames were computed by `step` or `_knots`."""
-        self.costs.calc(data.costs, data.kin, X, U, self.cost_scale)
+        self.costs.calc(data.costs, data.kin, X, U, self.cost_scale, skip)
         if data.penalty is not None:
             data.penalty.calc(data, X, U)
         return data.cost
 
-    def calc_diff(self, data: ActionData, X, U=None, dynamics_ready: bool = False) -> None:
+    def calc_diff(self, data: ActionData, X, U=None, dynamics_ready: bool = False, skip=()) -> None:
         """Values and first-order (Gauss-Newton) derivatives of N knots. dynamics_ready:
         the dynamics derivatives and frames at (X, U) are in data already (a forward pass
-        with derivatives, pinddp.solvers.rollout, left them)."""
+        with derivatives, pinddp.solvers.rollout, left them); skip: as in calc."""
         self._knots(data, X, U, True, dynamics_ready)
-        self.costs.calc_diff(data.costs, data.kin, X, U, self.cost_scale)
+        self.costs.calc_diff(data.costs, data.kin, X, U, self.cost_scale, skip)
         if self.dummy_controls:
             diagonals(data.Luu)[:] += 1.0
         if data.penalty is not None:

@@ -134,13 +134,14 @@ class CostSum:
                     raise InputError(f"cost {term.name!r} ({term.residual.kind}) depends on the control: not allowed at the terminal knot")
         return CostData(self, N, terminal)
 
-    def _active(self):
-        return [t for t in self.terms.values() if t.active and t.weight > 0]
+    def _active(self, skip=()):
+        return [t for t in self.terms.values() if t.active and t.weight > 0 and t.name not in skip]
 
-    def calc(self, data: CostData, kin, X, U, scale: float = 1.0) -> np.ndarray:
-        """data.cost = scale * sum_i w_i a_i(r_i) (scale: dt at a running knot)."""
+    def calc(self, data: CostData, kin, X, U, scale: float = 1.0, skip=()) -> np.ndarray:
+        """data.cost = scale * sum_i w_i a_i(r_i) (scale: dt at a running knot); the terms
+        named in `skip` left out (the problem evaluates them: pinddp.core.shared)."""
         data.cost[:] = 0.0
-        for term in self._active():
+        for term in self._active(skip):
             rd = data.residuals[term.name]
             term.residual.calc(rd, kin, X, U)
             if term.activation.is_quadratic:
@@ -149,11 +150,11 @@ class CostSum:
                 data.cost += (term.weight * scale) * term.activation.calc(data.activations[term.name], rd.r)
         return data.cost
 
-    def calc_diff(self, data: CostData, kin, X, U, scale: float = 1.0) -> None:
+    def calc_diff(self, data: CostData, kin, X, U, scale: float = 1.0, skip=()) -> None:
         """The cost and its Gauss-Newton derivatives, all times scale (the weights carry it:
-        no pass over the stacks afterwards)."""
+        no pass over the stacks afterwards); `skip` as in calc."""
         data.sums[:] = 0.0  # cost, Lx, Lxx, Lu, Luu, Lxu
-        for term in self._active():
+        for term in self._active(skip):
             rd = data.residuals[term.name]
             term.residual.calc_diff(rd, kin, X, U)
             w = term.weight * scale

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from .action import ActionModel
+from .shared import SharedTerms
 from ..errors import InputError
 from ..validation import as_array, as_int
 
@@ -41,6 +42,7 @@ class ProblemData:
         self.Lx = np.zeros((T + 1, ndx))
         self.Lxx = np.zeros((T + 1, ndx, ndx))
         self.fs = np.zeros((T + 1, ndx))
+        self.shared = problem.shared.create_data(self)
 
     def collect(self, derivatives: bool) -> None:
         """Copy the segments' results into the stacks (running) and the terminal row."""
@@ -123,6 +125,9 @@ class ShootingProblem:
             if t == self.T or models[t] is not models[start]:
                 self.segments.append((models[start], start, t))
                 start = t
+        # cost terms whose residual and activation objects several segments carry: evaluated
+        # once over all their knots (pinddp.core.shared), skipped by the segments
+        self.shared = SharedTerms(self)
 
     @property
     def x0(self) -> np.ndarray:
@@ -195,14 +200,16 @@ class ShootingProblem:
     def _evaluate(self, data: ProblemData, xs, us, derivatives: bool, dynamics_ready: bool = False,
                   gaps: bool = True) -> float:
         xs, us = self._trajectory(xs, us)
+        skipped = self.shared.skipped
         for m, a, b, d in data.segments:
             if derivatives:
-                m.calc_diff(d, xs[a:b], us[a:b], dynamics_ready)
+                m.calc_diff(d, xs[a:b], us[a:b], dynamics_ready, skip=skipped(a))
             else:
-                m.calc(d, xs[a:b], us[a:b])
+                m.calc(d, xs[a:b], us[a:b], skip=skipped(a))
         terminal = self.terminal_model
-        (terminal.calc_diff if derivatives else terminal.calc)(data.terminal, xs[-1:])
+        (terminal.calc_diff if derivatives else terminal.calc)(data.terminal, xs[-1:], skip=skipped(self.T))
         data.collect(derivatives)
+        self.shared.add(data.shared, data, xs, us, derivatives)
         if gaps:
             self._gaps(data, xs)
         return float(data.cost.sum())
@@ -237,10 +244,12 @@ class ShootingProblem:
     def costs_after_steps(self, data: ProblemData, xs, us) -> float:
         """Total cost once `step` has run every knot of (xs, us)."""
         xs, us = self._trajectory(xs, us)
+        skipped = self.shared.skipped
         for m, a, b, d in data.segments:
-            m.calc_costs(d, xs[a:b], us[a:b])
-        self.terminal_model.calc(data.terminal, xs[-1:])
+            m.calc_costs(d, xs[a:b], us[a:b], skip=skipped(a))
+        self.terminal_model.calc(data.terminal, xs[-1:], skip=skipped(self.T))
         data.collect(False)
+        self.shared.add(data.shared, data, xs, us, False)
         return float(data.cost.sum())
 
     def rollout(self, us, data: ProblemData | None = None) -> np.ndarray:

@@ -41,6 +41,9 @@ class Residual:
 
     kind = ""
     uses_q = uses_v = uses_u = False
+    # r depends on the knot's x and u alone, not on its kinematics or dynamics data: the
+    # problem may evaluate it over the knots of several models at once (pinddp.core.shared)
+    xu_only = False
 
     def __init__(self, state, nu: int, nr: int):
         self.state, self.nu, self.nr, self.nv = state, nu, nr, state.nv

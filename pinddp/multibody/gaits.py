@@ -129,6 +129,13 @@ class _Gait:
         w = np.r_[[0.0] * 3, [500.0] * 3, [0.01] * (nv - 6), self.velocity_weights(nv)]
         self.state_weights = w ** 2
         self.impulse_weights = self.impulse_state_weights(nv) ** 2
+        # one residual and activation object per regularization, shared by the models of
+        # every knot that carries it: the problem evaluates each once over all those knots
+        # (pinddp.core.shared); changing one model's reference changes them all
+        self.state_reg = (StateResidual(state, self.nu, self.x_ref), WeightedQuadratic(self.state_weights))
+        self.impulse_reg = (StateResidual(state, self.nu, self.x_ref), WeightedQuadratic(self.impulse_weights))
+        self.ctrl_reg = (JointEffortResidual(state, self.nu, na=self.actuation.nu) if self.inverse
+                         else ControlResidual(state, self.nu))
 
     @property
     def x0(self) -> np.ndarray:
@@ -160,11 +167,9 @@ class _Gait:
                 self.add_cone(costs, dyn, f)
         for f, target in swing:
             costs.add(f"{f}_footTrack", self.foot_residual(f, target), 1e6)
-        costs.add("stateReg", StateResidual(state, nu, self.x_ref), 1e1,
-                  activation=WeightedQuadratic(self.state_weights))
+        costs.add("stateReg", self.state_reg[0], 1e1, activation=self.state_reg[1])
         if not terminal:
-            ctrl = JointEffortResidual(state, nu, na=self.actuation.nu) if self.inverse else ControlResidual(state, nu)
-            costs.add("ctrlReg", ctrl, 1e-1)
+            costs.add("ctrlReg", self.ctrl_reg, 1e-1)
         self.add_bounds(costs)
         # inverse dynamics: the dynamics are the running knots' equalities (none at the terminal)
         constraints = [dyn.equality()] if self.inverse and not terminal else []
@@ -178,8 +183,7 @@ class _Gait:
         costs = CostSum(state, nu)
         for f, target in swing:
             costs.add(f"{f}_footTrack", self.foot_residual(f, target), self.impulse_track_weight)
-        costs.add("stateReg", StateResidual(state, nu, self.x_ref), 1e1,
-                  activation=WeightedQuadratic(self.impulse_weights))
+        costs.add("stateReg", self.impulse_reg[0], 1e1, activation=self.impulse_reg[1])
         return ActionModel(dyn, costs, integrator="impulse", terminal=terminal)
 
     def swing(self, cache, com, feet_pos, moves, height, dt, knots, com_move=None) -> tuple:
@@ -351,7 +355,7 @@ class QuadrupedGait(_Gait):
             raise InputError(f"the quadruped gaits' state bounds need nq = nv + 1 (a free-flyer and 1-dof "
                              f"joints); {state.model.name} has nq = {state.nq}, nv = {state.nv}")
         lower, upper = _state_bounds(state.model)
-        self.bounds = QuadraticBarrier(lower, upper)
+        self.bounds = (StateResidual(state, self.nu), QuadraticBarrier(lower, upper))  # shared, as state_reg
 
     def velocity_weights(self, nv):
         return np.r_[[10.0] * 6, [1.0] * (nv - 6)]
@@ -367,7 +371,7 @@ class QuadrupedGait(_Gait):
         return FrameTranslationResidual(self.state, self.nu, self.foot_ids[foot], target)
 
     def add_bounds(self, costs):
-        costs.add("stateBounds", StateResidual(self.state, self.nu), 1e3, activation=self.bounds)
+        costs.add("stateBounds", self.bounds[0], 1e3, activation=self.bounds[1])
 
     def _two_phases(self, x0, length, height, dt, step_knots, support_knots, first, second, first_length):
         """Support, the steps `first` (each a tuple of swinging feet), support, the steps

@@ -230,6 +230,7 @@ class StateResidual(Residual):
 
     kind = "state"
     uses_q = uses_v = True
+    xu_only = True
     reference = _Checked(lambda self, v, name: self.state.zero() if v is None
                          else self.state.check(v, "state reference").copy())
 
@@ -298,6 +299,7 @@ class ControlResidual(Residual):
 
     kind = "control"
     uses_u = True
+    xu_only = True
     reference = _Checked(lambda self, v, name: np.zeros(self.nu) if v is None
                          else as_vector(v, "control reference", self.nu))
 
@@ -319,6 +321,10 @@ class ControlResidual(Residual):
     def add_gauss_newton(self, data, w, L):
         L.Lu += w * data.r
         diagonals(L.Luu)[...] += w
+
+    def add_activation_gauss_newton(self, data, w, Ar, Arr, L):  # Ru = I: no products
+        L.Lu += w * Ar
+        diagonals(L.Luu)[...] += w * Arr
 
 
 class ControlGravityResidual(Residual):
