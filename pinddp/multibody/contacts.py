@@ -282,17 +282,24 @@ class ContactDynamics:
     def derivatives(self, data: ContactData, t: int) -> None:
         """da_dx, da_du, df_dx, df_du of knot t, whose constraintDynamics is in data.pins[t]."""
         pdata, cds, da_dq, da_dv, df_dq, df_dv, da_du, df_du = data.sinks[t]
-        pin.computeConstraintDynamicsDerivatives(self.state.model, pdata, self.constraint_models, cds, data.prox)
-        da_dq[:] = pdata.ddq_dq
-        da_dv[:] = pdata.ddq_dv
-        df_dq[:] = pdata.dlambda_dq
-        df_dv[:] = pdata.dlambda_dv
+        # the returned views of Pinocchio's buffers (reading the data's attributes again
+        # costs a conversion each, a copy for the force derivatives)
+        ddq_dq, ddq_dv, ddq_dtau, dl_dq, dl_dv, dl_dtau = pin.computeConstraintDynamicsDerivatives(
+            self.state.model, pdata, self.constraint_models, cds, data.prox)
+        da_dq[:] = ddq_dq
+        da_dv[:] = ddq_dv
         if self.columns is None:
-            np.matmul(pdata.ddq_dtau, self.actuation.S, out=da_du)
-            np.matmul(pdata.dlambda_dtau, self.actuation.S, out=df_du)
+            np.matmul(ddq_dtau, self.actuation.S, out=da_du)
         else:  # the product with a column selection, exactly
-            da_du[:] = pdata.ddq_dtau[:, self.columns]
-            df_du[:] = pdata.dlambda_dtau[:, self.columns]
+            da_du[:] = ddq_dtau[:, self.columns]
+        if not self.nc:  # no contact (a flight): no forces
+            return
+        df_dq[:] = dl_dq
+        df_dv[:] = dl_dv
+        if self.columns is None:
+            np.matmul(dl_dtau, self.actuation.S, out=df_du)
+        else:
+            df_du[:] = dl_dtau[:, self.columns]
 
     def euler_rollout(self, integ, kin, W, U, dt: float):
         """The forward pass of a run of these knots under symplectic Euler
