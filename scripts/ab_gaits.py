@@ -1,0 +1,73 @@
+"""Paired A/B timing of two pinddp source trees on the bench's gait problems.
+
+    python scripts/ab_gaits.py TREE_A TREE_B [--gaits talos_jumping,talos_walking] [--pairs 8] [--reps 3]
+
+TREE_A and TREE_B are checkouts (e.g. `git worktree add /tmp/old <commit>`). Each pair
+runs one process per tree, in alternating order; a process imports pinddp from its tree,
+builds each gait of pinddp.bench.gaits.GAIT_TASKS (without Crocoddyl), solves it once to
+warm up and reports the best of --reps FDDP solves (process CPU time). This machine's
+speed drifts by up to 2x within minutes, so the figure printed is the median over the
+pairs of the ratio B / A (and its range), not a ratio of medians.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+
+_CHILD = r"""
+import json, sys, time
+sys.path.insert(0, sys.argv[1])
+import pinddp
+assert pinddp.__file__.startswith(sys.argv[1]), pinddp.__file__
+from pinddp.bench.gaits import GAIT_TASKS, build
+from pinddp.solvers.fddp import FDDP
+out = {}
+for name in sys.argv[2].split(","):
+    gait = GAIT_TASKS[name]
+    problem = build(gait, with_croc=False)[0]
+    FDDP(problem, th_stop=gait.th_stop).solve(*problem.initial_guess())
+    best = float("inf")
+    for _ in range(int(sys.argv[3])):
+        t = time.process_time()
+        res = FDDP(problem, th_stop=gait.th_stop).solve(*problem.initial_guess())
+        best = min(best, time.process_time() - t)
+    out[name] = [1e3 * best, res.iterations, res.cost]
+print(json.dumps(out))
+"""
+
+
+def _run(tree: str, gaits: str, reps: int) -> dict:
+    done = subprocess.run([sys.executable, "-c", _CHILD, os.path.abspath(tree), gaits, str(reps)],
+                          capture_output=True, text=True, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("tree_a")
+    ap.add_argument("tree_b")
+    ap.add_argument("--gaits", default="talos_jumping,talos_walking")
+    ap.add_argument("--pairs", type=int, default=8)
+    ap.add_argument("--reps", type=int, default=3)
+    a = ap.parse_args(argv)
+    runs = {"A": [], "B": []}
+    for i in range(a.pairs):
+        order = ("A", "B") if i % 2 else ("B", "A")
+        for tag in order:
+            runs[tag].append(_run(a.tree_a if tag == "A" else a.tree_b, a.gaits, a.reps))
+    for name in a.gaits.split(","):
+        ta = [r[name][0] for r in runs["A"]]
+        tb = [r[name][0] for r in runs["B"]]
+        ratios = [b / x for x, b in zip(ta, tb)]
+        same = {round(r[name][2], 6) for r in runs["A"] + runs["B"]}
+        print(f"{name:18s} A median {statistics.median(ta):7.1f} ms  B median {statistics.median(tb):7.1f} ms  "
+              f"B/A per pair: median {statistics.median(ratios):.3f} [{min(ratios):.3f}, {max(ratios):.3f}]"
+              f"  iterations A {runs['A'][0][name][1]} B {runs['B'][0][name][1]}, costs {sorted(same)}")
+
+
+if __name__ == "__main__":
+    main()
