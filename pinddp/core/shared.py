@@ -4,11 +4,12 @@ A problem of several segments (a gait: support, swing, flight and impulse knots)
 each segment's cost sum on its own knots, and every term pays its fixed numpy set-up
 (some twenty calls) once per segment. When the models carry one and the same residual and
 activation object (a gait's state and control regularizations: the gait builders of
-pinddp.multibody.gaits build them once), `SharedTerms` evaluates that pair once over the knots lo..hi its models
-cover, with a weight per knot: the term's weight times its model's cost scale (dt, or 1
-at an impulse or terminal knot), 0 where the term is inactive or another model's knot
-lies between. The segments skip those terms, and the problem adds the shared ones to its
-stacks after collecting the segments' results (`ShootingProblem._evaluate`).
+pinddp.multibody.gaits build them once), `SharedTerms` evaluates that pair once over the
+knots lo..hi its models cover, with a weight per knot: the term's weight times its
+model's cost scale (dt, or 1 at an impulse or terminal knot), 0 where the term is
+inactive or another model's knot lies between. The segments skip those terms, and the
+problem adds the shared ones to its stacks after collecting the segments' results
+(`ShootingProblem._evaluate`).
 
 Only residuals that read nothing but the knots' x and u are shared (`Residual.xu_only`):
 their values do not depend on which model's kinematics or dynamics data they see. The
