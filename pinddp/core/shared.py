@@ -117,10 +117,9 @@ class SharedTerms:
     def add(self, datas, pdata, xs, us, derivatives: bool) -> None:
         """Add the shared terms' costs (and Gauss-Newton derivatives) at (xs, us) to
         pdata's stacks, which hold the segments' own already."""
-        T = us.shape[0]
         for term, d in zip(self.terms, datas):
             lo, hi = term.lo, term.hi
-            X, U = xs[lo:hi], (us[lo:hi] if hi <= T else None)
+            X, U = xs[lo:hi], (us[lo:hi] if term.running else None)
             w = term.weights(d.w)
             res, act, rd, ad = term.residual, term.activation, d.residual, d.activation
             if not derivatives:
