@@ -283,8 +283,9 @@ def _contact_problem():
 @pytest.mark.parametrize("with_gaps", [False, True])
 def test_contact_knots_lean_equals_generic(with_gaps):
     # ContactDynamics' own pass (pinddp.multibody.euler.ContactEulerRollout) computes what
-    # the generic stepper does, operation for operation; with derivatives it leaves what
-    # calc_diff computes
+    # the generic stepper does, operation for operation; it offers no derivatives (each
+    # knot keeps its constraintDynamics instead), and the linearization of its trial that
+    # reuses them is calc_diff's own
     problem = _contact_problem()
     rng = np.random.default_rng(7)
     T, nu, ndx = problem.T, problem.nu, problem.state.ndx
@@ -300,9 +301,10 @@ def test_contact_knots_lean_equals_generic(with_gaps):
     np.testing.assert_array_equal(lean.us_try, generic.us_try)  # the same operations: bit for bit
     np.testing.assert_array_equal(lean.xs_try, generic.xs_try)
     data = lean.data
-    assert lean(xs, us, K, k, 1.0, problem.x0, None, derivatives=True)
+    assert not lean.derivatives and not lean(xs, us, K, k, 1.0, problem.x0, None, derivatives=True)
     X, U = lean.xs_try.copy(), lean.us_try.copy()
-    cost = problem.calc_diff(data, X, U, dynamics_ready=True)
+    cost = problem.calc_diff(data, X, U)
+    assert all(d.integ.dyn.reused for _, _, _, d in data.segments)  # the rollout's dynamics, reused
     fresh = problem.create_data()
     assert cost == pytest.approx(problem.calc_diff(fresh, X, U), rel=1e-12)
     for name in ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu"):

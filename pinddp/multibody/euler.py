@@ -18,7 +18,8 @@ calls per knot (the loop's cost, docs/benchmarks.md):
   abelian, so the gap's share adds to dq).
 
 With derivatives=True it calls Pinocchio's ABA derivatives instead of ABA and keeps them
-with the frame Jacobians, as `ForwardDynamics.evaluate(..., derivatives=True)` does.
+with the frame Jacobians, as `ForwardDynamics.evaluate(..., derivatives=True)` does
+(`derivatives`: True, the solver's speculative full step may ask for them).
 """
 from __future__ import annotations
 
@@ -71,6 +72,8 @@ class EulerRollout:
     controls, filled in place; integ: the knots' IntegratorData; kin: their KinematicsData
     (placements only). The pool of Pinocchio data for `pin.abaInParallel` belongs to this
     object (one per solver), not to the model."""
+
+    derivatives = True  # run(..., derivatives=True) leaves the dynamics derivatives
 
     def __init__(self, state, integ, kin, W, U, dt: float):
         self.state, self.integ = state, integ
@@ -202,46 +205,63 @@ class ContactEulerRollout:
     constrained dynamics `ContactDynamics.knot`, v+ = v + dt a, q+ = q (+) dt v+, the
     gap's share), the same operations in the same order, with the per-knot views and
     lookups made once. The frames' placements are read off the joint placements that
-    constraintDynamics leaves (no second kinematics pass). W, U: see `EulerRollout`."""
+    constraintDynamics leaves (no second kinematics pass). W, U: see `EulerRollout`.
+
+    It computes no derivatives on the way (`derivatives` False): each knot keeps its
+    constraintDynamics for the linearization of an accepted trial (`ContactData.hold`),
+    which then adds only the derivatives, so computing them during the rollout would save
+    that linearization little more than its loop and waste them on a rejected trial.
+    Measured in process against never doing so: the gaits 6-11 % slower when every
+    full-step trial did, 0-5 % slower under the solver's speculation policy."""
+
+    derivatives = False
 
     def __init__(self, dynamics, integ, kin, W, U, dt: float):
         self.dynamics, self.state, self.integ, self.dt = dynamics, dynamics.state, integ, dt
         nq, nx = self.state.nq, self.state.nx
         self.dx = np.empty(self.state.ndx)
+        self.Kdx, self.dv = np.empty(U.shape[1]), np.empty(self.state.nv)  # scratch
         self.X, self.U = W[:-1, :nx], U
-        xnext, a = integ.xnext, integ.dyn.a
+        xnext, dyn = integ.xnext, integ.dyn
         self.knots = [(i, W[i, :nq], W[i, nq:nx], U[i], W[i + 1, :nx], xnext[i], xnext[i, :nq], xnext[i, nq:],
-                       a[i], integ.dyn.pins[i], [(f, kin.H[f][i], kin.J[f][i]) for f in kin.placement_frames])
+                       dyn.a[i], dyn.f[i], dyn.tau[i], dyn.pins[i], dyn.cdss[i],
+                       [(f, kin.H[f][i]) for f in kin.placement_frames])
                       for i in range(U.shape[0])]
 
-    def run(self, xs, us, K, k, alpha: float, gaps, derivatives: bool) -> None:
+    def run(self, xs, us, K, k, alpha: float, gaps, derivatives: bool = False) -> None:
         """Fill W's rows 1..n and U (see `EulerRollout.run`); leave the accelerations,
-        forces, next states (without the gaps) and frame placements in the data (with
-        derivatives: the dynamics derivatives and the frames' LOCAL Jacobians too)."""
+        forces, next states (without the gaps) and frame placements in the data, and each
+        knot's constraintDynamics in its Pinocchio data (derivatives: ignored)."""
         st, dyn, data, dt = self.state, self.dynamics, self.integ.dyn, self.dt
         model, nq, nv = st.model, st.nq, st.nv
-        dx, dxv = self.dx, self.dx[nv:]
-        dot, add, subtract, difference, integrate = np.dot, np.add, np.subtract, pin.difference, pin.integrate
-        update, jac, knot, local = pin.updateFramePlacement, pin.getFrameJacobian, dyn.knot, pin.ReferenceFrame.LOCAL
+        dx, dxv, Kdx, dv = self.dx, self.dx[nv:], self.Kdx, self.dv
+        dot, add, subtract, multiply = np.dot, np.add, np.subtract, np.multiply
+        difference, integrate, update, solve = pin.difference, pin.integrate, pin.updateFramePlacement, \
+            pin.constraintDynamics
+        S, cols, cms, prox = dyn.actuation.S, dyn.columns, dyn.constraint_models, data.prox
         ubar = us + alpha * k
-        # zip yields the rows of xs, K, ubar as views made in C (indexing costs more)
-        for xq, xv, Kt, ub, (i, q, v, u, xt, xn, xn_q, xn_v, a, pdata, frames) in zip(
+        # zip yields the rows of xs, K, ubar as views made in C (indexing costs more); the
+        # knot's dynamics as in ContactDynamics.knot, with its views made once
+        for xq, xv, Kt, ub, (i, q, v, u, xt, xn, xn_q, xn_v, a, f, tau, pdata, cds, frames) in zip(
                 xs[:, :nq], xs[:, nq:], K, ubar, self.knots):
             dx[:nv] = difference(model, xq, q)
-            subtract(v, xv, out=dxv)
-            add(ub, dot(Kt, dx), out=u)
-            knot(data, i, q, v, u, derivatives)
-            for f, H, J in frames:
-                H[:] = update(model, pdata, f).homogeneous
-                if derivatives:
-                    J[:] = jac(model, pdata, f, local)
-            vn = add(v, dt * a, out=xn_v)
-            xn_q[:] = integrate(model, q, dt * vn)
+            subtract(v, xv, dxv)
+            dot(Kt, dx, Kdx)
+            add(ub, Kdx, u)
+            if cols is None:
+                np.matmul(S, u, out=tau)
+            else:  # tau = [0; u] (the zeros stay)
+                tau[cols] = u
+            a[:] = solve(model, pdata, q, v, tau, cms, cds, prox)
+            f[:] = pdata.lambda_c
+            for fid, H in frames:
+                H[:] = update(model, pdata, fid).homogeneous
+            multiply(a, dt, dv)
+            add(v, dv, xn_v)
+            multiply(xn_v, dt, dv)
+            xn_q[:] = integrate(model, q, dv)
             xt[:] = xn if gaps is None else st.integrate(xn, gaps[i])
-        if derivatives:
-            data.evaluated = False
-        else:  # each knot's data keeps its constraintDynamics: an accepted trial's
-            data.hold(self.X, self.U)  # linearization adds the derivatives only
+        data.hold(self.X, self.U)  # an accepted trial's linearization adds the derivatives only
 
 
 def _step_matrix(state, n: int, dt: float):

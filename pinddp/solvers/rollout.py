@@ -15,8 +15,9 @@ the number of Python-level calls per knot, not flops (docs/benchmarks.md). Per s
 The trial buffer W holds one row (x, w, 1) per knot: x the trial state, w an nv scratch
 the fast passes may use, 1 for affine terms; xs_try is a view of its x columns.
 
-With derivatives=True a fast pass also leaves the dynamics derivatives and frame
-Jacobians: the solver asks for it on a full step when the last step was full, and
+With derivatives=True a fast pass that offers them (its `derivatives` attribute) also
+leaves the dynamics derivatives and frame Jacobians: the solver asks for them on a full
+step it expects to be accepted (`ShootingSolver.try_step`), and
 `calc_diff(..., dynamics_ready=True)` then skips its pass over the knots (the solver runs
 it on the trial itself: an accepted step is then linearized).
 
@@ -48,6 +49,8 @@ class Rollout:
         self.segments = [(m, a, b, d, m.lean_rollout(d, self.W[a:b + 1], self.us_try[a:b]) if lean else None)
                          for m, a, b, d in data.segments]
         self.lean = [s[4] is not None for s in self.segments]
+        # derivatives on the way only when every segment's fast pass offers them
+        self.derivatives = all(s[4] is not None and s[4].derivatives for s in self.segments)
 
     def __call__(self, xs, us, K, k, alpha: float, x0, gaps=None, derivatives: bool = False) -> bool:
         """Fill xs_try, us_try; gaps (T+1, ndx) or None: the part of the gaps left open.
@@ -55,10 +58,11 @@ class Rollout:
         derivatives: also leave the dynamics derivatives and frame Jacobians of every knot
         in the segments' data (ABA derivatives in place of ABA, ~6 us more per knot), so
         that `ShootingProblem.calc_diff(..., dynamics_ready=True)` can skip its own pass
-        if this trial is accepted. Returns whether it did (every segment lean)."""
+        if this trial is accepted. Returns whether it did (every segment's fast pass
+        offers them)."""
         xt = self.xs_try
         xt[0] = x0
-        derivatives = derivatives and all(self.lean)
+        derivatives = derivatives and self.derivatives
         for model, a, b, d, lean in self.segments:
             if lean is None:
                 self._generic(model, a, b, d, xs, us, K, k, alpha, gaps)
