@@ -258,10 +258,11 @@ def test_linearization_is_the_iterates_after_every_iteration():
 
 
 def test_speculation_policy():
-    """The full-step trial is linearized on the way (speculation) after a full step, while
-    the model expects it to remove less than half the cost, and never in the last
-    iteration: from the static default guess (expected: about 90% of the cost) the first
-    trial is not; from near the solution it is. The results do not depend on it."""
+    """The full-step trial is linearized on the way (speculation) while the last two steps'
+    fits (actual / expected cost decrease), extrapolated, pass the acceptance test, while
+    the model expects the full step to remove less than half the cost, and never in the
+    last iteration: from the static default guess (expected: about 90% of the cost) the
+    first trial is not; from near the solution it is. The results do not depend on it."""
     problem = arm_problem(T=30)
 
     def solve(xs=None, us=None, allow=True):
@@ -281,6 +282,11 @@ def test_speculation_policy():
 
     cold, spec = solve()
     assert not spec[0] and any(spec)
+    # the fits before iteration i: F[i], F[i + 1] (a perfect one, 1.0, before the first)
+    F = [None, 1.0] + [h["dV"] / h["dV_exp"] if h["step"] > 0 and h["dV_exp"] > 0 else None for h in cold.history]
+    predicted = [b if a is None or b is None else 2 * b - a for a, b in zip(F, F[1:])]
+    assert all(p is not None and p > 0.1 for p, s in zip(predicted, spec) if s)  # 0.1: th_acceptstep
+    assert any(p is None or p <= 0.1 for p in predicted[1:len(spec)])  # the rule held one back
     us = cold.us + 1e-4 * np.random.default_rng(8).standard_normal(cold.us.shape)  # near the solution
     warm, spec = solve(problem.rollout(us), us)
     assert spec[0] and not spec[-1]

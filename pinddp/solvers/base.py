@@ -135,13 +135,13 @@ class Timings:
 class SolveState:
     """What one solve carries between iterations. cost: the total cost at the iterate;
     stop: the expected improvement of the last direction (inf before the first);
-    full_step: the last accepted step was full (the next full-step trial is then
-    linearized on the way); status, message: how the solve ends; history: the records."""
+    fits: the last two steps' actual / expected cost decrease (None: no step accepted), whose
+    trend decides speculation (try_step); status, message: how the solve ends; history: the records."""
 
     max_iter: int
     cost: float = np.inf
     stop: float = np.inf
-    full_step: bool = True  # the first trial speculates too (MPC warm starts take full steps)
+    fits: tuple = (None, 1.0)  # the first trial speculates too (MPC warm starts take full steps)
     status: str = "max_iter"
     message: str = ""
     history: list = dataclasses.field(default_factory=list)
@@ -347,13 +347,14 @@ class ShootingSolver:
     # -- the step ------------------------------------------------------------------------
     def try_step(self, run: SolveState, d: Direction) -> Step:
         """The line search along d; an accepted trial becomes the iterate, linearized."""
-        # a full step taken last time is likely taken again (Newton's method near a
-        # solution, MPC), unless the model expects it to remove most of the cost (far from
-        # a solution, e.g. from a static guess): then the full-step trial is linearized on
-        # the way (the dynamics derivatives cost ~6 us more per knot than the values;
-        # calc_diff afterwards would cost ~13). Not in the last iteration (converging: the
-        # solver stops after this step), which needs no derivatives.
-        speculate = run.full_step and not d.converging and d.stop < SPECULATE_BELOW * run.cost
+        # the full-step trial is linearized on the way (speculation) while the last two fits,
+        # extrapolated, predict that it passes the acceptance test (they fall steadily before a
+        # full step fails: 1.6, 1.3, 0.9, 0.5, 0.1 on the talos jump), unless the model expects
+        # it to remove most of the cost (from a static guess) or the solve converges
+        before, last = run.fits
+        fit = last if last is None or before is None else 2.0 * last - before
+        speculate = fit is not None and fit > self.options.th_acceptstep and not d.converging \
+            and d.stop < SPECULATE_BELOW * run.cost
         step, tm = Step(), run.timings
         cost_try = np.inf
         for alpha in self.options.alphas:
@@ -372,12 +373,11 @@ class ShootingSolver:
         if self.stale:  # a rejected speculative trial overwrote the linearization at xs
             self.linearize(run, gaps=False)
             self.stale = False
-        run.full_step = step.accepted and step.alpha == 1.0
+        run.fits = (last, step.dV / step.dV_exp if step.accepted and step.dV_exp > 0.0 else None)
         return step
 
     def acceptance(self, cost: float, cost_try: float, d: Direction, alpha: float):
-        """(dV, dV_exp, accepted) of the trial in xs_try: the actual and the expected cost
-        decrease, and the acceptance test on them."""
+        """(dV, dV_exp, accepted): the trial's actual and expected cost decrease, and the test."""
         o, R = self.options, self.riccati
         dv = 0.0
         if not d.feasible:
