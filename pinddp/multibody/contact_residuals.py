@@ -85,7 +85,10 @@ class ContactForceResidual(Residual):
         self.contact = contact
         self.cols = dynamics.contact_slice(contact)
         nc = self.cols.stop - self.cols.start
-        self.A = np.eye(nc) if rows is None else np.asarray(rows, dtype=float)
+        self.A = np.eye(nc) if rows is None else np.array(rows, dtype=float)
+        self.A.flags.writeable = False
+        # the outer products of A's rows (nr, nc * nc): A^T diag(c) A = (c @ AA) for each knot
+        self._AA = np.einsum("ri,rj->rij", self.A, self.A).reshape(self.A.shape[0], nc * nc)
         super().__init__(state, nu, self.A.shape[0])
         self.reference = np.zeros(nc) if reference is None else reference
 
@@ -146,7 +149,9 @@ class ContactForceResidual(Residual):
             D, Ar, Arr = D[rows], Ar[rows], Arr[rows]
         Dt = np.ascontiguousarray(D.transpose(0, 2, 1))  # (numpy's matmul loops in C on strided operands)
         g = matvec(Dt, np.matmul(w * Ar, A))
-        H = np.matmul(Dt, np.matmul(np.matmul(A.T * (w * Arr)[:, None, :], A), D))
+        nc = A.shape[1]
+        M = np.matmul(w * Arr, self._AA).reshape(-1, nc, nc)  # A^T diag(w Arr) A per knot
+        H = np.matmul(Dt, np.matmul(M, D))
         L.Lx[rows] += g[:, :ndx]
         L.Lxx[rows] += H[:, :ndx, :ndx]
         if L.Lu is not None:

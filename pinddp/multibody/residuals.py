@@ -255,10 +255,10 @@ class StateResidual(Residual):
         self.calc(data, kin, X, U)
         c = self.state.lie_nv
         if c:  # d(q (-) q_ref)/dq on its first c entries, the identity elsewhere (create_data)
-            model, nq, Rq = self.state.lead_model, self.state.lead_nq, data.Rq
+            model, nq = self.state.lead_model, self.state.lead_nq
             qref, dd, arg1 = self.reference[:nq], pin.dDifference, pin.ARG1
-            for t in range(X.shape[0]):
-                Rq[t, :c, :c] = dd(model, qref, X[t, :nq], arg1)
+            for q, J in zip(X[:, :nq], data.Rq[:, :c, :c]):  # (rows as views made in C)
+                J[:] = dd(model, qref, q, arg1)
 
     def add_gauss_newton(self, data, w, L):
         if not self.state.tangent_identity:
