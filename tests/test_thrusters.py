@@ -209,3 +209,27 @@ def test_thrust_limits_need_a_finite_bound():
     state = pinddp.StateMultibody(pinddp.load_robot("hector").model)
     with pytest.raises(InputError, match="infinite"):
         thrust_limits(state, [Thruster(min_thrust=-np.inf)])
+
+
+def test_torque_limits_on_a_thrust_actuation():
+    """TorqueLimits reads a control as a joint torque only when its column of S is a
+    joint's unit vector: a thrust column (here also one exactly along the base's z, a unit
+    vector on a free-flyer dof) has no URDF effort limit, so the bounds must be given; the
+    arm's columns are torques of its joints (`joints` selects those)."""
+    from pinddp.multibody.limits import TorqueLimits
+
+    model = copter_with_arm()
+    model.effortLimit[6:] = [3.0, 4.0]  # the arm joints' URDF effort limits
+    state = pinddp.StateMultibody(model)
+    rotors = tilted_rotors() + [Thruster(pin.SE3.Identity(), 0.0, "cw")]
+    dyn = ForwardDynamics(state, thruster_actuation(state, rotors))
+    assert dyn.nu == len(rotors) + 2 and np.count_nonzero(dyn.actuation.S[:, 3]) == 1  # the z thrust
+    with pytest.raises(InputError, match="control 0 is not a joint torque"):
+        TorqueLimits(state, dyn)
+    with pytest.raises(InputError, match="control 0 is not a joint torque"):
+        TorqueLimits(state, dyn, upper=np.full(dyn.nu, 5.0))
+    box = TorqueLimits(state, dyn, lower=np.full(dyn.nu, -1.0), upper=np.full(dyn.nu, 2.0))  # as given
+    assert sorted(box.rows.tolist()) == sorted(2 * list(range(dyn.nu)))
+    arm = TorqueLimits(state, dyn, joints=["arm1"])  # the arm's second joint, by its URDF limit
+    assert arm.rows.tolist() == [len(rotors) + 1] * 2
+    assert arm.lower[len(rotors) + 1] == -4.0 and arm.upper[len(rotors) + 1] == 4.0

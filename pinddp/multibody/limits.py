@@ -180,13 +180,24 @@ class TorqueLimits(_Box):
             n, vsel = model.nv, _v_indices(model, joints)
             act, joint_idx = np.arange(n), vsel
         else:
-            S = dynamics.actuation.S
-            act = np.argmax(S, axis=0)  # the joint velocity index each control drives
-            n, keep = dynamics.nu, set(_v_indices(model, joints))
-            vsel = [i for i in range(n) if int(act[i]) in keep]
-            joint_idx = [int(act[i]) for i in vsel]
+            drives = _joint_torques(model, dynamics.actuation.S)
+            n = dynamics.nu
+            if joints is None:
+                vsel = list(range(n))
+            else:  # the controls that are torques of the named joints
+                keep = set(_v_indices(model, joints))
+                vsel = [i for i in range(n) if drives[i] is not None and drives[i] in keep]
+            general = [i for i in vsel if drives[i] is None]
+            if general and (lower is None or upper is None):
+                raise InputError(
+                    f"{self.name}: control {general[0]} is not a joint torque (its column of the actuation "
+                    f"matrix is not a joint's unit vector: e.g. a thrust), so the URDF's effort limits do not "
+                    f"bound it; give lower and upper for all nu = {n} controls, or joints = [...] to bound "
+                    f"joint torques only (thrusts: thrust_limits)")
+            act = np.array([0 if d is None else d for d in drives], dtype=int)
+            joint_idx = [drives[i] for i in vsel if drives[i] is not None]
         default = None
-        if lower is None or upper is None:
+        if lower is None or upper is None:  # (general controls have none: refused above)
             default = _urdf_default(model, model.effortLimit, "an effort", joint_idx, self.name)[act]
         self.uses_x = self.inverse
         upper = _bounds(upper, n, default, "upper")
@@ -211,6 +222,23 @@ class TorqueLimits(_Box):
             s = self.sign[None, :, None]
             np.multiply(ad.dyn.dtau_dx[:, self.rows, :], s, out=data.Gx)
             np.multiply(ad.dyn.dtau_du[:, self.rows, :], s, out=data.Gu)
+
+
+def _joint_torques(model, S) -> list:
+    """For each control u_i (column i of tau = S u): the joint velocity index it is the torque
+    of when its column is a unit vector on a joint other than a free flyer, else None (a
+    general column, e.g. a thrust, which S mixes into the base's wrench)."""
+    base = set()
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.shortname() == "JointModelFreeFlyer":
+            base.update(range(jm.idx_v, jm.idx_v + jm.nv))
+    drives = []
+    for col in np.asarray(S).T:
+        nz = np.flatnonzero(col)
+        unit = nz.size == 1 and col[nz[0]] == 1.0 and int(nz[0]) not in base
+        drives.append(int(nz[0]) if unit else None)
+    return drives
 
 
 def _joint_of(model, i: int, configuration: bool) -> str:
