@@ -233,3 +233,7 @@ def test_torque_limits_on_a_thrust_actuation():
     arm = TorqueLimits(state, dyn, joints=["arm1"])  # the arm's second joint, by its URDF limit
     assert arm.rows.tolist() == [len(rotors) + 1] * 2
     assert arm.lower[len(rotors) + 1] == -4.0 and arm.upper[len(rotors) + 1] == 4.0
+    # a selection S (here the full actuation, the base's dofs too) drives its joints: the
+    # URDF's effort limits by default (none on the free flyer, 3 and 4 on the arm)
+    full = TorqueLimits(state, ForwardDynamics(state))
+    assert sorted(full.rows.tolist()) == [6, 6, 7, 7] and full.upper[7] == 4.0

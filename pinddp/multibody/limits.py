@@ -225,20 +225,22 @@ class TorqueLimits(_Box):
 
 
 def _joint_torques(model, S) -> list:
-    """For each control u_i (column i of tau = S u): the joint velocity index it is the torque
-    of when its column is a unit vector on a joint other than a free flyer, else None (a
-    general column, e.g. a thrust, which S mixes into the base's wrench)."""
+    """For each control u_i (column i of tau = S u): the joint velocity index it is the
+    torque of, or None for a general column (e.g. a thrust, which S mixes into the base's
+    wrench). A selection S (every column a distinct unit vector: the actuated joints) drives
+    its joints; in a general S only the unit columns on joints other than a free flyer do
+    (a rotor's thrust can be a unit vector on the base's z)."""
+    S = np.asarray(S)
+    units = [int(nz[0]) if nz.size == 1 and col[nz[0]] == 1.0 else None
+             for col, nz in ((col, np.flatnonzero(col)) for col in S.T)]
+    if None not in units and len(set(units)) == len(units):
+        return units
     base = set()
     for j in range(1, model.njoints):
         jm = model.joints[j]
         if jm.shortname() == "JointModelFreeFlyer":
             base.update(range(jm.idx_v, jm.idx_v + jm.nv))
-    drives = []
-    for col in np.asarray(S).T:
-        nz = np.flatnonzero(col)
-        unit = nz.size == 1 and col[nz[0]] == 1.0 and int(nz[0]) not in base
-        drives.append(int(nz[0]) if unit else None)
-    return drives
+    return [None if u is None or u in base else u for u in units]
 
 
 def _joint_of(model, i: int, configuration: bool) -> str:
