@@ -181,8 +181,9 @@ class ContactData(DynamicsData):
             pin.initConstraintDynamics(st.model, pdata, model.constraint_models, cds)
             self.cdss.append(cds)
         self.cds = self.cdss[0]
-        # knot t's Pinocchio datas and the rows its derivatives go to, as views made once
+        # knot t's Pinocchio datas, the rows its values and its derivatives go to, as views made once
         nv = st.nv
+        self.sources = [(self.tau[t], self.a[t], self.f[t], self.pins[t], self.cdss[t]) for t in range(N)]
         self.sinks = [(self.pins[t], self.cdss[t], self.da_dx[t, :, :nv], self.da_dx[t, :, nv:],
                        self.df_dx[t, :, :nv], self.df_dx[t, :, nv:], self.da_du[t], self.df_du[t])
                       for t in range(N)]
@@ -272,14 +273,13 @@ class ContactDynamics:
         """Knot t of data at q (nq,), v (nv,), u (nu,): tau, a, f (and with derivatives
         their Jacobians); leaves the joint placements in data.pins[t] (with derivatives
         also the joint Jacobians and LOCAL velocities)."""
-        tau = data.tau[t]
+        tau, a, f, pdata, cds = data.sources[t]
         if self.columns is None:
             np.matmul(self.actuation.S, u, out=tau)
         else:  # S selects columns: tau = [0; u] (the zeros stay)
             tau[self.columns] = u
-        data.a[t] = pin.constraintDynamics(self.state.model, data.pins[t], q, v, tau, self.constraint_models,
-                                           data.cdss[t], data.prox)
-        data.f[t] = data.pins[t].lambda_c
+        a[:] = pin.constraintDynamics(self.state.model, pdata, q, v, tau, self.constraint_models, cds, data.prox)
+        f[:] = pdata.lambda_c
         if derivatives:
             self.derivatives(data, t)
 

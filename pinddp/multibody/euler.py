@@ -222,10 +222,9 @@ class ContactEulerRollout:
         self.dx = np.empty(self.state.ndx)
         self.Kdx, self.dv = np.empty(U.shape[1]), np.empty(self.state.nv)  # scratch
         self.X, self.U = W[:-1, :nx], U
-        xnext, dyn = integ.xnext, integ.dyn
+        xnext, a = integ.xnext, integ.dyn.a
         self.knots = [(i, W[i, :nq], W[i, nq:nx], U[i], W[i + 1, :nx], xnext[i], xnext[i, :nq], xnext[i, nq:],
-                       dyn.a[i], dyn.f[i], dyn.tau[i], dyn.pins[i], dyn.cdss[i],
-                       [(f, kin.H[f][i]) for f in kin.placement_frames])
+                       a[i], integ.dyn.pins[i], [(f, kin.H[f][i]) for f in kin.placement_frames])
                       for i in range(U.shape[0])]
 
     def run(self, xs, us, K, k, alpha: float, gaps, derivatives: bool = False) -> None:
@@ -236,24 +235,16 @@ class ContactEulerRollout:
         model, nq, nv = st.model, st.nq, st.nv
         dx, dxv, Kdx, dv = self.dx, self.dx[nv:], self.Kdx, self.dv
         dot, add, subtract, multiply = np.dot, np.add, np.subtract, np.multiply
-        difference, integrate, update, solve = pin.difference, pin.integrate, pin.updateFramePlacement, \
-            pin.constraintDynamics
-        S, cols, cms, prox = dyn.actuation.S, dyn.columns, dyn.constraint_models, data.prox
+        difference, integrate, update, knot = pin.difference, pin.integrate, pin.updateFramePlacement, dyn.knot
         ubar = us + alpha * k
-        # zip yields the rows of xs, K, ubar as views made in C (indexing costs more); the
-        # knot's dynamics as in ContactDynamics.knot, with its views made once
-        for xq, xv, Kt, ub, (i, q, v, u, xt, xn, xn_q, xn_v, a, f, tau, pdata, cds, frames) in zip(
+        # zip yields the rows of xs, K, ubar as views made in C (indexing costs more)
+        for xq, xv, Kt, ub, (i, q, v, u, xt, xn, xn_q, xn_v, a, pdata, frames) in zip(
                 xs[:, :nq], xs[:, nq:], K, ubar, self.knots):
             dx[:nv] = difference(model, xq, q)
             subtract(v, xv, dxv)
             dot(Kt, dx, Kdx)
             add(ub, Kdx, u)
-            if cols is None:
-                np.matmul(S, u, out=tau)
-            else:  # tau = [0; u] (the zeros stay)
-                tau[cols] = u
-            a[:] = solve(model, pdata, q, v, tau, cms, cds, prox)
-            f[:] = pdata.lambda_c
+            knot(data, i, q, v, u, False)
             for fid, H in frames:
                 H[:] = update(model, pdata, fid).homogeneous
             multiply(a, dt, dv)
