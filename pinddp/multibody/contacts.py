@@ -251,18 +251,14 @@ class ContactDynamics:
         nq, knot = self.state.nq, self.knot
         held = data.reused = derivatives and rows is None and data.holds(X, U)
         pins = data.pins
-        if held and on_knot is None:  # the common case of a linearization: one call per knot
-            for t in range(X.shape[0]):
+        for t in rows or range(X.shape[0]):
+            q, v = X[t, :nq], X[t, nq:]
+            if held:
                 self.derivatives(data, t)
-        else:
-            for t in rows or range(X.shape[0]):
-                q, v = X[t, :nq], X[t, nq:]
-                if held:
-                    self.derivatives(data, t)
-                else:
-                    knot(data, t, q, v, U[t], derivatives)
-                if on_knot is not None:  # joint placements; the derivatives leave Jacobians and LOCAL velocities
-                    on_knot(t, q, v, pins[t], derivatives, True, derivatives)
+            else:
+                knot(data, t, q, v, U[t], derivatives)
+            if on_knot is not None:  # joint placements; the derivatives leave Jacobians and LOCAL velocities
+                on_knot(t, q, v, pins[t], derivatives, True, derivatives)
         if rows is None and not derivatives:
             data.hold(X, U)
         else:  # (the derivatives may leave Pinocchio's buffers other than constraintDynamics does)

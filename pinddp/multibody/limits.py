@@ -230,9 +230,10 @@ def _joint_torques(model, S) -> list:
     wrench). A selection S (every column a distinct unit vector: the actuated joints) drives
     its joints; in a general S only the unit columns on joints other than a free flyer do
     (a rotor's thrust can be a unit vector on the base's z)."""
-    S = np.asarray(S)
-    units = [int(nz[0]) if nz.size == 1 and col[nz[0]] == 1.0 else None
-             for col, nz in ((col, np.flatnonzero(col)) for col in S.T)]
+    units = []  # the row of each column that is a unit vector, else None
+    for col in np.asarray(S).T:
+        nz = np.flatnonzero(col)
+        units.append(int(nz[0]) if nz.size == 1 and col[nz[0]] == 1.0 else None)
     if None not in units and len(set(units)) == len(units):
         return units
     base = set()
