@@ -24,6 +24,7 @@ from ..core.constraints import Constraint
 from ..errors import InputError, JointNotFound, closest, names_list
 from ..validation import as_vector
 from ..core.request import KinematicsRequest
+from .state import FREE_FLYER, root_joint
 
 __all__ = ["JointPositionLimits", "JointVelocityLimits", "TorqueLimits", "FrameBox"]
 
@@ -228,7 +229,7 @@ def _joint_torques(model, S) -> list:
     """For each control u_i (column i of tau = S u): the joint velocity index it is the
     torque of, or None for a general column (e.g. a thrust, which S mixes into the base's
     wrench). A selection S (every column a distinct unit vector: the actuated joints) drives
-    its joints; in a general S only the unit columns on joints other than a free flyer do
+    its joints; in a general S only the unit columns on joints other than a free-flyer root do
     (a rotor's thrust can be a unit vector on the base's z)."""
     units = []  # the row of each column that is a unit vector, else None
     for col in np.asarray(S).T:
@@ -236,12 +237,8 @@ def _joint_torques(model, S) -> list:
         units.append(int(nz[0]) if nz.size == 1 and col[nz[0]] == 1.0 else None)
     if None not in units and len(set(units)) == len(units):
         return units
-    base = set()
-    for j in range(1, model.njoints):
-        jm = model.joints[j]
-        if jm.shortname() == "JointModelFreeFlyer":
-            base.update(range(jm.idx_v, jm.idx_v + jm.nv))
-    return [None if u is None or u in base else u for u in units]
+    base = model.joints[1].nv if root_joint(model) == FREE_FLYER else 0  # the root's dofs come first
+    return [None if u is None or u < base else u for u in units]
 
 
 def _joint_of(model, i: int, configuration: bool) -> str:
