@@ -268,7 +268,7 @@ class Impulse:
             self._next(data, state, X, slice(None))
         nv = state.nv
         data.Fx[:, nv:, :] = data.dyn.da_dx
-        data.Fx[:, nv:, nv:] += np.eye(nv)
+        diagonals(data.Fx)[:, nv:] += 1.0  # dv+/dv = I + d(dv)/dv (a fresh identity costs 10 us a call)
 
 
 INTEGRATORS = {"euler": Euler, "rk4": RK4, "impulse": Impulse}

@@ -63,14 +63,19 @@ class ImpulseDynamics(ContactDynamics):
 
     def evaluate(self, data: ContactData, X, U, derivatives: bool, on_knot=None, rows=None):
         """Fill data.a = v+ - v and data.f (and with derivatives da_dx, df_dx) for X (N, nx);
-        U is ignored."""
+        U is ignored. One Pinocchio data serves all N knots, so a single knot's impulseDynamics
+        stays in it: with derivatives at the knot a values pass left (a gait's touch-down
+        knot, stepped by the forward pass), only the derivatives are computed."""
         model, pdata, nq, nv = self.state.model, data.pin, self.state.nq, self.state.nv
         cms, cds, prox, r = self.constraint_models, data.cds, data.prox, self.r_coeff
         imp, der = pin.impulseDynamics, pin.computeImpulseDynamicsDerivatives
+        single = X.shape[0] == 1
+        held = data.reused = derivatives and single and data.holds(X, U)
         for t in rows or range(X.shape[0]):
             q, v = X[t, :nq], X[t, nq:]
-            np.subtract(imp(model, pdata, q, v, cms, cds, r, prox), v, out=data.a[t])
-            data.f[t] = pdata.impulse_c
+            if not held:
+                np.subtract(imp(model, pdata, q, v, cms, cds, r, prox), v, out=data.a[t])
+                data.f[t] = pdata.impulse_c
             if derivatives:
                 # Pinocchio 4.0.0 writes only the columns of the contact joints' ancestors
                 # into these buffers and reads all of them: clear them, else a previous
@@ -84,6 +89,10 @@ class ImpulseDynamics(ContactDynamics):
                 data.df_dx[t, :, nv:] = pdata.dlambda_dv
             if on_knot is not None:  # placements (and Jacobians) at q; velocities not left
                 on_knot(t, q, v, pdata, derivatives, True, False)
+        if single and not derivatives:
+            data.hold(X, U)
+        else:
+            data.evaluated = False
         return data
 
     def quasi_static(self, x) -> np.ndarray:
