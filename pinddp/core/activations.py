@@ -105,8 +105,12 @@ class QuadraticBarrier(Activation):
         self.lower, self.upper = _bounds(lower, upper, type(self).__name__)
         self.nr = self.lower.size
 
-    def _violation(self, r):
-        return np.minimum(r - self.lower, 0.0) + np.maximum(r - self.upper, 0.0)
+    def _violation(self, r, out=None):
+        # r - clip(r, lower, upper): r - lower below, r - upper above, exactly 0 between
+        # (three calls, where min(r - lower, 0) + max(r - upper, 0) takes five)
+        e = np.maximum(r, self.lower, out=out)
+        np.minimum(e, self.upper, out=e)
+        return np.subtract(r, e, out=e)
 
     def calc(self, data, r):
         e = self._violation(r)
@@ -114,7 +118,7 @@ class QuadraticBarrier(Activation):
         return data.a
 
     def calc_diff(self, data, r):
-        data.Ar[:] = self._violation(r)
+        self._violation(r, data.Ar)
         data.a[:] = 0.5 * np.vecdot(data.Ar, data.Ar)
         data.Arr[:] = (r <= self.lower) | (r >= self.upper)
 
