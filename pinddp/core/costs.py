@@ -64,7 +64,12 @@ class CostData:
     Lxu (N, ndx, nu); Luu (N, nu, nu); residual data per term name; ActivationData (a (N,),
     Ar, Arr (N, nr)) per name of a term whose activation is not Quadratic (that path needs none).
     The cost and its derivatives are contiguous views of one buffer, `sums`, which a
-    linearization clears in one call."""
+    linearization clears in one call.
+
+    deferred: accumulators, by key, of Gauss-Newton terms whose Jacobians share a factor
+    (the force residuals of one dynamics: R = A df); a residual adds its term there, and
+    `CostSum.calc_diff` multiplies each accumulator by its factor once, after the terms
+    (`flush(data)`), so that two cones cost one product, not two."""
 
     def __init__(self, costs: "CostSum", N: int, terminal: bool):
         ndx, nu = costs.state.ndx, costs.nu
@@ -79,6 +84,7 @@ class CostData:
         self.activations: dict[str, ActivationData] = {
             t.name: t.activation.create_data(N, t.residual.nr) for t in costs.terms.values()
             if not t.activation.is_quadratic}
+        self.deferred: dict = {}
 
 
 class CostSum:
@@ -166,3 +172,5 @@ class CostSum:
                 term.activation.calc_diff(ad, rd.r)
                 data.cost += w * ad.a
                 term.residual.add_activation_gauss_newton(rd, w, ad.Ar, ad.Arr, data)
+        for acc in data.deferred.values():  # terms gathered through a shared factor (see CostData)
+            acc.flush(data)

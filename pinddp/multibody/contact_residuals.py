@@ -127,38 +127,78 @@ class ContactForceResidual(Residual):
     def calc_diff(self, data, kin, X, U):
         dyn = self._dynamics(kin)
         self.calc(data, kin, X, U)
-        data.df = dyn.df[:, self.cols]  # (N, nc, ndx + nu): the Gauss-Newton terms read it
+        data.D = dyn.df  # (N, nc, ndx + nu), all the contacts' forces: the Gauss-Newton terms read it
+        data.df = dyn.df[:, self.cols]
         np.matmul(self.A, data.df, out=data.R)
 
     def add_gauss_newton(self, data, w: float, L):
         self.add_activation_gauss_newton(data, w, data.r, np.ones_like(data.r), L)
 
     def add_activation_gauss_newton(self, data, w: float, Ar, Arr, L):
-        """The Gauss-Newton terms (see Residual) through the force Jacobian D = df_c (R = A D):
+        """The Gauss-Newton terms (see Residual) through the force Jacobian D = df (R = A D):
         g = D^T A^T (w Ar), H = D^T (A^T diag(w Arr) A) D (N, ndx + nu, ndx + nu), split
-        into Lxx, Lxu, Luu. The middle factor is nc x nc (a wrench cone's 17 rows act
-        through 6 columns: a third of the products' flops). Only the knots where the
-        activation is not flat are computed (a cone's barrier is flat inside the cone)."""
-        curved = np.count_nonzero(Arr)  # (count_nonzero: a fifth of ndarray.any's cost)
-        if not curved and not np.count_nonzero(Ar):
+        into Lxx, Lxu, Luu. In a cost sum the force-space factors A^T (w Ar) and
+        A^T diag(w Arr) A of all the force terms of one dynamics are summed first
+        (`ForceSpaceTerms`), then multiplied by D once; elsewhere (no `deferred` on L) at once."""
+        deferred = getattr(L, "deferred", None)
+        if deferred is None:
+            acc = ForceSpaceTerms(Ar.shape[0], self.dynamics.nc)
+            acc.add(self, data, w, Ar, Arr)
+            acc.flush(L)
             return
-        D, A, ndx = data.df, self.A, 2 * self.nv
-        rows = slice(None)
-        if curved < Arr.shape[0] // 2:  # most knots inside the cone (a trot's): the others only
-            rows = np.flatnonzero(((Arr != 0) | (Ar != 0)).any(axis=1))
-            D, Ar, Arr = D[rows], Ar[rows], Arr[rows]
-        Dt = np.ascontiguousarray(D.transpose(0, 2, 1))  # (numpy's matmul loops in C on strided operands)
-        g = matvec(Dt, np.matmul(w * Ar, A))
-        nc = A.shape[1]
-        M = np.matmul(w * Arr, self._AA).reshape(-1, nc, nc)  # A^T diag(w Arr) A per knot
-        H = np.matmul(Dt, np.matmul(M, D))
-        L.Lx[rows] += g[:, :ndx]
-        L.Lxx[rows] += H[:, :ndx, :ndx]
-        if L.Lu is not None:
-            L.Lu[rows] += g[:, ndx:]
-            L.Lxu[rows] += H[:, :ndx, ndx:]
-            L.Luu[rows] += H[:, ndx:, ndx:]
+        acc = deferred.get(id(self.dynamics))
+        if acc is None:
+            acc = deferred[id(self.dynamics)] = ForceSpaceTerms(Ar.shape[0], self.dynamics.nc)
+        acc.add(self, data, w, Ar, Arr)
 
+
+class ForceSpaceTerms:
+    """The Gauss-Newton terms of the force residuals of one dynamics at N knots, summed in
+    force space: g (N, nc) = sum A^T (w Ar), H (N, nc, nc) = sum A^T diag(w Arr) A over the
+    terms (each on its contact's columns), then `flush` adds D^T g and D^T H D, D = df
+    (N, nc, ndx + nu) the forces' Jacobian, to the cost derivatives: one product for all
+    the terms (the feet's cones of a support phase). Only the knots where some term is
+    not flat are multiplied (a cone's barrier is flat inside the cone)."""
+
+    def __init__(self, N: int, nc: int):
+        self.g = np.zeros((N, nc))
+        self.H = np.zeros((N, nc, nc))
+        self.D = None  # the forces' Jacobian, set by the first term of a linearization
+
+    def add(self, residual, data, w: float, Ar, Arr) -> None:
+        if not np.count_nonzero(Arr) and not np.count_nonzero(Ar):  # (a fifth of ndarray.any's cost)
+            return
+        if self.D is None:
+            self.g[:] = 0.0
+            self.H[:] = 0.0
+            self.D = data.D
+        cols, A = residual.cols, residual.A
+        nc = A.shape[1]
+        self.g[:, cols] += np.matmul(w * Ar, A)
+        self.H[:, cols, cols] += np.matmul(w * Arr, residual._AA).reshape(-1, nc, nc)
+
+    def flush(self, L) -> None:
+        """Add the summed terms to L (Lx, Lxx and, at running knots, Lu, Lxu, Luu); clear."""
+        D, g, H = self.D, self.g, self.H
+        if D is None:
+            return
+        self.D = None
+        N, nc = g.shape
+        ndx = L.Lxx.shape[1]
+        rows = slice(None)
+        live = g.any(axis=1) | H.reshape(N, nc * nc).any(axis=1)
+        if np.count_nonzero(live) < N // 2:  # most knots inside the cones (a trot's): the others only
+            rows = np.flatnonzero(live)
+            D, g, H = D[rows], g[rows], H[rows]
+        Dt = np.ascontiguousarray(D.transpose(0, 2, 1))  # (numpy's matmul loops in C on strided operands)
+        gz = matvec(Dt, g)
+        Hz = np.matmul(Dt, np.matmul(H, D))
+        L.Lx[rows] += gz[:, :ndx]
+        L.Lxx[rows] += Hz[:, :ndx, :ndx]
+        if L.Lu is not None:
+            L.Lu[rows] += gz[:, ndx:]
+            L.Lxu[rows] += Hz[:, :ndx, ndx:]
+            L.Luu[rows] += Hz[:, ndx:, ndx:]
 
 def friction_cone(mu: float = 0.7, nf: int = 4, rotation=None, inner: bool = False,
                   min_force: float = 0.0, max_force: float = np.inf):
