@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import example_robot_data as erd
 
+from pinddp.core.problem import ShootingProblem
 from pinddp.core.shared import MAX_GAP
 from pinddp.multibody.gaits import BipedGait, QuadrupedGait
 from pinddp.multibody.state import StateMultibody
@@ -72,13 +73,20 @@ def _check_equal_to_segments(problem, xs, us):
 
 def test_the_jump_shares_its_regularizations_across_the_segments(jump):
     kinds = sorted((t.residual.kind, len(t.members)) for t in jump.shared.terms)
-    # stateReg in every non-impulse model (the terminal's too), ctrlReg in every running one
-    # but the impulse knot; the impulse knot's own stateReg (other weights) stays with it
-    assert kinds == [("control", 4), ("state", 5)]
-    impulse = [a for m, a, b in jump.segments if not m.integrator.timed]
+    # stateReg in every model (the terminal's too), ctrlReg in every running one but the
+    # impulse knot; the impulse knot's stateReg has weights of its own, applied on its row
+    assert kinds == [("control", 4), ("state", 6)]
+    impulse = [(m, a) for m, a, b in jump.segments if not m.integrator.timed]
     assert len(impulse) == 1
-    assert "stateReg" not in jump.shared.skipped(impulse[0])
+    model, t = impulse[0]
+    assert "stateReg" in jump.shared.skipped(t)
     assert jump.shared.skipped(jump.T) == {"stateReg"}
+    state = next(term for term in jump.shared.terms if term.residual.kind == "state")
+    W = state.activation.weights
+    np.testing.assert_array_equal(W[t - state.lo], model.costs["stateReg"].activation.weights)
+    first = jump.segments[0][0].costs["stateReg"].activation.weights
+    assert not np.array_equal(first, W[t - state.lo])
+    np.testing.assert_array_equal(W[0], first)
 
 
 def test_shared_evaluation_equals_every_segment_evaluating_its_own_terms(jump):
@@ -99,14 +107,28 @@ def test_weights_and_switches_are_read_at_each_evaluation(jump):
         jump.terminal_model.costs.set_active("stateReg", True)
 
 
-def test_runs_split_where_other_models_leave_a_wide_hole(walk):
-    """The walk's impulse knots carry their own stateReg (other weights), one step's
-    knots apart: sharing it would evaluate it on the knots between with weight 0."""
-    for term in walk.shared.terms:
+def test_impulse_knots_share_the_walk_regularization(walk):
+    """The walk's impulse knots regularize the state with weights of their own: the shared
+    term weights their rows with them."""
+    impulses = [a for m, a, b in walk.segments if not m.integrator.timed]
+    assert len(impulses) > 1
+    assert all("stateReg" in walk.shared.skipped(a) for a in impulses)
+    _check_equal_to_segments(walk, *_iterate(walk))
+
+
+def test_runs_split_where_other_models_leave_a_wide_hole():
+    """Knots of a model that carries another regularization object, more than MAX_GAP of
+    them between two knots that share one: sharing would evaluate it on them with weight 0."""
+    state = StateMultibody(erd.load("anymal").model)
+    gaits = [QuadrupedGait(state, ANYMAL_FEET) for _ in range(2)]
+    mine, other = (g.walking(g.x0, 0.25, 0.15, 1e-2, 4, 2) for g in gaits)
+    a, b = mine.running_models[0], other.running_models[0]
+    problem = ShootingProblem(mine.x0, [a] * 2 + [b] * (MAX_GAP + 1) + [a] * 2, mine.terminal_model)
+    for term in problem.shared.terms:
         starts = sorted(a for _, _, a, _ in term.members)
         ends = sorted(b for _, _, _, b in term.members)
         assert all(a - b <= MAX_GAP for a, b in zip(starts[1:], ends[:-1]))
-    impulses = [a for m, a, b in walk.segments if not m.integrator.timed]
-    assert len(impulses) > 1
-    assert all("stateReg" not in walk.shared.skipped(a) for a in impulses)
-    _check_equal_to_segments(walk, *_iterate(walk))
+    last = problem.T - 2
+    assert "stateReg" not in problem.shared.skipped(0)  # alone on its side of the hole
+    assert "stateReg" in problem.shared.skipped(last) and "stateReg" in problem.shared.skipped(problem.T)
+    _check_equal_to_segments(problem, *_iterate(problem))

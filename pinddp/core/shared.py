@@ -11,6 +11,10 @@ inactive or another model's knot lies between. The segments skip those terms, an
 problem adds the shared ones to its stacks after collecting the segments' results
 (`ShootingProblem._evaluate`).
 
+Members may weight the residual's entries differently (WeightedQuadratic activations of
+their own: a gait's impulse knots regularize the state with weights of theirs); the
+shared term then weights each knot's entries by its model's weights.
+
 Only residuals that read nothing but the knots' x and u are shared (`Residual.xu_only`):
 their values do not depend on which model's kinematics or dynamics data they see. The
 membership (which models carry which shared term under which name) is fixed when the
@@ -21,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .activations import WeightedQuadratic
+
 __all__ = ["SharedTerms", "SharedTerm"]
 
 
@@ -29,10 +35,17 @@ class SharedTerm:
     ranges a..b (the terminal knot: T..T+1) of the models that carry it."""
 
     def __init__(self, residual, activation, members, T: int):
-        self.residual, self.activation, self.members = residual, activation, list(members)
+        self.residual, self.members = residual, list(members)
         self.lo = min(a for _, _, a, _ in self.members)
         self.hi = max(b for _, _, _, b in self.members)
         self.running = self.hi <= T  # no terminal knot: the control rows exist
+        acts = {id(m.costs.terms[name].activation): m.costs.terms[name].activation for m, name, _, _ in self.members}
+        if len(acts) > 1 and not activation.is_quadratic:  # WeightedQuadratic ones (_key): each member's weights
+            W = np.zeros((self.hi - self.lo, residual.nr))
+            for model, name, a, b in self.members:
+                W[a - self.lo:b - self.lo] = model.costs.terms[name].activation.weights
+            activation = _KnotWeightedQuadratic(W)
+        self.activation = activation
 
     def weights(self, w: np.ndarray) -> np.ndarray:
         """w (hi - lo,): each member knot's weight times its model's cost scale, 0 elsewhere."""
@@ -68,6 +81,24 @@ class _TermData:
         self.stacks = _Stacks(pdata, term.lo, term.hi, term.running)
 
 
+class _KnotWeightedQuadratic(WeightedQuadratic):
+    """WeightedQuadratic with a row of weights per knot, W (n, nr) (WeightedQuadratic's
+    operations broadcast over them)."""
+
+    def __init__(self, W):
+        self.weights = W
+        self.nr = W.shape[1]
+
+
+def _key(term):
+    """What a term must share with another to be evaluated with it: its residual object and
+    its activation (every Quadratic is the same function; WeightedQuadratic terms differ by
+    their weights only, which the shared term applies per knot; others by identity)."""
+    act = term.activation
+    kind = None if act.is_quadratic else "weighted" if type(act) is WeightedQuadratic else id(act)
+    return id(term.residual), kind
+
+
 # a run of shared knots steps over at most this many knots of other models (evaluated
 # with weight 0); a wider hole splits it. Measured on talos_legs, a state residual's
 # derivatives cost about 42 us per evaluation plus 4 us per knot (values 16 + 1.2),
@@ -86,9 +117,7 @@ class SharedTerms:
         for model, a, b in [*problem.segments, (problem.terminal_model, T, T + 1)]:
             for name, term in model.costs.terms.items():
                 if term.residual.xu_only:
-                    # (every Quadratic is the same function: only other activations by identity)
-                    key = (id(term.residual), None if term.activation.is_quadratic else id(term.activation))
-                    groups.setdefault(key, (term.residual, term.activation, []))[2].append((model, name, a, b))
+                    groups.setdefault(_key(term), (term.residual, term.activation, []))[2].append((model, name, a, b))
         self.terms = []
         for residual, activation, members in groups.values():
             run = members[:1]  # members come in knot order

@@ -132,8 +132,9 @@ class _Gait:
         # one residual and activation object per regularization, shared by the models of
         # every knot that carries it: the problem evaluates each once over all those knots
         # (pinddp.core.shared); changing one model's reference changes them all
+        # (the impulse knots' regularization: the same residual under weights of its own)
         self.state_reg = (StateResidual(state, self.nu, self.x_ref), WeightedQuadratic(self.state_weights))
-        self.impulse_reg = (StateResidual(state, self.nu, self.x_ref), WeightedQuadratic(self.impulse_weights))
+        self.impulse_reg = (self.state_reg[0], WeightedQuadratic(self.impulse_weights))
         self.ctrl_reg = (JointEffortResidual(state, self.nu, na=self.actuation.nu) if self.inverse
                          else ControlResidual(state, self.nu))
 
