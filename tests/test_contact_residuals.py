@@ -272,3 +272,47 @@ def test_force_gauss_newton_terms_equal_the_dense_product(talos, curved_knots):
     np.testing.assert_allclose(Sums.Lu, g[:, ndx:], rtol=0, atol=1e-12 * np.abs(g).max())
     flat = [t for t in range(N) if t not in curved_knots]
     assert not Sums.Lxx[flat].any() and not Sums.Lx[flat].any()
+
+
+@pytest.mark.parametrize("standing", [False, True])
+def test_a_cost_sum_gathers_its_force_terms_in_force_space(talos, standing):
+    """Two feet's cones (and, on random knots, a force regularization) of one dynamics in
+    one cost sum: their Gauss-Newton terms, summed in force space and multiplied by the
+    forces' Jacobian once (ForceSpaceTerms), equal the sum over the terms of
+    R^T diag(w Arr) R and R^T (w Ar). standing: all knots but one at rest under the
+    quasi-static controls, their forces inside the cones, so that only the others are
+    multiplied; a second evaluation starts from zero."""
+    state, q, dyn = talos
+    nu, ndx, N = dyn.nu, state.ndx, 6
+    costs = CostSum(state, nu)
+    for foot, w in (("left_sole_link_contact", 3.0), ("right_sole_link_contact", 0.5)):
+        res = WrenchConeResidual(state, nu, dyn, foot, mu=0.7, box=(0.1, 0.05))
+        costs.add(foot, res, w, activation=QuadraticBarrier(res.lower, res.upper))
+    if not standing:
+        costs.add("force", ContactForceResidual(state, nu, dyn, "right_sole_link_contact", np.arange(6.0)), 1e-3)
+    model = ActionModel(dyn, costs, 1e-2)
+    X = np.array([random_knot(state, q, nu, seed=i)[0] for i in range(N)])
+    U = np.array([random_knot(state, q, nu, seed=i)[1] for i in range(N)])
+    if standing:  # (knot 0 keeps its random state and controls)
+        X[1:] = np.r_[q, np.zeros(state.nv)]
+        U[1:] = dyn.quasi_static(X[1])
+    data = model.create_data(N)
+    for _ in range(2):
+        model.calc_diff(data, X, U)
+    H, g = np.zeros((N, ndx + nu, ndx + nu)), np.zeros((N, ndx + nu))
+    for name, term in costs.terms.items():
+        rd, w = data.costs.residuals[name], term.weight * model.cost_scale
+        if term.activation.is_quadratic:
+            Ar, Arr = rd.r, np.ones_like(rd.r)
+        else:
+            ad = data.costs.activations[name]
+            Ar, Arr = ad.Ar, ad.Arr
+        H += np.einsum("nri,nr,nrj->nij", rd.R, w * Arr, rd.R)
+        g += np.einsum("nri,nr->ni", rd.R, w * Ar)
+    live = np.abs(H).sum(axis=(1, 2)) > 0
+    assert live[0] and (np.count_nonzero(live) < N // 2 if standing else live.all())
+    scale = np.abs(H).max()
+    for got, want in ((data.Lxx, H[:, :ndx, :ndx]), (data.Lxu, H[:, :ndx, ndx:]), (data.Luu, H[:, ndx:, ndx:])):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(data.Lx, g[:, :ndx], rtol=0, atol=1e-12 * np.abs(g).max())
+    np.testing.assert_allclose(data.Lu, g[:, ndx:], rtol=0, atol=1e-12 * np.abs(g).max())

@@ -160,6 +160,8 @@ class CostSum:
         """The cost and its Gauss-Newton derivatives, all times scale (the weights carry it:
         no pass over the stacks afterwards); `skip` as in calc."""
         data.sums[:] = 0.0  # cost, Lx, Lxx, Lu, Luu, Lxu
+        for acc in data.deferred.values():  # (nothing left over from an evaluation that raised)
+            acc.clear()
         for term in self._active(skip):
             rd = data.residuals[term.name]
             term.residual.calc_diff(rd, kin, X, U)

@@ -88,7 +88,8 @@ class ContactForceResidual(Residual):
         self.A = np.eye(nc) if rows is None else np.array(rows, dtype=float)
         self.A.flags.writeable = False
         # the outer products of A's rows (nr, nc * nc): A^T diag(c) A = (c @ AA) for each knot
-        self._AA = np.einsum("ri,rj->rij", self.A, self.A).reshape(self.A.shape[0], nc * nc)
+        self.AA = np.einsum("ri,rj->rij", self.A, self.A).reshape(self.A.shape[0], nc * nc)
+        self.AA.flags.writeable = False
         super().__init__(state, nu, self.A.shape[0])
         self.reference = np.zeros(nc) if reference is None else reference
 
@@ -165,6 +166,10 @@ class ForceSpaceTerms:
         self.H = np.zeros((N, nc, nc))
         self.D = None  # the forces' Jacobian, set by the first term of a linearization
 
+    def clear(self) -> None:
+        """Forget the terms added so far (the next `add` starts from zero)."""
+        self.D = None
+
     def add(self, residual, data, w: float, Ar, Arr) -> None:
         if not np.count_nonzero(Arr) and not np.count_nonzero(Ar):  # (a fifth of ndarray.any's cost)
             return
@@ -175,7 +180,7 @@ class ForceSpaceTerms:
         cols, A = residual.cols, residual.A
         nc = A.shape[1]
         self.g[:, cols] += np.matmul(w * Ar, A)
-        self.H[:, cols, cols] += np.matmul(w * Arr, residual._AA).reshape(-1, nc, nc)
+        self.H[:, cols, cols] += np.matmul(w * Arr, residual.AA).reshape(-1, nc, nc)
 
     def flush(self, L) -> None:
         """Add the summed terms to L (Lx, Lxx and, at running knots, Lu, Lxu, Luu); clear."""
