@@ -136,9 +136,9 @@ class ContactForceResidual(Residual):
         self.add_activation_gauss_newton(data, w, data.r, np.ones_like(data.r), L)
 
     def add_activation_gauss_newton(self, data, w: float, Ar, Arr, L):
-        """The Gauss-Newton terms (see Residual) through the force Jacobian D = df (R = A D):
-        g = D^T A^T (w Ar), H = D^T (A^T diag(w Arr) A) D (N, ndx + nu, ndx + nu), split
-        into Lxx, Lxu, Luu. In a cost sum the force-space factors A^T (w Ar) and
+        """The Gauss-Newton terms (see Residual) through the contact's force Jacobian
+        D = data.df (R = A D): g = D^T A^T (w Ar), H = D^T (A^T diag(w Arr) A) D
+        (N, ndx + nu, ndx + nu), split into Lxx, Lxu, Luu. In a cost sum the force-space factors A^T (w Ar) and
         A^T diag(w Arr) A of all the force terms of one dynamics are summed first
         (`ForceSpaceTerms`), then multiplied by D once; elsewhere (no `deferred` on L) at once."""
         deferred = getattr(L, "deferred", None)
@@ -204,6 +204,7 @@ class ForceSpaceTerms:
             L.Lu[rows] += gz[:, ndx:]
             L.Lxu[rows] += Hz[:, :ndx, ndx:]
             L.Luu[rows] += Hz[:, ndx:, ndx:]
+
 
 def friction_cone(mu: float = 0.7, nf: int = 4, rotation=None, inner: bool = False,
                   min_force: float = 0.0, max_force: float = np.inf):
