@@ -1,6 +1,7 @@
 """Paired A/B timing of two pinddp source trees on the bench's gait problems.
 
     python scripts/ab_gaits.py TREE_A TREE_B [--gaits talos_jumping,talos_walking] [--pairs 8] [--reps 3]
+                               [--python-a PY] [--python-b PY]
 
 TREE_A and TREE_B are checkouts (e.g. `git worktree add /tmp/old <commit>`). Each pair
 runs one process per tree, in alternating order; a process imports pinddp from its tree,
@@ -8,6 +9,10 @@ builds each gait of pinddp.bench.gaits.GAIT_TASKS (without Crocoddyl), solves it
 warm up and reports the best of --reps FDDP solves (process CPU time). This machine's
 speed drifts by up to 2x within minutes, so the figure printed is the median over the
 pairs of the ratio B / A (and its range), not a ratio of medians.
+
+--python-a / --python-b run a side under another interpreter (default: this one), e.g.
+the same tree under the venvs of two Pinocchio versions:
+`python scripts/ab_gaits.py . . --python-b /path/to/pin41-venv/bin/python`.
 """
 from __future__ import annotations
 
@@ -36,12 +41,14 @@ for name in sys.argv[2].split(","):
         res = FDDP(problem, th_stop=gait.th_stop).solve(*problem.initial_guess())
         best = min(best, time.process_time() - t)
     out[name] = [1e3 * best, res.iterations, res.cost]
+import pinocchio
+out["_pinocchio"] = pinocchio.__version__
 print(json.dumps(out))
 """
 
 
-def _run(tree: str, gaits: str, reps: int) -> dict:
-    done = subprocess.run([sys.executable, "-c", _CHILD, os.path.abspath(tree), gaits, str(reps)],
+def _run(python: str, tree: str, gaits: str, reps: int) -> dict:
+    done = subprocess.run([python, "-c", _CHILD, os.path.abspath(tree), gaits, str(reps)],
                           capture_output=True, text=True, check=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -53,12 +60,16 @@ def main(argv=None) -> None:
     ap.add_argument("--gaits", default="talos_jumping,talos_walking")
     ap.add_argument("--pairs", type=int, default=8)
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--python-a", default=sys.executable)
+    ap.add_argument("--python-b", default=sys.executable)
     a = ap.parse_args(argv)
     runs = {"A": [], "B": []}
     for i in range(a.pairs):
         order = ("A", "B") if i % 2 else ("B", "A")
         for tag in order:
-            runs[tag].append(_run(a.tree_a if tag == "A" else a.tree_b, a.gaits, a.reps))
+            side = (a.python_a, a.tree_a) if tag == "A" else (a.python_b, a.tree_b)
+            runs[tag].append(_run(*side, a.gaits, a.reps))
+    print(f"pinocchio: A {runs['A'][0]['_pinocchio']}, B {runs['B'][0]['_pinocchio']}")
     for name in a.gaits.split(","):
         ta = [r[name][0] for r in runs["A"]]
         tb = [r[name][0] for r in runs["B"]]
