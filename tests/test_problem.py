@@ -193,6 +193,50 @@ def test_segments_and_list_of_models_equal_single_model():
             np.testing.assert_allclose(getattr(d, a), ref, atol=1e-12 * max(1.0, np.abs(ref).max()), err_msg=a)
 
 
+def _each_segment_forms_its_own(problem, data, xs, us):
+    """Whether the problem's Fx, Fu (some formed over runs of segments at once) equal, to
+    the bit, those of each segment's model evaluating its knots alone."""
+    for m, a, b in problem.segments:
+        own = m.create_data(b - a)
+        m.calc_diff(own, xs[a:b], us[a:b])
+        if not (np.array_equal(own.Fx, data.Fx[a:b]) and np.array_equal(own.Fu, data.Fu[a:b])):
+            return False
+    return True
+
+
+def test_adjacent_euler_segments_form_their_jacobians_at_once():
+    """Adjacent segments under symplectic Euler with one dt form Fx, Fu in one pass
+    (pinddp.core.problem._TimedRun); an RK4 segment or another dt ends the run."""
+    p1 = _pinddp_problem("talos_arm", "euler", "forward", _spec("talos_arm"))
+    run = p1.running_models[0]
+    twin = ActionModel(run.dynamics, run.costs, DT, "euler")
+    rk4 = ActionModel(run.dynamics, run.costs, DT, "rk4")
+    slower = ActionModel(run.dynamics, run.costs, 2 * DT, "euler")
+    models = [run, twin, twin, rk4, run, slower, slower, run]
+    problem = ShootingProblem(p1.x0, models, p1.terminal_model)
+    xs, us = _trajectory(problem)
+    data = problem.create_data()
+    problem.calc_diff(data, xs, us)
+    assert [(r.lo, r.hi) for r in data.runs] == [(0, 3)]  # run + twin; rk4; run; slower; run
+    assert _each_segment_forms_its_own(problem, data, xs, us)
+
+
+def test_a_gait_forms_its_jacobians_over_the_phases_between_impacts():
+    """The talos jump: ground, takeoff and flight (free flyer, contact dynamics) in one run
+    up to the touch-down knot, its Fx, Fu those of each segment alone, to the bit."""
+    from pinddp.bench.gaits import GAIT_TASKS, build
+    problem = build(GAIT_TASKS["talos_jumping"], with_croc=False)[0]
+    rng = np.random.default_rng(4)
+    xs, us = problem.initial_guess()
+    xs = problem.state.integrate(xs, 0.01 * rng.standard_normal((problem.T + 1, problem.state.ndx)))
+    us = us + rng.standard_normal(us.shape)
+    data = problem.create_data()
+    problem.calc_diff(data, xs, us)
+    touchdown = next(a for m, a, b in problem.segments if not m.integrator.timed)
+    assert [(r.lo, r.hi, len(r.members)) for r in data.runs] == [(0, touchdown, 3)]
+    assert _each_segment_forms_its_own(problem, data, xs, us)
+
+
 def test_rollout_step_and_quasi_static():
     spec = _spec("kinova")
     p = _pinddp_problem("kinova", "euler", "forward", spec)

@@ -117,17 +117,21 @@ class ActionModel:
         knot t of segment a..b alone); None: the N knots are the whole segment, in order."""
         return ActionData(self, int(N), rows)
 
-    def _knots(self, data, X, U, derivatives, dynamics_ready=False):
-        """Dynamics (running) or kinematics (terminal) for every knot; frames gathered."""
+    def _knots(self, data, X, U, derivatives, dynamics_ready=False, jacobians=True):
+        """Dynamics (running) or kinematics (terminal) for every knot; frames gathered.
+        jacobians=False: the integrator leaves Fx, Fu (see `calc_diff`)."""
         if self.terminal:
             data.kin.evaluate(X, derivatives)
             return
+        kw = {} if jacobians else {"jacobians": False}
         if dynamics_ready:
-            self.integrator.calc_diff(data.integ, self.state, self.dynamics, X, U, self.dt, evaluated=True)
+            self.integrator.calc_diff(data.integ, self.state, self.dynamics, X, U, self.dt, evaluated=True, **kw)
             return
         on_knot = data.kin.gatherer(derivatives)
-        step = self.integrator.calc_diff if derivatives else self.integrator.calc
-        step(data.integ, self.state, self.dynamics, X, U, self.dt, on_knot)
+        if derivatives:
+            self.integrator.calc_diff(data.integ, self.state, self.dynamics, X, U, self.dt, on_knot, **kw)
+        else:
+            self.integrator.calc(data.integ, self.state, self.dynamics, X, U, self.dt, on_knot)
 
     def calc(self, data: ActionData, X, U=None, skip=()) -> np.ndarray:
         """Next states and costs of N knots. X: (N, nx), U: (N, nu) or None (terminal);
@@ -168,11 +172,14 @@ class ActionModel:
             data.penalty.calc(data, X, U)
         return data.cost
 
-    def calc_diff(self, data: ActionData, X, U=None, dynamics_ready: bool = False, skip=()) -> None:
+    def calc_diff(self, data: ActionData, X, U=None, dynamics_ready: bool = False, skip=(),
+                  jacobians: bool = True) -> None:
         """Values and first-order (Gauss-Newton) derivatives of N knots. dynamics_ready:
         the dynamics derivatives and frames at (X, U) are in data already (a forward pass
-        with derivatives, pinddp.solvers.rollout, left them); skip: as in calc."""
-        self._knots(data, X, U, True, dynamics_ready)
+        with derivatives, pinddp.solvers.rollout, left them); skip: as in calc;
+        jacobians=False: Fx, Fu are left to the problem, which forms them over adjacent
+        segments at once (only for an integrator with `jacobians`: pinddp.core.problem)."""
+        self._knots(data, X, U, True, dynamics_ready, jacobians)
         self.costs.calc_diff(data.costs, data.kin, X, U, self.cost_scale, skip)
         if self.dummy_controls:
             diagonals(data.Luu)[:] += 1.0

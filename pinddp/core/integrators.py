@@ -104,21 +104,29 @@ class Euler:
         return dynamics.euler_rollout(data, kin, W, U, dt)
 
     def calc_diff(self, data: IntegratorData, state, dynamics, X, U, dt: float, on_knot=None,
-                  evaluated: bool = False):
+                  evaluated: bool = False, jacobians: bool = True):
         """evaluated: the dynamics and their derivatives at (X, U), the next states and the
-        frames are in data already: a forward pass computed them (pinddp.solvers.rollout)."""
-        nq, nv = state.nq, state.nv
+        frames are in data already: a forward pass computed them (pinddp.solvers.rollout).
+        jacobians=False: Fx, Fu are left to the caller (a problem forms them for the knots
+        of adjacent segments at once: `jacobians`, pinddp.core.problem)."""
+        nq = state.nq
         if not evaluated:
             dynamics.evaluate(data.dyn, X, U, True, on_knot)
         if evaluated or getattr(data.dyn, "reused", False):  # the forward pass left the next states too
             vnext = data.xnext[:, nq:]
         else:
             vnext = self._next(data, state, X, dt)
-        d = data.dyn
-        Fx, Fu = data.Fx, data.Fu
+        if jacobians:
+            self.jacobians(data.Fx, data.Fu, data.dyn.da_dx, data.dyn.da_du, X, vnext, state, dt)
+
+    @staticmethod
+    def jacobians(Fx, Fu, da_dx, da_du, X, vnext, state, dt: float) -> None:
+        """Fx (N, ndx, ndx), Fu (N, ndx, nu) of N knots X (N, nx) from the accelerations'
+        derivatives da_dx (N, nv, ndx), da_du (N, nv, nu) and the next velocities vnext (N, nv)."""
+        nq, nv = state.nq, state.nv
         # velocity rows: d v+ = dt da + dv
-        np.multiply(d.da_dx, dt, out=Fx[:, nv:, :])
-        np.multiply(d.da_du, dt, out=Fu[:, nv:, :])
+        np.multiply(da_dx, dt, out=Fx[:, nv:, :])
+        np.multiply(da_du, dt, out=Fu[:, nv:, :])
         np.multiply(Fu[:, nv:, :], dt, out=Fu[:, :nv, :])
         if state.tangent_identity:  # q+ = q (+) dt v+ with identity Jacobians:
             # Fx = [[I, dt I], [0, I]] + [dt^2 da/dx; dt da/dx], the constant added in one pass

@@ -43,10 +43,13 @@ class ProblemData:
         self.Lxx = np.zeros((T + 1, ndx, ndx))
         self.fs = np.zeros((T + 1, ndx))
         self.shared = problem.shared.create_data(self)
+        self.runs = [] if self.single else [_TimedRun(self, members) for members in _timed_runs(self.segments)]
+        self.in_run = {i for run in self.runs for i in run.members}
 
     def collect(self, derivatives: bool) -> None:
-        """Copy the segments' results into the stacks (running) and the terminal row."""
-        for _, a, b, d in self.segments:
+        """Copy the segments' results into the stacks (running) and the terminal row (the
+        Fx, Fu of segments in a `_TimedRun` are formed in the stacks: `form_runs`)."""
+        for i, (_, a, b, d) in enumerate(self.segments):
             self.cost[a:b] = d.cost
             if not self.single:
                 self.xnext[a:b] = d.xnext
@@ -54,13 +57,63 @@ class ProblemData:
                 self.Lx[a:b] = d.Lx
                 self.Lxx[a:b] = d.Lxx
                 if not self.single:
-                    self.Fx[a:b], self.Fu[a:b] = d.Fx, d.Fu
+                    if i not in self.in_run:
+                        self.Fx[a:b], self.Fu[a:b] = d.Fx, d.Fu
                     self.Lu[a:b], self.Lxu[a:b], self.Luu[a:b] = d.Lu, d.Lxu, d.Luu
         dT = self.terminal
         self.cost[-1] = dT.cost[0]
         if derivatives:
             self.Lx[-1] = dT.Lx[0]
             self.Lxx[-1] = dT.Lxx[0]
+
+    def form_runs(self, xs) -> None:
+        """Fx, Fu of the knots of every `_TimedRun`, once collected (xnext in the stacks)."""
+        for run in self.runs:
+            run.form(self, xs)
+
+
+def _timed_runs(segments) -> list:
+    """The runs (segment indices) of two or more adjacent segments whose integrators can form
+    their Jacobians over a stack (`jacobians`: symplectic Euler) with one class and dt."""
+    runs, run = [], []
+    for i, (m, a, b, d) in enumerate(segments):
+        fits = hasattr(m.integrator, "jacobians") and d.integ is not None
+        if run and fits:
+            m0, _, b0, _ = segments[run[-1]]
+            if type(m.integrator) is type(m0.integrator) and m.dt == m0.dt and a == b0:
+                run.append(i)
+                continue
+        if len(run) > 1:
+            runs.append(run)
+        run = [i] if fits else []
+    if len(run) > 1:
+        runs.append(run)
+    return runs
+
+
+class _TimedRun:
+    """Adjacent segments whose integrator's Jacobians (Fx, Fu) are formed in one pass over
+    all their knots lo..hi, into the problem's stacks: each segment's pass pays a fixed
+    numpy set-up (on the talos jump's three first segments, 217 us as three passes, 128
+    as one). The accelerations' derivatives are gathered by copy into buffers of the run."""
+
+    def __init__(self, pdata: ProblemData, members):
+        self.members = members
+        first, last = pdata.segments[members[0]], pdata.segments[members[-1]]
+        self.model, self.lo, self.hi = first[0], first[1], last[2]
+        n, dyn = self.hi - self.lo, first[3].integ.dyn
+        self.da_dx = np.zeros((n, *dyn.da_dx.shape[1:]))
+        self.da_du = np.zeros((n, *dyn.da_du.shape[1:]))
+
+    def form(self, pdata: ProblemData, xs) -> None:
+        lo, hi, m = self.lo, self.hi, self.model
+        for i in self.members:
+            _, a, b, d = pdata.segments[i]
+            self.da_dx[a - lo:b - lo] = d.integ.dyn.da_dx
+            self.da_du[a - lo:b - lo] = d.integ.dyn.da_du
+        nq = m.state.nq
+        m.integrator.jacobians(pdata.Fx[lo:hi], pdata.Fu[lo:hi], self.da_dx, self.da_du, xs[lo:hi],
+                               pdata.xnext[lo:hi, nq:], m.state, m.dt)
 
 
 MAX_BYTES = 4 << 30  # the solver's per-knot buffers must fit in a few GiB
@@ -201,14 +254,17 @@ class ShootingProblem:
                   gaps: bool = True) -> float:
         xs, us = self._trajectory(xs, us)
         skipped = self.shared.skipped
-        for m, a, b, d in data.segments:
+        in_run = data.in_run
+        for i, (m, a, b, d) in enumerate(data.segments):
             if derivatives:
-                m.calc_diff(d, xs[a:b], us[a:b], dynamics_ready, skip=skipped(a))
+                m.calc_diff(d, xs[a:b], us[a:b], dynamics_ready, skip=skipped(a), jacobians=i not in in_run)
             else:
                 m.calc(d, xs[a:b], us[a:b], skip=skipped(a))
         terminal = self.terminal_model
         (terminal.calc_diff if derivatives else terminal.calc)(data.terminal, xs[-1:], skip=skipped(self.T))
         data.collect(derivatives)
+        if derivatives:
+            data.form_runs(xs)
         self.shared.add(data.shared, data, xs, us, derivatives)
         if gaps:
             self._gaps(data, xs)
