@@ -76,8 +76,8 @@ def _timed_runs(segments) -> list:
     """The runs (segment indices) of two or more adjacent segments whose integrators can form
     their Jacobians over a stack (`jacobians`: symplectic Euler) with one class and dt."""
     runs, run = [], []
-    for i, (m, a, b, d) in enumerate(segments):
-        fits = hasattr(m.integrator, "jacobians") and d.integ is not None
+    for i, (m, a, _, _) in enumerate(segments):  # (segments are running knots: each has an integrator)
+        fits = hasattr(m.integrator, "jacobians")
         if run and fits:
             m0, _, b0, _ = segments[run[-1]]
             if type(m.integrator) is type(m0.integrator) and m.dt == m0.dt and a == b0:
