@@ -30,12 +30,13 @@ def walk():
     return gait.walking(gait.x0, 0.25, 0.15, 1e-2, 8, 2)
 
 
-def _iterate(problem, seed=3):
-    """A trajectory away from the reference posture (every residual non-zero)."""
+def _iterate(problem, seed=3, u_noise=0.5):
+    """A trajectory away from the reference posture (every residual non-zero; with large
+    control noise u_noise [N m], forces outside the cones)."""
     rng = np.random.default_rng(seed)
     xs, us = problem.initial_guess()
     dx = 0.05 * rng.standard_normal((problem.T + 1, problem.state.ndx))
-    return problem.state.integrate(xs, dx), us + 0.5 * rng.standard_normal(us.shape)
+    return problem.state.integrate(xs, dx), us + u_noise * rng.standard_normal(us.shape)
 
 
 def _segment_sums(problem, xs, us):
@@ -132,3 +133,66 @@ def test_runs_split_where_other_models_leave_a_wide_hole():
     assert "stateReg" not in problem.shared.skipped(0)  # alone on its side of the hole
     assert "stateReg" in problem.shared.skipped(last) and "stateReg" in problem.shared.skipped(problem.T)
     _check_equal_to_segments(problem, *_iterate(problem))
+
+
+def _cone_flat(problem, xs, us):
+    """Per running knot of the shared cones: whether every cone's barrier is flat there."""
+    group = problem.shared.forces[0]
+    data = problem.create_data()
+    problem.calc_diff(data, xs, us)
+    flat = np.ones(problem.T, dtype=bool)
+    for (res, act, _), (rd, ad, _) in zip(group.terms, data.shared[1][0].terms):
+        flat[group.knots] &= ~ad.Ar.any(axis=1)
+    return flat[group.knots]
+
+
+def test_support_phases_share_their_cones(jump):
+    """The jump's take-off and landed phases have one dynamics object: each sole's cone is
+    one residual, evaluated once over both phases' knots (far apart: the flight lies
+    between) on their forces gathered; the stacks equal each segment evaluating its own."""
+    assert len(jump.shared.forces) == 1
+    group = jump.shared.forces[0]
+    support = [(a, b) for m, a, b in jump.segments if m.integrator.timed and m.dynamics.nc]
+    assert [(a, b) for _, a, b in group.members] == support and len(support) == 2
+    assert support[1][0] - support[0][1] > MAX_GAP
+    assert sorted(names[0] for _, _, names in group.terms) == ["left_sole_link_wrenchCone", "right_sole_link_wrenchCone"]
+    for a, _ in support:
+        assert {"left_sole_link_wrenchCone", "right_sole_link_wrenchCone"} <= jump.shared.skipped(a)
+    xs, us = _iterate(jump, seed=7, u_noise=40.0)
+    flat = _cone_flat(jump, xs, us)
+    assert not flat.all()  # the cones' terms are not zero: the comparison can fail
+    _check_equal_to_segments(jump, xs, us)
+
+
+def test_shared_cones_on_a_few_knots_outside_and_reweighted(jump):
+    """Most knots inside the cones (the force-space terms multiply only the others, mapped
+    to their rows of the problem), and a cone re-weighted in one phase, off in the other."""
+    xs, us = jump.initial_guess()
+    group = jump.shared.forces[0]
+    rng = np.random.default_rng(11)
+    us[group.knots[-1]] += 40.0 * rng.standard_normal(jump.nu)  # the landed phase's last knot out of the cones
+    flat = _cone_flat(jump, xs, us)
+    assert 0 < np.count_nonzero(~flat) < len(flat) // 2
+    _check_equal_to_segments(jump, xs, us)
+    (first, *_), (last, *_) = group.members
+    cone = group.terms[0][2][0]
+    weight = first.costs[cone].weight
+    try:
+        first.costs[cone].weight = 3.0 * weight
+        last.costs.set_active(cone, False)
+        _check_equal_to_segments(jump, *_iterate(jump, seed=9, u_noise=40.0))
+    finally:
+        first.costs[cone].weight = weight
+        last.costs.set_active(cone, True)
+
+
+def test_the_walk_support_phases_share_their_friction_cones(walk):
+    """The quadruped walk's two four-feet support phases: one model, four friction cones
+    shared; the steps' supports (other dynamics) keep their own."""
+    assert len(walk.shared.forces) == 1
+    group = walk.shared.forces[0]
+    assert len(group.members) == 2 and len(group.terms) == 4
+    assert all(m is group.members[0][0] for m, _, _ in group.members)
+    xs, us = _iterate(walk, seed=4, u_noise=20.0)
+    assert not _cone_flat(walk, xs, us).all()
+    _check_equal_to_segments(walk, xs, us)

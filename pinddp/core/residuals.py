@@ -44,6 +44,12 @@ class Residual:
     # r depends on the knot's x and u alone, not on its kinematics or dynamics data: the
     # problem may evaluate it over the knots of several models at once (pinddp.core.shared)
     xu_only = False
+    # the fields of the knot's dynamics data (kin.dynamics) r reads, and those its Jacobian
+    # reads besides: the problem may evaluate it over the knots of several models with one
+    # dynamics object at once, on those fields gathered (pinddp.core.shared); such a
+    # residual's Gauss-Newton terms must add to the rows `L.rows` of L when L has them
+    dynamics_fields: tuple = ()
+    dynamics_jacobian_fields: tuple = ()
 
     def __init__(self, state, nu: int, nr: int):
         self.state, self.nu, self.nr, self.nv = state, nu, nr, state.nv

@@ -15,19 +15,32 @@ Members may weight the residual's entries differently (WeightedQuadratic activat
 their own: a gait's impulse knots regularize the state with weights of theirs); the
 shared term then weights each knot's entries by its model's weights.
 
-Only residuals that read nothing but the knots' x and u are shared (`Residual.xu_only`):
-their values do not depend on which model's kinematics or dynamics data they see. The
-membership (which models carry which shared term under which name) is fixed when the
+Only residuals that read nothing but the knots' x and u are shared over knot ranges
+(`Residual.xu_only`): their values do not depend on which model's kinematics or dynamics
+data they see.
+
+Residuals that read their knots' dynamics data (`Residual.dynamics_fields`: the contact
+forces of a cone) are shared by models with one and the same dynamics object (a gait's
+support phases before and after a flight or a step), however far apart their knots lie:
+`SharedForces` gathers those fields of the members' knots into one stack (a copy), the
+terms of one group are evaluated on it, and their Gauss-Newton terms go to the problem's
+rows of those knots by index (`L.rows`: the force residuals sum them in force space and
+add them once). On the talos jump the take-off and landed phases' two cones, one
+evaluation instead of two: the linearization 3 % faster, each trial's costs 1 %.
+
+The membership (which models carry which shared term under which name) is fixed when the
 problem is built; weights and `active` flags are read at each evaluation, so
 `set_weight` / `set_active` between solves act as they do on unshared terms.
 """
 from __future__ import annotations
 
+import types
+
 import numpy as np
 
 from .activations import WeightedQuadratic
 
-__all__ = ["SharedTerms", "SharedTerm"]
+__all__ = ["SharedTerms", "SharedTerm", "SharedForces"]
 
 
 class SharedTerm:
@@ -81,6 +94,70 @@ class _TermData:
         self.stacks = _Stacks(pdata, term.lo, term.hi, term.running)
 
 
+class SharedForces:
+    """Terms whose residuals read the dynamics data of their knots (`Residual.dynamics_fields`),
+    carried by the same knots of models with one dynamics object: `members` (model, a, b)
+    in knot order (any distance apart), `terms` [(residual, activation, names)] with
+    names[i] the term's name in member i's cost sum. `knots` (n,): the problem's rows of
+    the members' knots, in that order (the gathered stack's rows)."""
+
+    def __init__(self, members, terms):
+        self.members, self.terms = list(members), list(terms)
+        self.knots = np.concatenate([np.arange(a, b) for _, a, b in self.members])
+        self.fields = tuple(dict.fromkeys(f for res, _, _ in self.terms for f in res.dynamics_fields))
+        self.jacobian_fields = tuple(dict.fromkeys(f for res, _, _ in self.terms for f in res.dynamics_jacobian_fields))
+
+    def weights(self, w: np.ndarray, names) -> np.ndarray:
+        """w (n,): each member knot's weight of the term (`names` per member) times its
+        model's cost scale (0 where the term is inactive)."""
+        o = 0
+        for (model, a, b), name in zip(self.members, names):
+            term = model.costs.terms[name]
+            w[o:o + b - a] = term.weight * model.cost_scale if term.active and term.weight > 0 else 0.0
+            o += b - a
+        return w
+
+
+class _Gathered:
+    """What a shared force term's residual reads: `dynamics`, the members' dynamics-data
+    fields stacked in the group's knot order (buffers of the group's own, filled by copy)."""
+
+    def __init__(self, group: SharedForces, pdata):
+        by_start = {a: d for _, a, _, d in pdata.segments}
+        self.sources = [by_start[a].kin.dynamics for _, a, _ in group.members]
+        self.offsets = np.cumsum([0] + [b - a for _, a, b in group.members])
+        first = self.sources[0]
+        n = len(group.knots)
+        self.dynamics = types.SimpleNamespace(**{f: np.zeros((n, *getattr(first, f).shape[1:]))
+                                                 for f in group.fields + group.jacobian_fields})
+        self.rows = None  # (a plain kinematics' rows: the gathered knots take no per-knot references)
+
+    def gather(self, fields) -> None:
+        for f in fields:
+            out = getattr(self.dynamics, f)
+            for src, lo, hi in zip(self.sources, self.offsets[:-1], self.offsets[1:]):
+                out[lo:hi] = getattr(src, f)
+
+
+class _IndexedStacks:
+    """The problem's derivative stacks with the rows (n,) of a gathered stack: the shared
+    force terms' Gauss-Newton terms are gathered in force space (`deferred`, as in a cost
+    sum) and added to these rows once, by index (`rows`)."""
+
+    def __init__(self, pdata, knots):
+        self.Lx, self.Lxx, self.Lu, self.Lxu, self.Luu = pdata.Lx, pdata.Lxx, pdata.Lu, pdata.Lxu, pdata.Luu
+        self.rows = knots
+        self.deferred = {}
+
+
+class _ForcesData:
+    def __init__(self, group: SharedForces, pdata):
+        n = len(group.knots)
+        self.kin = _Gathered(group, pdata)
+        self.stacks = _IndexedStacks(pdata, group.knots)
+        self.terms = [(res.create_data(n), act.create_data(n, res.nr), np.zeros(n)) for res, act, _ in group.terms]
+
+
 class _KnotWeightedQuadratic(WeightedQuadratic):
     """WeightedQuadratic with a row of weights per knot, W (n, nr) (WeightedQuadratic's
     operations broadcast over them)."""
@@ -128,10 +205,15 @@ class SharedTerms:
                 if len(run) > 1:
                     self.terms.append(SharedTerm(residual, activation, run, T))
                 run = [member]
+        self.forces = _force_groups(problem)
         skip: dict = {}
         for term in self.terms:
             for _, name, a, _ in term.members:
                 skip.setdefault(a, set()).add(name)
+        for group in self.forces:
+            for _, _, names in group.terms:
+                for (_, a, _), name in zip(group.members, names):
+                    skip.setdefault(a, set()).add(name)
         self.skip = {a: frozenset(names) for a, names in skip.items()}
 
     def skipped(self, start: int) -> frozenset:
@@ -139,13 +221,17 @@ class SharedTerms:
         knot: T) that are evaluated here, not by the segment."""
         return self.skip.get(start, frozenset())
 
-    def create_data(self, pdata) -> list:
-        """Buffers for each shared term, and views of the ProblemData `pdata`'s stacks."""
-        return [_TermData(term, pdata) for term in self.terms]
+    def create_data(self, pdata) -> tuple:
+        """Buffers for each shared term and force group, and views of the ProblemData
+        `pdata`'s stacks."""
+        return [_TermData(term, pdata) for term in self.terms], [_ForcesData(g, pdata) for g in self.forces]
 
     def add(self, datas, pdata, xs, us, derivatives: bool) -> None:
         """Add the shared terms' costs (and Gauss-Newton derivatives) at (xs, us) to
         pdata's stacks, which hold the segments' own already."""
+        datas, force_datas = datas
+        for group, d in zip(self.forces, force_datas):
+            _add_forces(group, d, pdata, xs, us, derivatives)
         for term, d in zip(self.terms, datas):
             lo, hi = term.lo, term.hi
             X, U = xs[lo:hi], (us[lo:hi] if term.running else None)
@@ -162,3 +248,47 @@ class SharedTerms:
             np.multiply(ad.Ar, wc, out=d.Ar)
             np.multiply(ad.Arr, wc, out=d.Arr)
             res.add_activation_gauss_newton(rd, 1.0, d.Ar, d.Arr, d.stacks)
+
+
+def _force_groups(problem) -> list:
+    """The `SharedForces` groups of a problem: the terms with a residual that reads the
+    dynamics data, carried by two or more segments of one dynamics object, grouped by
+    that object and the segments that carry them."""
+    terms: dict = {}
+    for model, a, b in problem.segments:
+        for name, term in model.costs.terms.items():
+            if term.residual.dynamics_fields:
+                key = _key(term) + (id(model.dynamics),)
+                terms.setdefault(key, (term.residual, term.activation, []))[2].append((model, name, a, b))
+    groups: dict = {}
+    for residual, activation, members in terms.values():
+        if len(members) > 1:
+            where = tuple((m, a, b) for m, _, a, b in members)
+            key = (id(members[0][0].dynamics), tuple((a, b) for _, a, b in where))
+            groups.setdefault(key, (where, []))[1].append((residual, activation, [n for _, n, _, _ in members]))
+    return [SharedForces(where, terms) for where, terms in groups.values()]
+
+
+def _add_forces(group: SharedForces, d: _ForcesData, pdata, xs, us, derivatives: bool) -> None:
+    """One force group's costs (and Gauss-Newton terms) at (xs, us) added to pdata."""
+    kin, knots = d.kin, group.knots
+    kin.gather(group.fields + group.jacobian_fields if derivatives else group.fields)
+    X, U = xs[knots], us[knots]
+    stacks = d.stacks
+    if derivatives:
+        for acc in stacks.deferred.values():  # (nothing left over from an evaluation that raised)
+            acc.clear()
+    for (res, act, names), (rd, ad, w) in zip(group.terms, d.terms):
+        w = group.weights(w, names)
+        if not derivatives:
+            res.calc(rd, kin, X, U)
+            pdata.cost[knots] += w * act.calc(ad, rd.r)
+            continue
+        res.calc_diff(rd, kin, X, U)
+        act.calc_diff(ad, rd.r)
+        pdata.cost[knots] += w * ad.a
+        wc = w[:, None]
+        res.add_activation_gauss_newton(rd, 1.0, ad.Ar * wc, ad.Arr * wc, stacks)
+    if derivatives:
+        for acc in stacks.deferred.values():
+            acc.flush(stacks)

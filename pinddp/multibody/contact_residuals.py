@@ -75,6 +75,7 @@ class ContactForceResidual(Residual):
 
     kind = "contact_force"
     uses_q = uses_v = uses_u = True
+    dynamics_fields, dynamics_jacobian_fields = ("f",), ("df",)
 
     def __init__(self, state, nu: int, dynamics, contact: str, reference=None, rows=None):
         if not isinstance(dynamics, ContactDynamics):
@@ -183,7 +184,9 @@ class ForceSpaceTerms:
         self.H[:, cols, cols] += np.matmul(w * Arr, residual.AA).reshape(-1, nc, nc)
 
     def flush(self, L) -> None:
-        """Add the summed terms to L (Lx, Lxx and, at running knots, Lu, Lxu, Luu); clear."""
+        """Add the summed terms to L (Lx, Lxx and, at running knots, Lu, Lxu, Luu), to its
+        rows `L.rows` (N,) when it has them (the problem's stacks under terms shared by
+        several segments, pinddp.core.shared), else to its N rows; clear."""
         D, g, H = self.D, self.g, self.H
         if D is None:
             return
@@ -195,6 +198,9 @@ class ForceSpaceTerms:
         if np.count_nonzero(live) < N // 2:  # most knots inside the cones (a trot's): the others only
             rows = np.flatnonzero(live)
             D, g, H = D[rows], g[rows], H[rows]
+        index = getattr(L, "rows", None)
+        if index is not None:
+            rows = index[rows]
         Dt = np.ascontiguousarray(D.transpose(0, 2, 1))  # (numpy's matmul loops in C on strided operands)
         gz = matvec(Dt, g)
         Hz = np.matmul(Dt, np.matmul(H, D))

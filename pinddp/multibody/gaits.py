@@ -165,7 +165,14 @@ class _Gait:
             costs.add("comTrack", CoMPositionResidual(state, nu, com), 1e6)
         if not terminal:  # cones and controls contribute 0 at Crocoddyl's terminal knot
             for f in support:
-                self.add_cone(costs, dyn, f)
+                # one cone object per (dynamics, foot): the support phases of one dynamics
+                # share it, and the problem evaluates it once over all their knots
+                # (pinddp.core.shared)
+                key = ("cone", id(dyn), f)
+                if key not in cache:
+                    cache[key] = self.cone(dyn, f)
+                name, cone, barrier = cache[key]
+                costs.add(name, cone, 1e1, activation=barrier)
         for f, target in swing:
             costs.add(f"{f}_footTrack", self.foot_residual(f, target), 1e6)
         costs.add("stateReg", self.state_reg[0], 1e1, activation=self.state_reg[1])
@@ -326,7 +333,7 @@ class _Gait:
     def velocity_weights(self, nv):  # pragma: no cover - set by subclasses
         raise NotImplementedError
 
-    def add_cone(self, costs, dyn, foot):  # pragma: no cover - set by subclasses
+    def cone(self, dyn, foot):  # pragma: no cover - set by subclasses
         raise NotImplementedError
 
     def foot_residual(self, foot, target):  # pragma: no cover - set by subclasses
@@ -364,9 +371,10 @@ class QuadrupedGait(_Gait):
     def impulse_state_weights(self, nv):
         return np.r_[[1.0] * 6, [10.0] * (nv - 6), [10.0] * nv]
 
-    def add_cone(self, costs, dyn, foot):
+    def cone(self, dyn, foot):
+        """(term name, residual, activation) of the soft friction cone of `foot` under `dyn`."""
         cone = FrictionConeResidual(self.state, self.nu, dyn, f"{foot}_contact", mu=MU, nf=4, inner=False)
-        costs.add(f"{foot}_frictionCone", cone, 1e1, activation=QuadraticBarrier(cone.lower, cone.upper))
+        return f"{foot}_frictionCone", cone, QuadraticBarrier(cone.lower, cone.upper)
 
     def foot_residual(self, foot, target):
         return FrameTranslationResidual(self.state, self.nu, self.foot_ids[foot], target)
@@ -447,9 +455,10 @@ class BipedGait(_Gait):
     def impulse_state_weights(self, nv):
         return np.r_[[1.0] * 6, [0.1] * (nv - 6), [10.0] * nv]
 
-    def add_cone(self, costs, dyn, foot):
+    def cone(self, dyn, foot):
+        """(term name, residual, activation) of the soft wrench cone of the sole `foot` under `dyn`."""
         cone = WrenchConeResidual(self.state, self.nu, dyn, f"{foot}_contact", mu=MU, box=(0.1, 0.05))
-        costs.add(f"{foot}_wrenchCone", cone, 1e1, activation=QuadraticBarrier(cone.lower, cone.upper))
+        return f"{foot}_wrenchCone", cone, QuadraticBarrier(cone.lower, cone.upper)
 
     def foot_residual(self, foot, target):
         return FramePlacementResidual(self.state, self.nu, self.foot_ids[foot], target)
