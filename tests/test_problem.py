@@ -205,8 +205,8 @@ def _each_segment_forms_its_own(problem, data, xs, us):
 
 
 def test_adjacent_euler_segments_form_their_jacobians_at_once():
-    """Adjacent segments under symplectic Euler with one dt form Fx, Fu in one pass
-    (pinddp.core.problem._TimedRun); an RK4 segment or another dt ends the run."""
+    """Segments under symplectic Euler with one dt form Fx, Fu in one pass
+    (pinddp.core.problem._TimedRun); another dt ends the run."""
     p1 = _pinddp_problem("talos_arm", "euler", "forward", _spec("talos_arm"))
     run = p1.running_models[0]
     twin = ActionModel(run.dynamics, run.costs, DT, "euler")
@@ -217,7 +217,8 @@ def test_adjacent_euler_segments_form_their_jacobians_at_once():
     xs, us = _trajectory(problem)
     data = problem.create_data()
     problem.calc_diff(data, xs, us)
-    assert [(r.lo, r.hi) for r in data.runs] == [(0, 3)]  # run + twin; rk4; run; slower; run
+    # run + twin, over the rk4 knot (a hole), + run; slower (another dt) ends it; run alone
+    assert [(r.lo, r.hi, r.holes) for r in data.runs] == [(0, 5, [2])]
     assert _each_segment_forms_its_own(problem, data, xs, us)
 
 
@@ -232,8 +233,29 @@ def test_a_gait_forms_its_jacobians_over_the_phases_between_impacts():
     us = us + rng.standard_normal(us.shape)
     data = problem.create_data()
     problem.calc_diff(data, xs, us)
-    touchdown = next(a for m, a, b in problem.segments if not m.integrator.timed)
-    assert [(r.lo, r.hi, len(r.members)) for r in data.runs] == [(0, touchdown, 3)]
+    touchdown = [i for i, (m, a, b) in enumerate(problem.segments) if not m.integrator.timed]
+    assert len(touchdown) == 1 and problem.segments[touchdown[0]][2] - problem.segments[touchdown[0]][1] == 1
+    # the landed phase joins the run over the touch-down knot, whose rows are its own
+    assert [(r.lo, r.hi, r.members, r.holes) for r in data.runs] == [(0, problem.T, [0, 1, 2, 4], touchdown)]
+    assert _each_segment_forms_its_own(problem, data, xs, us)
+    assert not np.array_equal(data.Fx[problem.segments[touchdown[0]][1]], data.Fx[0])
+
+
+def test_a_run_steps_over_short_holes_only():
+    """Segments of another integrator between two Euler segments: up to MAX_HOLE knots in
+    all they are a hole of the run (their own Fx, Fu kept), more end it."""
+    from pinddp.core.problem import MAX_HOLE
+    p1 = _pinddp_problem("talos_arm", "euler", "forward", _spec("talos_arm"))
+    run = p1.running_models[0]
+    rk4 = ActionModel(run.dynamics, run.costs, DT, "rk4")
+    other = ActionModel(run.dynamics, run.costs, DT, "rk4")
+    assert MAX_HOLE == 2  # (the T = 8 knots below are laid out for it)
+    models = [run, rk4, rk4, run, rk4, other, other, run]  # holes of 2 knots, then 3 (two segments)
+    problem = ShootingProblem(p1.x0, models, p1.terminal_model)
+    xs, us = _trajectory(problem)
+    data = problem.create_data()
+    problem.calc_diff(data, xs, us)
+    assert [(r.lo, r.hi, r.members, r.holes) for r in data.runs] == [(0, 4, [0, 2], [1])]
     assert _each_segment_forms_its_own(problem, data, xs, us)
 
 

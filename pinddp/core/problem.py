@@ -43,8 +43,10 @@ class ProblemData:
         self.Lxx = np.zeros((T + 1, ndx, ndx))
         self.fs = np.zeros((T + 1, ndx))
         self.shared = problem.shared.create_data(self)
-        self.runs = [] if self.single else [_TimedRun(self, members) for members in _timed_runs(self.segments)]
+        self.runs = [] if self.single else [_TimedRun(self, members, holes)
+                                            for members, holes in _timed_runs(self.segments)]
         self.in_run = {i for run in self.runs for i in run.members}
+        self.in_hole = {i for run in self.runs for i in run.holes}
 
     def collect(self, derivatives: bool) -> None:
         """Copy the segments' results into the stacks (running) and the terminal row (the
@@ -57,7 +59,7 @@ class ProblemData:
                 self.Lx[a:b] = d.Lx
                 self.Lxx[a:b] = d.Lxx
                 if not self.single:
-                    if i not in self.in_run:
+                    if i not in self.in_run and i not in self.in_hole:  # (a hole's: after its run's pass)
                         self.Fx[a:b], self.Fu[a:b] = d.Fx, d.Fu
                     self.Lu[a:b], self.Lxu[a:b], self.Luu[a:b] = d.Lu, d.Lxu, d.Luu
         dT = self.terminal
@@ -72,22 +74,35 @@ class ProblemData:
             run.form(self, xs)
 
 
+# a run steps over at most this many knots of other integrators (a gait's touch-down
+# knot): formed with the run (3-4 us a knot) and then overwritten by their own, against
+# the 30-45 us of fixed set-up a separate pass costs (the talos jump's landed phase)
+MAX_HOLE = 2
+
+
 def _timed_runs(segments) -> list:
-    """The runs (segment indices) of two or more adjacent segments whose integrators can form
-    their Jacobians over a stack (`jacobians`: symplectic Euler) with one class and dt."""
-    runs, run = [], []
-    for i, (m, a, _, _) in enumerate(segments):  # (segments are running knots: each has an integrator)
+    """The runs (member segment indices, hole segment indices) of two or more segments
+    whose integrators can form their Jacobians over a stack (`jacobians`: symplectic
+    Euler) with one class and dt, adjacent or apart by holes: segments of other
+    integrators of at most MAX_HOLE knots in all between two members."""
+    runs, run, holes, pending = [], [], [], []
+    for i, (m, a, b, _) in enumerate(segments):  # (segments are running knots: each has an integrator)
         fits = hasattr(m.integrator, "jacobians")
         if run and fits:
-            m0, _, b0, _ = segments[run[-1]]
-            if type(m.integrator) is type(m0.integrator) and m.dt == m0.dt and a == b0:
+            m0 = segments[run[-1]][0]
+            if type(m.integrator) is type(m0.integrator) and m.dt == m0.dt:
                 run.append(i)
+                holes += pending
+                pending = []
                 continue
+        if run and not fits and sum(segments[j][2] - segments[j][1] for j in pending) + b - a <= MAX_HOLE:
+            pending.append(i)  # a hole, if a member follows
+            continue
         if len(run) > 1:
-            runs.append(run)
-        run = [i] if fits else []
+            runs.append((run, holes))
+        run, holes, pending = ([i] if fits else []), [], []
     if len(run) > 1:
-        runs.append(run)
+        runs.append((run, holes))
     return runs
 
 
@@ -95,10 +110,12 @@ class _TimedRun:
     """Adjacent segments whose integrator's Jacobians (Fx, Fu) are formed in one pass over
     all their knots lo..hi, into the problem's stacks: each segment's pass pays a fixed
     numpy set-up (on the talos jump's three first segments, 217 us as three passes, 128
-    as one). The accelerations' derivatives are gathered by copy into buffers of the run."""
+    as one). The accelerations' derivatives are gathered by copy into buffers of the run.
+    Holes (short segments of other integrators between members, `_timed_runs`) are formed
+    with the run, then their own Fx, Fu overwrite those rows."""
 
-    def __init__(self, pdata: ProblemData, members):
-        self.members = members
+    def __init__(self, pdata: ProblemData, members, holes=()):
+        self.members, self.holes = members, list(holes)
         first, last = pdata.segments[members[0]], pdata.segments[members[-1]]
         self.model, self.lo, self.hi = first[0], first[1], last[2]
         n, dyn = self.hi - self.lo, first[3].integ.dyn
@@ -114,6 +131,9 @@ class _TimedRun:
         nq = m.state.nq
         m.integrator.jacobians(pdata.Fx[lo:hi], pdata.Fu[lo:hi], self.da_dx, self.da_du, xs[lo:hi],
                                pdata.xnext[lo:hi, nq:], m.state, m.dt)
+        for i in self.holes:  # their rows were formed with the run's scheme (zero da there): their own
+            _, a, b, d = pdata.segments[i]
+            pdata.Fx[a:b], pdata.Fu[a:b] = d.Fx, d.Fu
 
 
 MAX_BYTES = 4 << 30  # the solver's per-knot buffers must fit in a few GiB
