@@ -311,3 +311,45 @@ def test_contact_knots_lean_equals_generic(with_gaps):
         ref = getattr(fresh, name)
         np.testing.assert_allclose(getattr(data, name), ref, rtol=1e-10, atol=1e-10 * max(1.0, np.abs(ref).max()),
                                    err_msg=name)
+
+
+@pytest.mark.parametrize("with_gaps", [False, True])
+def test_impulse_knots_lean_equals_generic(with_gaps):
+    # ImpulseDynamics' own pass (pinddp.multibody.impulses.ImpulseRollout) on the jump's
+    # touch-down knot computes what the generic stepper does, bit for bit: the trial, the
+    # jump and impulses, the feet's placements its costs read; its impulseDynamics is held
+    # for the linearization
+    import example_robot_data as erd
+    from pinddp.multibody.gaits import BipedGait
+    from pinddp.multibody.impulses import ImpulseRollout
+    from pinddp.multibody.state import StateMultibody
+    gait = BipedGait(StateMultibody(erd.load("talos_legs").model), ("right_sole_link", "left_sole_link"))
+    problem = gait.jumping(gait.x0, 0.1, (0.1, 0.0, 0.0), 0.03, 4, 3)
+    rng = np.random.default_rng(8)
+    T, nu, ndx = problem.T, problem.nu, problem.state.ndx
+    xs, us = problem.initial_guess()
+    xs = problem.state.integrate(xs, 0.01 * rng.standard_normal((T + 1, ndx)))
+    us = us + rng.standard_normal((T, nu))
+    K, k = 0.1 * rng.standard_normal((T, nu, ndx)), rng.standard_normal((T, nu))
+    gaps = 1e-3 * rng.standard_normal((T + 1, ndx)) if with_gaps else None
+    lean, generic = Rollout(problem, problem.create_data()), Rollout(problem, problem.create_data(), lean=False)
+    impulse = [i for i, (m, a, b, d, r) in enumerate(lean.segments) if not m.integrator.timed]
+    assert len(impulse) == 1 and isinstance(lean.segments[impulse[0]][4], ImpulseRollout)
+    for r in (lean, generic):
+        r(xs, us, K, k, 0.5, problem.x0, gaps)
+    np.testing.assert_array_equal(lean.us_try, generic.us_try)
+    np.testing.assert_array_equal(lean.xs_try, generic.xs_try)
+    (m, a, b, d, _), (_, _, _, g, _) = lean.segments[impulse[0]], generic.segments[impulse[0]]
+    for name in ("a", "f"):
+        np.testing.assert_array_equal(getattr(d.integ.dyn, name), getattr(g.integ.dyn, name))
+    np.testing.assert_array_equal(d.integ.xnext, g.integ.xnext)
+    assert d.kin.placement_frames
+    for f in d.kin.placement_frames:
+        np.testing.assert_array_equal(d.kin.H[f], g.kin.H[f])
+    X, U = lean.xs_try.copy(), lean.us_try.copy()
+    cost = problem.calc_diff(lean.data, X, U)
+    assert d.integ.dyn.reused  # the rollout's impulseDynamics, reused by the linearization
+    fresh = problem.create_data()
+    assert cost == pytest.approx(problem.calc_diff(fresh, X, U), rel=1e-12)
+    for name in ("Fx", "Lx", "Lxx"):
+        np.testing.assert_array_equal(getattr(lean.data, name)[a:b], getattr(fresh, name)[a:b], err_msg=name)

@@ -266,8 +266,10 @@ class Impulse:
         return data.xnext[t]
 
     def lean_rollout(self, data, kin, state, dynamics, W, U, dt):
-        """None: the generic `stepper` steps impulse knots."""
-        return None
+        """The dynamics' own fast forward pass of impulse knots (`impulse_rollout`), or
+        None: the generic `stepper` steps them then."""
+        fast = getattr(dynamics, "impulse_rollout", None)
+        return None if fast is None else fast(data, kin, W, U)
 
     def calc_diff(self, data: IntegratorData, state, dynamics, X, U, dt: float, on_knot=None,
                   evaluated: bool = False):

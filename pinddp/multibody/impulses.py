@@ -61,6 +61,14 @@ class ImpulseDynamics(ContactDynamics):
         """None: an impact is not a time step (the impulse integrator steps it)."""
         return None
 
+    def impulse_rollout(self, integ, kin, W, U):
+        """The forward pass of a run of these knots under the impulse integrator
+        (`ImpulseRollout`), or None when the costs read more than frame placements (the
+        generic `stepper` steps the knots then)."""
+        if not kin.placements_only:
+            return None
+        return ImpulseRollout(self, integ, kin, W, U)
+
     def evaluate(self, data: ContactData, X, U, derivatives: bool, on_knot=None, rows=None):
         """Fill data.a = v+ - v and data.f (and with derivatives da_dx, df_dx) for X (N, nx);
         U is ignored. One Pinocchio data serves all N knots, so a single knot's impulseDynamics
@@ -98,3 +106,55 @@ class ImpulseDynamics(ContactDynamics):
     def quasi_static(self, x) -> np.ndarray:
         """Zeros (nu,): the dummy controls of an impulse knot."""
         return np.zeros(self.nu)
+
+
+class ImpulseRollout:
+    """The forward pass of a run of n impulse knots (a gait's touch-down, n = 1): per knot
+    what the generic pass computes (u = us + alpha k + K (x (-) xs), the jump dv of
+    `ImpulseDynamics.evaluate`, x+ = (q, v + dv), the gap's share), the same operations in
+    the same order, with the per-knot views made once; the frames' placements are read
+    off the joint placements impulseDynamics leaves. W, U: see
+    pinddp.multibody.euler.EulerRollout. A single knot's impulseDynamics stays held for
+    the linearization of an accepted trial (`ContactData.hold`), as `evaluate` leaves it.
+    No derivatives on the way (`derivatives` False)."""
+
+    derivatives = False
+
+    def __init__(self, dynamics: ImpulseDynamics, integ, kin, W, U):
+        self.dynamics, self.state, self.integ = dynamics, dynamics.state, integ
+        nq, nx = self.state.nq, self.state.nx
+        self.dx = np.empty(self.state.ndx)
+        self.Kdx = np.empty(U.shape[1])
+        self.X, self.U = W[:-1, :nx], U
+        dyn, xnext = integ.dyn, integ.xnext
+        self.knots = [(W[i, :nq], W[i, nq:nx], U[i], W[i + 1, :nx], xnext[i], xnext[i, :nq], xnext[i, nq:],
+                       dyn.a[i], dyn.f[i], [(f, kin.H[f][i]) for f in kin.placement_frames])
+                      for i in range(U.shape[0])]
+
+    def run(self, xs, us, K, k, alpha: float, gaps, derivatives: bool = False) -> None:
+        """Fill W's rows 1..n and U; leave the jumps, impulses, next states (without the
+        gaps) and frame placements in the data (derivatives: ignored)."""
+        st, dyn, data = self.state, self.dynamics, self.integ.dyn
+        model, nq, nv = st.model, st.nq, st.nv
+        pdata, cms, cds, prox, r = data.pin, dyn.constraint_models, data.cds, data.prox, dyn.r_coeff
+        dx, dxv, Kdx = self.dx, self.dx[nv:], self.Kdx
+        dot, add, subtract = np.dot, np.add, np.subtract
+        difference, update, imp = pin.difference, pin.updateFramePlacement, pin.impulseDynamics
+        ubar = us + alpha * k
+        for i, (xq, xv, Kt, ub, (q, v, u, xt, xn, xn_q, xn_v, a, f, frames)) in enumerate(zip(
+                xs[:, :nq], xs[:, nq:], K, ubar, self.knots)):
+            dx[:nv] = difference(model, xq, q)
+            subtract(v, xv, dxv)
+            dot(Kt, dx, Kdx)
+            add(ub, Kdx, u)
+            subtract(imp(model, pdata, q, v, cms, cds, r, prox), v, out=a)
+            f[:] = pdata.impulse_c
+            for fid, H in frames:
+                H[:] = update(model, pdata, fid).homogeneous
+            xn_q[:] = q
+            add(v, a, xn_v)
+            xt[:] = xn if gaps is None else st.integrate(xn, gaps[i])
+        if len(self.knots) == 1:  # one Pinocchio data: a single knot's impulseDynamics stays in it
+            data.hold(self.X, self.U)
+        else:
+            data.evaluated = False
