@@ -140,13 +140,18 @@ class _Gathered:
 
 
 class _IndexedStacks:
-    """The problem's derivative stacks with the rows (n,) of a gathered stack: the shared
-    force terms' Gauss-Newton terms are gathered in force space (`deferred`, as in a cost
-    sum) and added to these rows once, by index (`rows`)."""
+    """The problem's derivative stacks with the rows of a gathered stack: `rows` (n,) the
+    problem's row of each, `blocks` [(slice of the n, slice of the problem's rows)] one per
+    member. The shared force terms' Gauss-Newton terms are gathered in force space
+    (`deferred`, as in a cost sum) and added to those rows once."""
 
-    def __init__(self, pdata, knots):
+    def __init__(self, pdata, group: SharedForces):
         self.Lx, self.Lxx, self.Lu, self.Lxu, self.Luu = pdata.Lx, pdata.Lxx, pdata.Lu, pdata.Lxu, pdata.Luu
-        self.rows = knots
+        self.rows = group.knots
+        self.blocks, o = [], 0
+        for _, a, b in group.members:
+            self.blocks.append((slice(o, o + b - a), slice(a, b)))
+            o += b - a
         self.deferred = {}
 
 
@@ -154,7 +159,7 @@ class _ForcesData:
     def __init__(self, group: SharedForces, pdata):
         n = len(group.knots)
         self.kin = _Gathered(group, pdata)
-        self.stacks = _IndexedStacks(pdata, group.knots)
+        self.stacks = _IndexedStacks(pdata, group)
         self.terms = [(res.create_data(n), act.create_data(n, res.nr), np.zeros(n)) for res, act, _ in group.terms]
 
 

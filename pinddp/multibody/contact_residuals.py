@@ -19,7 +19,7 @@ import pinocchio as pin
 
 from ..core.constraints import ResidualConstraint
 from ..core.linalg import matvec
-from ..core.residuals import Residual
+from ..core.residuals import Residual, ResidualData
 from ..errors import InputError
 from ..validation import as_float, as_int, as_rotation, as_vector
 from .contacts import ContactDynamics
@@ -118,20 +118,14 @@ class ContactForceResidual(Residual):
         data.r -= self._offset
 
     def create_data(self, N):
-        """Rq, Rv, Ru are views of one Jacobian R (N, nr, ndx + nu), filled by one product
-        with the dynamics' df and read whole by the Gauss-Newton terms."""
-        data = super().create_data(N)
-        nv = self.nv
-        data.R = np.zeros((N, self.nr, 2 * nv + self.nu))
-        data.Rq, data.Rv, data.Ru = data.R[:, :, :nv], data.R[:, :, nv:2 * nv], data.R[:, :, 2 * nv:]
-        return data
+        return _ForceResidualData(self, N)
 
     def calc_diff(self, data, kin, X, U):
         dyn = self._dynamics(kin)
         self.calc(data, kin, X, U)
         data.D = dyn.df  # (N, nc, ndx + nu), all the contacts' forces: the Gauss-Newton terms read it
         data.df = dyn.df[:, self.cols]
-        np.matmul(self.A, data.df, out=data.R)
+        data.stale = True  # R = A df when read (the Gauss-Newton terms read df only)
 
     def add_gauss_newton(self, data, w: float, L):
         self.add_activation_gauss_newton(data, w, data.r, np.ones_like(data.r), L)
@@ -152,6 +146,34 @@ class ContactForceResidual(Residual):
         if acc is None:
             acc = deferred[id(self.dynamics)] = ForceSpaceTerms(Ar.shape[0], self.dynamics.nc)
         acc.add(self, data, w, Ar, Arr)
+
+
+class _ForceResidualData(ResidualData):
+    """r (N, nr), and the Jacobian R (N, nr, ndx + nu) = A df with its views Rq, Rv, Ru,
+    formed when first read after `calc_diff` (a constraint reads them; a cost's
+    Gauss-Newton terms go through df in force space and never do)."""
+
+    def __init__(self, residual: ContactForceResidual, N: int):
+        nv, nr = residual.nv, residual.nr
+        self.r = np.zeros((N, nr))
+        self._R = np.zeros((N, nr, 2 * nv + residual.nu))
+        self._views = self._R[:, :, :nv], self._R[:, :, nv:2 * nv], self._R[:, :, 2 * nv:]
+        self.A, self.df, self.D, self.stale = residual.A, None, None, False
+
+    @property
+    def R(self) -> np.ndarray:
+        if self.stale:
+            np.matmul(self.A, self.df, out=self._R)
+            self.stale = False
+        return self._R
+
+    def _block(self, i: int) -> np.ndarray:
+        self.R  # (formed if stale)
+        return self._views[i]
+
+    Rq = property(lambda self: self._block(0))
+    Rv = property(lambda self: self._block(1))
+    Ru = property(lambda self: self._block(2))
 
 
 class ForceSpaceTerms:
@@ -185,31 +207,33 @@ class ForceSpaceTerms:
 
     def flush(self, L) -> None:
         """Add the summed terms to L (Lx, Lxx and, at running knots, Lu, Lxu, Luu), to its
-        rows `L.rows` (N,) when it has them (the problem's stacks under terms shared by
-        several segments, pinddp.core.shared), else to its N rows; clear."""
+        N rows, or when L has `rows` (N,) (the problem's stacks under terms that several
+        segments share, pinddp.core.shared) to those rows: by its `blocks` [(rows of the N,
+        rows of L)] (slices, one per segment) or, for some knots only, by index; clear."""
         D, g, H = self.D, self.g, self.H
         if D is None:
             return
         self.D = None
         N, nc = g.shape
         ndx = L.Lxx.shape[1]
-        rows = slice(None)
+        index = getattr(L, "rows", None)
         live = g.any(axis=1) | H.reshape(N, nc * nc).any(axis=1)
         if np.count_nonzero(live) < N // 2:  # most knots inside the cones (a trot's): the others only
             rows = np.flatnonzero(live)
             D, g, H = D[rows], g[rows], H[rows]
-        index = getattr(L, "rows", None)
-        if index is not None:
-            rows = index[rows]
+            targets = [(slice(None), rows if index is None else index[rows])]
+        else:  # (slices: a fancy-indexed += copies its rows out and back)
+            targets = [(slice(None), slice(None))] if index is None else L.blocks
         Dt = np.ascontiguousarray(D.transpose(0, 2, 1))  # (numpy's matmul loops in C on strided operands)
         gz = matvec(Dt, g)
         Hz = np.matmul(Dt, np.matmul(H, D))
-        L.Lx[rows] += gz[:, :ndx]
-        L.Lxx[rows] += Hz[:, :ndx, :ndx]
-        if L.Lu is not None:
-            L.Lu[rows] += gz[:, ndx:]
-            L.Lxu[rows] += Hz[:, :ndx, ndx:]
-            L.Luu[rows] += Hz[:, ndx:, ndx:]
+        for src, dst in targets:
+            L.Lx[dst] += gz[src, :ndx]
+            L.Lxx[dst] += Hz[src, :ndx, :ndx]
+            if L.Lu is not None:
+                L.Lu[dst] += gz[src, ndx:]
+                L.Lxu[dst] += Hz[src, :ndx, ndx:]
+                L.Luu[dst] += Hz[src, ndx:, ndx:]
 
 
 def friction_cone(mu: float = 0.7, nf: int = 4, rotation=None, inner: bool = False,
