@@ -107,8 +107,8 @@ def _timed_runs(segments) -> list:
 
 
 class _TimedRun:
-    """Adjacent segments whose integrator's Jacobians (Fx, Fu) are formed in one pass over
-    all their knots lo..hi, into the problem's stacks: each segment's pass pays a fixed
+    """Segments (adjacent, or apart by holes) whose integrator's Jacobians (Fx, Fu) are
+    formed in one pass over all their knots lo..hi, into the problem's stacks: each segment's pass pays a fixed
     numpy set-up (on the talos jump's three first segments, 217 us as three passes, 128
     as one). The accelerations' derivatives are gathered by copy into buffers of the run.
     Holes (short segments of other integrators between members, `_timed_runs`) are formed
