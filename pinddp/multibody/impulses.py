@@ -74,34 +74,48 @@ class ImpulseDynamics(ContactDynamics):
         U is ignored. One Pinocchio data serves all N knots, so a single knot's impulseDynamics
         stays in it: with derivatives at the knot a values pass left (a gait's touch-down
         knot, stepped by the forward pass), only the derivatives are computed."""
-        model, pdata, nq, nv = self.state.model, data.pin, self.state.nq, self.state.nv
-        cms, cds, prox, r = self.constraint_models, data.cds, data.prox, self.r_coeff
-        imp, der = pin.impulseDynamics, pin.computeImpulseDynamicsDerivatives
+        nq = self.state.nq
         single = X.shape[0] == 1
         held = data.reused = derivatives and single and data.holds(X, U)
         for t in rows or range(X.shape[0]):
             q, v = X[t, :nq], X[t, nq:]
-            if not held:
-                np.subtract(imp(model, pdata, q, v, cms, cds, r, prox), v, out=data.a[t])
-                data.f[t] = pdata.impulse_c
-            if derivatives:
-                # Pinocchio 4.0.0 writes only the columns of the contact joints' ancestors
-                # into these buffers and reads all of them: clear them, else a previous
-                # knot's values leak into the Jacobians
-                pdata.dvc_dq[:] = 0.0
-                pdata.dac_da[:] = 0.0
-                der(model, pdata, cms, cds, r, prox)
-                data.da_dx[t, :, :nv] = pdata.ddq_dq
-                data.da_dx[t, :, nv:] = pdata.ddq_dv
-                data.df_dx[t, :, :nv] = pdata.dlambda_dq
-                data.df_dx[t, :, nv:] = pdata.dlambda_dv
+            if held:
+                self.derivatives(data, t)
+            else:
+                self.knot(data, t, q, v, None, derivatives)
             if on_knot is not None:  # placements (and Jacobians) at q; velocities not left
-                on_knot(t, q, v, pdata, derivatives, True, False)
+                on_knot(t, q, v, data.pin, derivatives, True, False)
         if single and not derivatives:
             data.hold(X, U)
         else:
             data.evaluated = False
         return data
+
+    def knot(self, data: ContactData, t: int, q, v, u=None, derivatives: bool = False) -> None:
+        """Knot t of data at q (nq,), v (nv,) (u: ignored): the jump a = v+ - v and the
+        impulses f (and with derivatives their Jacobians), in the one Pinocchio data
+        data.pin, which keeps the joint placements."""
+        pdata = data.pin
+        np.subtract(pin.impulseDynamics(self.state.model, pdata, q, v, self.constraint_models, data.cds,
+                                        self.r_coeff, data.prox), v, out=data.a[t])
+        data.f[t] = pdata.impulse_c
+        if derivatives:
+            self.derivatives(data, t)
+
+    def derivatives(self, data: ContactData, t: int) -> None:
+        """da_dx, df_dx of knot t, whose impulseDynamics is in data.pin."""
+        pdata, nv = data.pin, self.state.nv
+        # Pinocchio 4.0.0 writes only the columns of the contact joints' ancestors into
+        # these buffers and reads all of them: clear them, else a previous knot's values
+        # leak into the Jacobians
+        pdata.dvc_dq[:] = 0.0
+        pdata.dac_da[:] = 0.0
+        pin.computeImpulseDynamicsDerivatives(self.state.model, pdata, self.constraint_models, data.cds,
+                                              self.r_coeff, data.prox)
+        data.da_dx[t, :, :nv] = pdata.ddq_dq
+        data.da_dx[t, :, nv:] = pdata.ddq_dv
+        data.df_dx[t, :, :nv] = pdata.dlambda_dq
+        data.df_dx[t, :, nv:] = pdata.dlambda_dv
 
     def quasi_static(self, x) -> np.ndarray:
         """Zeros (nu,): the dummy controls of an impulse knot."""
@@ -111,7 +125,7 @@ class ImpulseDynamics(ContactDynamics):
 class ImpulseRollout:
     """The forward pass of a run of n impulse knots (a gait's touch-down, n = 1): per knot
     what the generic pass computes (u = us + alpha k + K (x (-) xs), the jump dv of
-    `ImpulseDynamics.evaluate`, x+ = (q, v + dv), the gap's share), the same operations in
+    `ImpulseDynamics.knot`, x+ = (q, v + dv), the gap's share), the same operations in
     the same order, with the per-knot views made once; the frames' placements are read
     off the joint placements impulseDynamics leaves. W, U: see
     pinddp.multibody.euler.EulerRollout. A single knot's impulseDynamics stays held for
@@ -128,27 +142,25 @@ class ImpulseRollout:
         self.X, self.U = W[:-1, :nx], U
         dyn, xnext = integ.dyn, integ.xnext
         self.knots = [(W[i, :nq], W[i, nq:nx], U[i], W[i + 1, :nx], xnext[i], xnext[i, :nq], xnext[i, nq:],
-                       dyn.a[i], dyn.f[i], [(f, kin.H[f][i]) for f in kin.placement_frames])
+                       dyn.a[i], [(f, kin.H[f][i]) for f in kin.placement_frames])
                       for i in range(U.shape[0])]
 
     def run(self, xs, us, K, k, alpha: float, gaps, derivatives: bool = False) -> None:
         """Fill W's rows 1..n and U; leave the jumps, impulses, next states (without the
         gaps) and frame placements in the data (derivatives: ignored)."""
-        st, dyn, data = self.state, self.dynamics, self.integ.dyn
-        model, nq, nv = st.model, st.nq, st.nv
-        pdata, cms, cds, prox, r = data.pin, dyn.constraint_models, data.cds, data.prox, dyn.r_coeff
+        st, data = self.state, self.integ.dyn
+        model, nq, nv, pdata = st.model, st.nq, st.nv, data.pin
         dx, dxv, Kdx = self.dx, self.dx[nv:], self.Kdx
         dot, add, subtract = np.dot, np.add, np.subtract
-        difference, update, imp = pin.difference, pin.updateFramePlacement, pin.impulseDynamics
+        difference, update, knot = pin.difference, pin.updateFramePlacement, self.dynamics.knot
         ubar = us + alpha * k
-        for i, (xq, xv, Kt, ub, (q, v, u, xt, xn, xn_q, xn_v, a, f, frames)) in enumerate(zip(
+        for i, (xq, xv, Kt, ub, (q, v, u, xt, xn, xn_q, xn_v, a, frames)) in enumerate(zip(
                 xs[:, :nq], xs[:, nq:], K, ubar, self.knots)):
             dx[:nv] = difference(model, xq, q)
             subtract(v, xv, dxv)
             dot(Kt, dx, Kdx)
             add(ub, Kdx, u)
-            subtract(imp(model, pdata, q, v, cms, cds, r, prox), v, out=a)
-            f[:] = pdata.impulse_c
+            knot(data, i, q, v)
             for fid, H in frames:
                 H[:] = update(model, pdata, fid).homogeneous
             xn_q[:] = q
