@@ -99,22 +99,23 @@ class SharedForces:
     carried by the same knots of models with one dynamics object: `members` (model, a, b)
     in knot order (any distance apart), `terms` [(residual, activation, names)] with
     names[i] the term's name in member i's cost sum. `knots` (n,): the problem's rows of
-    the members' knots, in that order (the gathered stack's rows)."""
+    the members' knots, in that order (the gathered stack's rows); `spans`: per member,
+    (its slice of the n, its slice of the problem's rows)."""
 
     def __init__(self, members, terms):
         self.members, self.terms = list(members), list(terms)
         self.knots = np.concatenate([np.arange(a, b) for _, a, b in self.members])
+        ends = np.cumsum([b - a for _, a, b in self.members])
+        self.spans = [(slice(int(e) - (b - a), int(e)), slice(a, b)) for (_, a, b), e in zip(self.members, ends)]
         self.fields = tuple(dict.fromkeys(f for res, _, _ in self.terms for f in res.dynamics_fields))
         self.jacobian_fields = tuple(dict.fromkeys(f for res, _, _ in self.terms for f in res.dynamics_jacobian_fields))
 
     def weights(self, w: np.ndarray, names) -> np.ndarray:
         """w (n,): each member knot's weight of the term (`names` per member) times its
         model's cost scale (0 where the term is inactive)."""
-        o = 0
-        for (model, a, b), name in zip(self.members, names):
+        for (model, _, _), (rows, _), name in zip(self.members, self.spans, names):
             term = model.costs.terms[name]
-            w[o:o + b - a] = term.weight * model.cost_scale if term.active and term.weight > 0 else 0.0
-            o += b - a
+            w[rows] = term.weight * model.cost_scale if term.active and term.weight > 0 else 0.0
         return w
 
 
@@ -124,9 +125,8 @@ class _Gathered:
 
     def __init__(self, group: SharedForces, pdata):
         by_start = {a: d for _, a, _, d in pdata.segments}
-        self.sources = [by_start[a].kin.dynamics for _, a, _ in group.members]
-        self.offsets = np.cumsum([0] + [b - a for _, a, b in group.members])
-        first = self.sources[0]
+        self.sources = [(by_start[a].kin.dynamics, rows) for (_, a, _), (rows, _) in zip(group.members, group.spans)]
+        first = self.sources[0][0]
         n = len(group.knots)
         self.dynamics = types.SimpleNamespace(**{f: np.zeros((n, *getattr(first, f).shape[1:]))
                                                  for f in group.fields + group.jacobian_fields})
@@ -135,23 +135,18 @@ class _Gathered:
     def gather(self, fields) -> None:
         for f in fields:
             out = getattr(self.dynamics, f)
-            for src, lo, hi in zip(self.sources, self.offsets[:-1], self.offsets[1:]):
-                out[lo:hi] = getattr(src, f)
+            for src, rows in self.sources:
+                out[rows] = getattr(src, f)
 
 
 class _IndexedStacks:
     """The problem's derivative stacks with the rows of a gathered stack: `rows` (n,) the
-    problem's row of each, `blocks` [(slice of the n, slice of the problem's rows)] one per
-    member. The shared force terms' Gauss-Newton terms are gathered in force space
+    problem's row of each, `blocks` the group's `spans` (slices, one per member). The shared force terms' Gauss-Newton terms are gathered in force space
     (`deferred`, as in a cost sum) and added to those rows once."""
 
     def __init__(self, pdata, group: SharedForces):
         self.Lx, self.Lxx, self.Lu, self.Lxu, self.Luu = pdata.Lx, pdata.Lxx, pdata.Lu, pdata.Lxu, pdata.Luu
-        self.rows = group.knots
-        self.blocks, o = [], 0
-        for _, a, b in group.members:
-            self.blocks.append((slice(o, o + b - a), slice(a, b)))
-            o += b - a
+        self.rows, self.blocks = group.knots, group.spans
         self.deferred = {}
 
 
