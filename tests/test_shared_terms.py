@@ -60,14 +60,16 @@ def _close(mine, ref):
     np.testing.assert_allclose(mine, ref, rtol=1e-12, atol=1e-12 * max(1.0, float(np.abs(ref).max())))
 
 
-def _check_equal_to_segments(problem, xs, us):
-    data = problem.create_data()
+def _check_equal_to_segments(problem, xs, us, data=None, values=None):
+    """data, values: the ProblemDatas to evaluate with and without derivatives (fresh ones
+    by default; given, an earlier evaluation's, e.g. before weights changed)."""
+    data = data or problem.create_data()
     total = problem.calc_diff(data, xs, us)
     ref = _segment_sums(problem, xs, us)
     for mine, r in zip((data.cost, data.Lx, data.Lxx, data.Lu, data.Lxu, data.Luu), ref):
         _close(mine, r)
     _close(total, ref[0].sum())
-    values = problem.create_data()
+    values = values or problem.create_data()
     _close(problem.calc(values, xs, us), ref[0].sum())  # the values-only path
     _close(values.cost, ref[0])
 
@@ -95,14 +97,19 @@ def test_shared_evaluation_equals_every_segment_evaluating_its_own_terms(jump):
 
 
 def test_weights_and_switches_are_read_at_each_evaluation(jump):
+    """Changed between two evaluations with the same datas (which keep the weights they
+    filled until a weight or flag changes)."""
     xs, us = _iterate(jump, seed=5)
     first = jump.segments[0][0]
     term = first.costs["stateReg"]
     weight = term.weight
+    datas = jump.create_data(), jump.create_data()
+    _check_equal_to_segments(jump, xs, us, *datas)
     try:
         term.weight = 7.0 * weight
+        _check_equal_to_segments(jump, xs, us, *datas)
         jump.terminal_model.costs.set_active("stateReg", False)
-        _check_equal_to_segments(jump, xs, us)
+        _check_equal_to_segments(jump, xs, us, *datas)
     finally:
         term.weight = weight
         jump.terminal_model.costs.set_active("stateReg", True)
@@ -177,10 +184,13 @@ def test_shared_cones_on_a_few_knots_outside_and_reweighted(jump):
     (first, *_), (last, *_) = group.members
     cone = group.terms[0][2][0]
     weight = first.costs[cone].weight
+    xs, us = _iterate(jump, seed=9, u_noise=40.0)
+    datas = jump.create_data(), jump.create_data()
+    _check_equal_to_segments(jump, xs, us, *datas)
     try:
         first.costs[cone].weight = 3.0 * weight
         last.costs.set_active(cone, False)
-        _check_equal_to_segments(jump, *_iterate(jump, seed=9, u_noise=40.0))
+        _check_equal_to_segments(jump, xs, us, *datas)  # the same datas: the new weights read
     finally:
         first.costs[cone].weight = weight
         last.costs.set_active(cone, True)

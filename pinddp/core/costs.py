@@ -34,12 +34,18 @@ class CostTerm:
     active: bool = True
     activation: Activation = dataclasses.field(default_factory=Quadratic)
 
+    # counts the changes of any term's weight or active flag: what reads them at every
+    # evaluation may keep what it derived from them while the count stays (pinddp.core.shared)
+    revision = 0
+
     def __setattr__(self, key, value):  # `term.weight = w` is checked like `set_weight`
         if key == "weight":
             value = _weight(value, self.name)
         elif key == "activation" and "activation" in self.__dict__:
             raise InputError(f"cost {self.name!r}: the activation is fixed when the term is added; "
                              "add a new term to use another one")
+        if key in ("weight", "active"):
+            CostTerm.revision += 1
         object.__setattr__(self, key, value)
 
 

@@ -29,8 +29,9 @@ add them once). On the talos jump the take-off and landed phases' two cones, one
 evaluation instead of two: the linearization 3 % faster, each trial's costs 1 %.
 
 The membership (which models carry which shared term under which name) is fixed when the
-problem is built; weights and `active` flags are read at each evaluation, so
-`set_weight` / `set_active` between solves act as they do on unshared terms.
+problem is built; weights and `active` flags are read again at the first evaluation after
+any term's changed (`CostTerm.revision`), so `set_weight` / `set_active` between solves
+act as they do on unshared terms.
 """
 from __future__ import annotations
 
@@ -39,6 +40,7 @@ import types
 import numpy as np
 
 from .activations import WeightedQuadratic
+from .costs import CostTerm
 
 __all__ = ["SharedTerms", "SharedTerm", "SharedForces"]
 
@@ -89,6 +91,7 @@ class _TermData:
         self.residual = term.residual.create_data(n)
         self.activation = term.activation.create_data(n, nr)
         self.w = np.zeros(n)
+        self.revision = -1  # the CostTerm.revision w was filled at
         self.Ar = np.zeros((n, nr))  # the activation's gradient and curvature times w
         self.Arr = np.zeros((n, nr))
         self.stacks = _Stacks(pdata, term.lo, term.hi, term.running)
@@ -156,6 +159,7 @@ class _ForcesData:
         self.kin = _Gathered(group, pdata)
         self.stacks = _IndexedStacks(pdata, group)
         self.terms = [(res.create_data(n), act.create_data(n, res.nr), np.zeros(n)) for res, act, _ in group.terms]
+        self.revision = -1  # the CostTerm.revision the terms' weights were filled at
 
 
 class _KnotWeightedQuadratic(WeightedQuadratic):
@@ -230,12 +234,16 @@ class SharedTerms:
         """Add the shared terms' costs (and Gauss-Newton derivatives) at (xs, us) to
         pdata's stacks, which hold the segments' own already."""
         datas, force_datas = datas
+        revision = CostTerm.revision  # the weights are filled again only after a weight or flag changed
         for group, d in zip(self.forces, force_datas):
-            _add_forces(group, d, pdata, xs, us, derivatives)
+            _add_forces(group, d, pdata, xs, us, derivatives, revision)
         for term, d in zip(self.terms, datas):
             lo, hi = term.lo, term.hi
             X, U = xs[lo:hi], (us[lo:hi] if term.running else None)
-            w = term.weights(d.w)
+            if d.revision != revision:
+                term.weights(d.w)
+                d.revision = revision
+            w = d.w
             res, act, rd, ad = term.residual, term.activation, d.residual, d.activation
             if not derivatives:
                 res.calc(rd, None, X, U)
@@ -269,17 +277,21 @@ def _force_groups(problem) -> list:
     return [SharedForces(where, terms) for where, terms in groups.values()]
 
 
-def _add_forces(group: SharedForces, d: _ForcesData, pdata, xs, us, derivatives: bool) -> None:
-    """One force group's costs (and Gauss-Newton terms) at (xs, us) added to pdata."""
+def _add_forces(group: SharedForces, d: _ForcesData, pdata, xs, us, derivatives: bool, revision: int) -> None:
+    """One force group's costs (and Gauss-Newton terms) at (xs, us) added to pdata (the
+    terms' weights filled again unless d holds them for `revision`)."""
     kin, knots = d.kin, group.knots
+    if d.revision != revision:
+        for (_, _, names), (_, _, w) in zip(group.terms, d.terms):
+            group.weights(w, names)
+        d.revision = revision
     kin.gather(group.fields + group.jacobian_fields if derivatives else group.fields)
     X, U = xs[knots], us[knots]
     stacks = d.stacks
     if derivatives:
         for acc in stacks.deferred.values():  # (nothing left over from an evaluation that raised)
             acc.clear()
-    for (res, act, names), (rd, ad, w) in zip(group.terms, d.terms):
-        w = group.weights(w, names)
+    for (res, act, _), (rd, ad, w) in zip(group.terms, d.terms):
         if not derivatives:
             res.calc(rd, kin, X, U)
             pdata.cost[knots] += w * act.calc(ad, rd.r)
