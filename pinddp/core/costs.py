@@ -34,9 +34,10 @@ class CostTerm:
     active: bool = True
     activation: Activation = dataclasses.field(default_factory=Quadratic)
 
-    # counts the changes of any term's weight or active flag: what reads them at every
-    # evaluation may keep what it derived from them while the count stays (pinddp.core.shared)
-    revision = 0
+    # a fresh token at every change of any term's weight or active flag: what reads them at
+    # every evaluation may keep what it derived from them while the token is the same object
+    # (pinddp.core.shared; an object, not a count, so that no copy from a pickle matches it)
+    revision = object()
 
     def __setattr__(self, key, value):  # `term.weight = w` is checked like `set_weight`
         if key == "weight":
@@ -45,7 +46,7 @@ class CostTerm:
             raise InputError(f"cost {self.name!r}: the activation is fixed when the term is added; "
                              "add a new term to use another one")
         if key in ("weight", "active"):
-            CostTerm.revision += 1
+            CostTerm.revision = object()
         object.__setattr__(self, key, value)
 
 

@@ -91,7 +91,7 @@ class _TermData:
         self.residual = term.residual.create_data(n)
         self.activation = term.activation.create_data(n, nr)
         self.w = np.zeros(n)
-        self.revision = -1  # the CostTerm.revision w was filled at
+        self.revision = None  # the CostTerm.revision w was filled at
         self.Ar = np.zeros((n, nr))  # the activation's gradient and curvature times w
         self.Arr = np.zeros((n, nr))
         self.stacks = _Stacks(pdata, term.lo, term.hi, term.running)
@@ -159,7 +159,7 @@ class _ForcesData:
         self.kin = _Gathered(group, pdata)
         self.stacks = _IndexedStacks(pdata, group)
         self.terms = [(res.create_data(n), act.create_data(n, res.nr), np.zeros(n)) for res, act, _ in group.terms]
-        self.revision = -1  # the CostTerm.revision the terms' weights were filled at
+        self.revision = None  # the CostTerm.revision the terms' weights were filled at
 
 
 class _KnotWeightedQuadratic(WeightedQuadratic):
@@ -240,7 +240,7 @@ class SharedTerms:
         for term, d in zip(self.terms, datas):
             lo, hi = term.lo, term.hi
             X, U = xs[lo:hi], (us[lo:hi] if term.running else None)
-            if d.revision != revision:
+            if d.revision is not revision:
                 term.weights(d.w)
                 d.revision = revision
             w = d.w
@@ -277,11 +277,11 @@ def _force_groups(problem) -> list:
     return [SharedForces(where, terms) for where, terms in groups.values()]
 
 
-def _add_forces(group: SharedForces, d: _ForcesData, pdata, xs, us, derivatives: bool, revision: int) -> None:
+def _add_forces(group: SharedForces, d: _ForcesData, pdata, xs, us, derivatives: bool, revision) -> None:
     """One force group's costs (and Gauss-Newton terms) at (xs, us) added to pdata (the
     terms' weights filled again unless d holds them for `revision`)."""
     kin, knots = d.kin, group.knots
-    if d.revision != revision:
+    if d.revision is not revision:
         for (_, _, names), (_, _, w) in zip(group.terms, d.terms):
             group.weights(w, names)
         d.revision = revision
