@@ -118,7 +118,7 @@ def task_template(name: str) -> str:
     info = robot_info(name)
     text = info.task_file.read_text()
     notes = {
-        "[robot]": [f"model: an example-robot-data name, or urdf = \"path\" (+ package_dirs)",
+        "[robot]": ["model: an example-robot-data name, or urdf = \"path\" (+ package_dirs)",
                     f"q0: \"default\", an SRDF reference ({names_list(info.reference_configurations)}) "
                     f"or nq = {info.nq} numbers",
                     f"frames a task may target: {names_list(info.effector_frames, limit=12)}"],
@@ -129,7 +129,7 @@ def task_template(name: str) -> str:
         "[solver]": ["name: fddp | ddp; max_iter; th_stop (stop measure threshold)"],
     }
     out = [f"# Task template from the bundled robot {name!r} ({info.model}: nq = {info.nq}, nv = {info.nv}).",
-           f"# Solve it with: pinddp solve my_task.toml   (docs/design.md section 2 lists every key)"]
+           "# Solve it with: pinddp solve my_task.toml   (docs/design.md section 2 lists every key)"]
     seen = set()
     for line in text.splitlines():
         header = line.strip()

@@ -75,10 +75,11 @@ def plot_solution(problem_or_task, result, path=None, title: str | None = None):
         (_torque_title(problem), t_u, tau, -model.effortLimit, model.effortLimit, v_names),
     )
     for c, (label, t, values, lower, upper, names) in enumerate(columns):
+        column_axes = None  # the column's first panel: the others share its time axis
         for i in range(values.shape[1]):
             # one time axis per column, labelled at its foot (tick labels are most of the drawing time)
-            ax = fig.add_subplot(grid[i, c], sharex=None if i == 0 else column_axes)
-            column_axes = ax if i == 0 else column_axes
+            ax = fig.add_subplot(grid[i, c], sharex=column_axes)
+            column_axes = column_axes or ax
             ax.tick_params(labelbottom=i == values.shape[1] - 1)
             _joint_panel(ax, t, values[:, i], float(lower[i]), float(upper[i]), step=c == 2)
             if c == 0 or model.nq != model.nv:  # one label per row when the columns align
