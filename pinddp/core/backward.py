@@ -48,15 +48,17 @@ class RiccatiBuffers:
     @classmethod
     def allocate(cls, T: int, ndx: int, nu: int) -> "RiccatiBuffers":
         ws = _Workspace(T, ndx, nu)
-        return cls(np.zeros((T + 1, ndx)), ws.V[:, :ndx, :ndx], ws.Q[:, :nu, -1], ws.Q[:, :nu, :nu],
+        return cls(np.zeros((T + 1, ndx)), ws.V[:, :ndx, :ndx], ws.L[:, :nu, -1], ws.L[:, :nu, :nu],
                    np.zeros((T, nu)), np.zeros((T, nu, ndx)), ws)
 
 
 class _Workspace:
     """Stacks in z = (du, dx, 1), nz = nu + ndx + 1, and per-knot views made once.
 
-    F (T, ndx+1, nz) = [Fu Fx f'; 0 0 1]; L (T, nz, nz) the cost Hessian in z;
-    Q (T, nz, nz) the Q-function; V (T+1, ndx+1, ndx+1) = [Vxx vx; vx^T .];
+    F (T, ndx+1, nz) = [Fu Fx f'; 0 0 1]; L (T, nz, nz) the cost Hessian in z, which the
+    recursion turns into the Q-function in place (Q = L + F^T V' F: one stack less to
+    stream through the caches; a second recursion loads L again); V (T+1, ndx+1, ndx+1) =
+    [Vxx vx; vx^T .];
     AX (T, nz, nu): AX[t].T = [Quu | Qux Qu], Fortran-ordered (f2py copies C-ordered
     arguments, which costs more than the solve itself) and filled by one copy; LAPACK
     factors its first block in place and overwrites the second, Xt (T, ndx+1, nu), with
@@ -69,17 +71,17 @@ class _Workspace:
         self.F = np.zeros((T, ndx + 1, nz))
         self.F[:, ndx, nz - 1] = 1.0
         self.L = np.zeros((T, nz, nz))
-        self.Q = np.zeros((T, nz, nz))
+        self.FtVF = np.zeros((nz, nz))  # F^T V' F, added to L
         self.V = np.zeros((T + 1, ndx + 1, ndx + 1))
         self.AX = np.zeros((T, nz, nu))
         self.Xt = self.AX[:, nu:, :]
         self.FtV = np.zeros((nz, ndx + 1))
         self.Vs = np.zeros((ndx + 1, ndx + 1))  # V + V^T, to symmetrize V
         self.QX = np.zeros((ndx + 1, ndx + 1))  # Q_xu X, of the Schur complement
-        F, Q = self.F, self.Q
+        F, Q = self.F, self.L
         self.knots = [
             (F[t], F[t].T, Q[t], Q[t, :nu], Q[t, nu:, :nu], Q[t, nu:, nu:],
-             self.L[t], self.V[t], self.V[t + 1], self.AX[t].T, self.AX[t, :nu].T, self.Xt[t].T)
+             self.V[t], self.V[t + 1], self.AX[t].T, self.AX[t, :nu].T, self.Xt[t].T)
             for t in range(T)
         ]
 
@@ -122,6 +124,7 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
         # they pay the failed pass once: a pass failing once fails again at the next
         # iterate (every gait's did, 35-80% of the way down).
         out.symmetrize = True
+        _load(ws, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg)  # (the failed pass left Q in L's place)
         fail = _recursion(ws, fs, second_order, True)
     if fail >= 0:
         return fail
@@ -133,7 +136,7 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
         return int(bad[-1]) if bad.size else 0
     np.negative(Xt[:, :ndx, :].transpose(0, 2, 1), out=out.K)
     np.negative(Xt[:, ndx, :], out=out.k)
-    # out.Vxx, Qu, Quu are views of V and Q; Vxx is symmetric to round-off (the quadratic
+    # out.Vxx, Qu, Quu are views of V and Q (in L's buffer); Vxx is symmetric to round-off (the quadratic
     # forms that read it see only its symmetric part)
     if fs.any():  # gap-aware
         np.add(V[:, :ndx, ndx], matvec(out.Vxx, fs), out=out.Vx)
@@ -157,6 +160,7 @@ def _load(ws, Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg) -> None:
     L[:, :nu, x_] = Lxu.transpose(0, 2, 1)
     L[:, :nu, -1] = L[:, -1, :nu] = Lu
     L[:, x_, -1] = L[:, -1, x_] = Lx[:T]
+    L[:, -1, -1] = 0.0  # (the recursion leaves Q there)
     nz = nu + ndx + 1
     L.reshape(T, nz * nz)[:, :(nz - 1) * (nz + 1):nz + 1] += reg  # the du, dx diagonal (a strided view)
     VT = V[T]
@@ -171,16 +175,16 @@ def _recursion(ws, fs, second_order, symmetric: bool) -> int:
     knot where Quu + reg I is not positive definite."""
     T, ndx, nu = ws.shape
     x_ = slice(nu, nu + ndx)
-    FtV, QX, Vs = ws.FtV, ws.QX, ws.Vs
+    FtV, FtVF, QX, Vs = ws.FtV, ws.FtVF, ws.QX, ws.Vs
     # np.dot, not np.matmul: for 2-D operands it skips the gufunc machinery (0.25 us less
     # per call here, three calls per knot); every `out` is C-contiguous, as dot requires,
     # and passed by position (keyword parsing costs 10-20 ns a call)
     dot, add, subtract, multiply = np.dot, np.add, np.subtract, np.multiply
     for t in range(T - 1, -1, -1):
-        Ft, FtT, Qt, Qtop, Qxu, Qxx, Lt, Vt, Vn, AX, A, X = ws.knots[t]
+        Ft, FtT, Qt, Qtop, Qxu, Qxx, Vt, Vn, AX, A, X = ws.knots[t]
         dot(FtT, Vn, FtV)
-        dot(FtV, Ft, Qt)
-        add(Qt, Lt, Qt)
+        dot(FtV, Ft, FtVF)
+        add(Qt, FtVF, Qt)  # Q = L + F^T V' F, in L's place
         if second_order is not None:
             lam = Vn[:ndx, ndx] + Vn[:ndx, :ndx] @ fs[t + 1]
             Hxx, Hxu, Huu = second_order(t, lam)
