@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from _core_helpers import arm_problem, fd_jacobian
+import pinddp.core.backward as backward_module
 from pinddp import FDDP, SolverError
 from pinddp.core.backward import RiccatiBuffers, backward_pass
 from pinddp.bench.dense import ddp_step, exact_hessian, newton_step, single_shooting_lq
@@ -115,6 +116,32 @@ def test_backward_pass_reports_the_failing_knot(arm10):
     assert not solver.riccati.symmetrize
     with pytest.raises(SolverError, match="not positive definite"):
         newton_step(arm10, arm10.rollout(us), us, reg=-1e6)
+
+
+def test_the_symmetrized_retry_starts_from_the_loaded_stacks(arm10, monkeypatch):
+    """The recursion turns the loaded cost stacks into Q in place, so the retry after a
+    failed plain pass must load them again: a plain pass made to fail after its whole
+    sweep, then the retry, gives a fresh symmetrized pass's policy to the bit."""
+    us = _random_controls(arm10, np.random.default_rng(65))
+    data = arm10.create_data()
+    arm10.calc_diff(data, arm10.rollout(us), us)
+    args = (data.Fx, data.Fu, data.Lx, data.Lu, data.Lxx, data.Lxu, data.Luu, data.fs, 1e-6)
+    recursion, calls = backward_module._recursion, []
+
+    def plain_fails(ws, fs, second_order, symmetric):
+        fail = recursion(ws, fs, second_order, symmetric)
+        calls.append(symmetric)
+        return fail if symmetric else 0
+
+    monkeypatch.setattr(backward_module, "_recursion", plain_fails)
+    R = RiccatiBuffers.allocate(10, 14, 7)
+    assert backward_pass(*args, R) == -1 and calls == [False, True]
+    fresh = RiccatiBuffers.allocate(10, 14, 7)
+    fresh.symmetrize = True
+    assert backward_pass(*args, fresh) == -1 and calls == [False, True, True]
+    np.testing.assert_array_equal(R.K, fresh.K)
+    np.testing.assert_array_equal(R.k, fresh.k)
+    np.testing.assert_array_equal(R.Vxx, fresh.Vxx)
 
 
 @pytest.mark.parametrize("knot, where, fails", [(6, "Lxx", 5), (0, "Lx", 0), (9, "Fx", 9), (3, "Lu", 3)])

@@ -136,8 +136,8 @@ def backward_pass(Fx, Fu, Lx, Lu, Lxx, Lxu, Luu, fs, reg: float, out: RiccatiBuf
         return int(bad[-1]) if bad.size else 0
     np.negative(Xt[:, :ndx, :].transpose(0, 2, 1), out=out.K)
     np.negative(Xt[:, ndx, :], out=out.k)
-    # out.Vxx, Qu, Quu are views of V and Q (in L's buffer); Vxx is symmetric to round-off (the quadratic
-    # forms that read it see only its symmetric part)
+    # out.Vxx, Qu, Quu are views of V and Q (in L's buffer); Vxx is symmetric to round-off
+    # (the quadratic forms that read it see only its symmetric part)
     if fs.any():  # gap-aware
         np.add(V[:, :ndx, ndx], matvec(out.Vxx, fs), out=out.Vx)
     else:
