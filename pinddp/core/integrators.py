@@ -275,7 +275,8 @@ class Impulse:
                   evaluated: bool = False):
         if not evaluated:
             dynamics.evaluate(data.dyn, X, U, True, on_knot)
-            self._next(data, state, X, slice(None))
+            if not getattr(data.dyn, "reused", False):  # (reused: the forward pass left the next states)
+                self._next(data, state, X, slice(None))
         nv = state.nv
         data.Fx[:, nv:, :] = data.dyn.da_dx
         diagonals(data.Fx)[:, nv:] += 1.0  # dv+/dv = I + d(dv)/dv (a fresh identity costs 10 us a call)
