@@ -7,7 +7,8 @@ import numpy as np
 from pinddp.bench.gaits import QUICK_GAITS, build
 from pinddp.solvers.fddp import FDDP
 
-FIELDS = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "cost", "xnext", "fs")  # (xnext: the next states the pass left)
+# (xnext: the next states the forward pass left; fs: the gaps formed from them)
+FIELDS = ("Fx", "Fu", "Lx", "Lu", "Lxx", "Lxu", "Luu", "cost", "xnext", "fs")
 
 
 def _trot():

@@ -144,8 +144,9 @@ class _Gathered:
 
 class _IndexedStacks:
     """The problem's derivative stacks with the rows of a gathered stack: `rows` (n,) the
-    problem's row of each, `blocks` the group's `spans` (slices, one per member). The shared force terms' Gauss-Newton terms are gathered in force space
-    (`deferred`, as in a cost sum) and added to those rows once."""
+    problem's row of each, `blocks` the group's `spans` (slices, one per member). The
+    shared force terms' Gauss-Newton terms are gathered in force space (`deferred`, as in
+    a cost sum) and added to those rows once."""
 
     def __init__(self, pdata, group: SharedForces):
         self.Lx, self.Lxx, self.Lu, self.Lxu, self.Luu = pdata.Lx, pdata.Lxx, pdata.Lu, pdata.Lxu, pdata.Luu
