@@ -207,6 +207,25 @@ def test_failure_statuses():
     assert set(STATUSES) >= {"converged", "max_iter", "non_finite", "line_search_failed"}
 
 
+class _NanCrossTerm(ControlResidual):
+    """A control residual whose Gauss-Newton terms leave a NaN in Lxu alone (as a
+    hand-written add_gauss_newton may): Lx, Lxx, Lu, Luu stay finite."""
+
+    def add_gauss_newton(self, data, w, L):
+        super().add_gauss_newton(data, w, L)
+        L.Lxu[3, 0, 0] = np.nan
+
+
+def test_a_non_finite_cross_term_is_reported_as_such():
+    """A NaN only in Lxu stops the solve as non_finite, not as a failed factorization."""
+    problem = arm_problem(T=10)
+    problem.running_models[0].costs.add("nan", _NanCrossTerm(problem.state, problem.nu), 1.0)
+    for solver in (FDDP(problem), DDP(problem)):
+        r = solver.solve()
+        assert r.status == "non_finite" and r.iterations == 0, (solver.name, r.status, r.message)
+        assert "non-finite" in r.message
+
+
 def test_the_loop_parts_compose():
     """`solve` is `start`, then per iteration `compute_direction`, `try_step`,
     `update_regularization`, `record`, `stopping_criteria`, then `finish`: a loop written

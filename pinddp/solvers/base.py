@@ -496,5 +496,5 @@ def _finite_derivatives(data) -> bool:
     """Whether every derivative and gap is finite, by their sum (inf or NaN anywhere makes it
     so; finite entries only past 1e308, unusable anyway): one pass per array, no temporaries."""
     with np.errstate(over="ignore", invalid="ignore"):
-        arrays = (data.Lx, data.Lxx, data.Fx, data.Fu, data.Lu, data.Luu, data.fs)
+        arrays = (data.Lx, data.Lxx, data.Fx, data.Fu, data.Lu, data.Lxu, data.Luu, data.fs)
         return math.isfinite(sum(float(np.add.reduce(a, axis=None)) for a in arrays))
