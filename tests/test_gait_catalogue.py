@@ -252,6 +252,8 @@ BAD = {
         ["no frame 'c1' in 'centauro'", "contact_1", "contact_4", "wheel_1"]),
     "fixed-base robot": (task_text("panda", '"default"', "trotting", ANYMAL_FEET),
                          ["[gait]", "'panda' is fixed-base", "free-flyer root joint"]),
+    "fixed-base robot, a posture it lacks": (task_text("panda", '"standing"', "trotting", ANYMAL_FEET),
+                                             ["[gait]", "'panda' is fixed-base", "free-flyer root joint"]),
     "no standing posture": (task_text("anymal_kinova", '"standing_with_arm_up"', "trotting", ANYMAL_FEET),
                             ["'anymal_kinova' has no reference configuration 'standing'",
                              "its SRDF has: standing_with_arm_up", "set [gait] reference"]),

@@ -40,6 +40,9 @@ def test_configuration_specs():
         r.configuration([0, 0, 0])
     with pytest.raises(InputError, match="valid: default"):
         r.configuration("no_such_posture")
+    # a robot whose SRDF names its reference "default" (panda's) lists it once
+    with pytest.raises(InputError, match="valid: default$"):
+        robot("panda").configuration("standing")
     with pytest.raises(InputError, match="non-finite"):
         r.configuration([np.nan] * 7)
 

@@ -81,7 +81,7 @@ class Robot:
                 return np.array(self.reference_configurations[q0], dtype=float)
             if q0 == "default":
                 return self.q0.copy()
-            valid = ["default", *self.reference_configurations]
+            valid = ["default", *(n for n in self.reference_configurations if n != "default")]
             raise InputError(
                 f"robot {self.name!r} has no reference configuration {q0!r}"
                 f"{closest(q0, valid)}; valid: {names_list(valid)}"

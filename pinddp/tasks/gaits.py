@@ -127,14 +127,19 @@ def gait_horizon(spec: GaitSpec) -> int:
     return 2 * S + steps * (N + 1) - (1 if spec.kind == "biped_walking" else 0)
 
 
+def require_floating_base(spec: GaitSpec, robot: Robot) -> None:
+    """TaskError when `robot` has no free-flyer root joint (a gait moves its base)."""
+    root = root_joint(robot.model)
+    if root != FREE_FLYER:
+        raise TaskError(f"{spec.where}: a gait needs a floating-base robot (a free-flyer root joint); "
+                        f"{robot.name!r} is fixed-base (root joint: {root})")
+
+
 def build_gait(spec: GaitSpec, robot: Robot, x0) -> ShootingProblem:
     """The gait's ShootingProblem from x0 (nx,) on `robot`; TaskError for a fixed-base
     robot or a missing reference configuration, FrameNotFound for an unknown foot."""
     model = robot.model
-    root = root_joint(model)
-    if root != FREE_FLYER:
-        raise TaskError(f"{spec.where}: a gait needs a floating-base robot (a free-flyer root joint); "
-                        f"{robot.name!r} is fixed-base (root joint: {root})")
+    require_floating_base(spec, robot)
     cls = phase_builder(spec.feet, spec.where) if spec.kind == PHASES else GAIT_KINDS[spec.kind][0]
     _check_feet_and_reference(spec, robot, cls.reference_name)
     try:

@@ -40,7 +40,7 @@ from ..multibody.state import StateMultibody
 from ..solvers import SOLVERS, ALOptions, SolverOptions
 from .catalogue import bundled_tasks
 from .constraints import build_constraints, contact_constraints
-from .gaits import GaitSpec, build_gait
+from .gaits import GaitSpec, build_gait, require_floating_base
 from .initial_guess import solve_with_guess
 from .schema import CostSpec, parse_task
 
@@ -110,6 +110,7 @@ class Task:
         """A fresh ShootingProblem (its models carry the constraints, if any)."""
         robot = self.robot
         if self.gait is not None:
+            require_floating_base(self.gait, robot)  # before x0: a fixed base is what is wrong first
             problem = build_gait(self.gait, robot, self.x0)
             try:  # the [[constraint]] tables of a gait: its contact-force constraints
                 specs = [dict(c) for c in self.constraints]
