@@ -217,7 +217,10 @@ class ContactEulerRollout:
     derivatives = False
 
     def __init__(self, dynamics, integ, kin, W, U, dt: float):
-        self.dynamics, self.state, self.integ, self.dt = dynamics, dynamics.state, integ, dt
+        self.dynamics, self.state, self.integ = dynamics, dynamics.state, integ
+        # dt as a 0-d array: numpy 2 resolves a Python float operand's type on every call
+        # (0.75 against 0.47 us for an (18,) multiply; the same product, bit for bit)
+        self.dt = np.array(float(dt))
         nq, nx = self.state.nq, self.state.nx
         self.dx = np.empty(self.state.ndx)
         self.Kdx, self.dv = np.empty(U.shape[1]), np.empty(self.state.nv)  # scratch
