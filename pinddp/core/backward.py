@@ -23,6 +23,10 @@ from .linalg import cholesky_solve, dposv, matvec
 
 __all__ = ["RiccatiBuffers", "backward_pass"]
 
+# 1/2 as a 0-d array: numpy 2 resolves a Python float operand's type on every call
+# (about 0.3 us a call, the same product to the bit)
+_HALF = np.array(0.5)
+
 
 @dataclasses.dataclass
 class RiccatiBuffers:
@@ -210,5 +214,5 @@ def _recursion(ws, fs, second_order, symmetric: bool) -> int:
         subtract(Qxx, QX, Vt)
         if symmetric:
             add(Vt, Vt.T, Vs)
-            multiply(Vs, 0.5, Vt)
+            multiply(Vs, _HALF, Vt)
     return -1
