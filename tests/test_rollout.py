@@ -353,3 +353,58 @@ def test_impulse_knots_lean_equals_generic(with_gaps):
     assert cost == pytest.approx(problem.calc_diff(fresh, X, U), rel=1e-12)
     for name in ("Fx", "Lx", "Lxx"):
         np.testing.assert_array_equal(getattr(lean.data, name)[a:b], getattr(fresh, name)[a:b], err_msg=name)
+
+
+def test_a_non_finite_state_ends_the_rollout_at_its_segment():
+    # a trial whose state becomes non-finite in the first of two segments: the second is
+    # not rolled out (its rows keep what was there), the forward pass reports the trial
+    # as non-finite, on the lean and on the generic path
+    from pinddp import FDDP
+
+    problem = arm_problem(T=30)
+    m = problem.running_models[0]
+    split = ShootingProblem(problem.x0, [m] * 12 + [ActionModel(m.dynamics, m.costs, m.dt)] * 18,
+                            problem.terminal_model)
+    xs, us = split.initial_guess()
+    T, nu, ndx = split.T, split.nu, split.state.ndx
+    K, k = np.zeros((T, nu, ndx)), np.zeros((T, nu))
+    k[5] = np.inf
+    for lean in (True, False):
+        solver = FDDP(split)
+        r = Rollout(split, solver.data, lean=lean)
+        r.xs_try[:] = 7.0
+        r(xs, us, K, k, 1.0, split.x0)
+        assert not np.isfinite(r.xs_try[12]).all()
+        np.testing.assert_array_equal(r.xs_try[13:], 7.0)
+        solver.rollout = r
+        solver.xs_try, solver.us_try = r.xs_try, r.us_try
+        solver.riccati.K[:], solver.riccati.k[:] = K, k
+        assert solver.forward_pass(xs, us, solver.data.fs, 1.0, True) == np.inf
+
+
+def test_ending_diverging_trials_early_leaves_the_solve_unchanged(monkeypatch):
+    # the anymal jump's line search meets trials that overflow (10 of its 38 forward
+    # passes): ended at the segment where the state stops being finite, they are rejected
+    # as before, and the solve is the same to the bit as with every trial rolled out
+    from pinddp import FDDP
+    from pinddp.bench.gaits import GAIT_TASKS, build
+    from pinddp.solvers import rollout as rollout_module
+
+    task = GAIT_TASKS["anymal_jumping"]
+    problem = build(task, with_croc=False)[0]
+    guess = problem.initial_guess()
+    real, stops = rollout_module._diverged, []
+
+    def counted(x):
+        stops.append(real(x))
+        return stops[-1]
+
+    monkeypatch.setattr(rollout_module, "_diverged", counted)
+    early = FDDP(problem, max_iter=100, th_stop=task.th_stop).solve(*guess)
+    monkeypatch.setattr(rollout_module, "_diverged", lambda x: False)
+    full = FDDP(problem, max_iter=100, th_stop=task.th_stop).solve(*guess)
+    assert sum(stops) > 0
+    assert early.converged and early.iterations == full.iterations and early.cost == full.cost
+    np.testing.assert_array_equal(early.xs, full.xs)
+    np.testing.assert_array_equal(early.us, full.us)
+    assert [h["step"] for h in early.history] == [h["step"] for h in full.history]

@@ -26,9 +26,17 @@ Afterwards each segment's data holds the knots' accelerations, next states and f
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["Rollout"]
+
+
+def _diverged(x) -> bool:
+    """Whether the state x (nx,) has a non-finite entry: x.x first (one BLAS call, which
+    raises no floating-point warning), the entries only when it is not finite."""
+    return not math.isfinite(float(np.dot(x, x))) and not np.isfinite(x).all()
 
 
 class Rollout:
@@ -69,6 +77,10 @@ class Rollout:
             else:
                 lean.run(xs[a:b], us[a:b], K[a:b], k[a:b], alpha, None if gaps is None else gaps[a + 1:b + 1],
                          derivatives)
+            # a non-finite state: the line search rejects the trial (xs_try keeps that state), so
+            # the knots after it are not rolled out (Crocoddyl's forward pass stops there too)
+            if _diverged(xt[b]):
+                break
         return derivatives
 
     def _generic(self, model, a, b, d, xs, us, K, k, alpha, gaps):
