@@ -78,7 +78,8 @@ class Rollout:
                 lean.run(xs[a:b], us[a:b], K[a:b], k[a:b], alpha, None if gaps is None else gaps[a + 1:b + 1],
                          derivatives)
             # a non-finite state: the line search rejects the trial (xs_try keeps that state), so
-            # the knots after it are not rolled out (Crocoddyl's forward pass stops there too)
+            # the knots after it are not rolled out (Crocoddyl's forward pass stops at the first
+            # knot whose next state or cost so far is not finite)
             if _diverged(xt[b]):
                 break
         return derivatives
