@@ -19,7 +19,7 @@ import dataclasses
 import numpy as np
 
 from ..errors import InputError
-from .linalg import cholesky_solve, dposv, matvec
+from .linalg import cholesky_solve, dot, dposv, matvec
 
 __all__ = ["RiccatiBuffers", "backward_pass"]
 
@@ -180,10 +180,11 @@ def _recursion(ws, fs, second_order, symmetric: bool) -> int:
     T, ndx, nu = ws.shape
     x_ = slice(nu, nu + ndx)
     FtV, FtVF, QX, Vs = ws.FtV, ws.FtVF, ws.QX, ws.Vs
-    # np.dot, not np.matmul: for 2-D operands it skips the gufunc machinery (0.25 us less
-    # per call here, three calls per knot); every `out` is C-contiguous, as dot requires,
-    # and passed by position (keyword parsing costs 10-20 ns a call)
-    dot, add, subtract, multiply = np.dot, np.add, np.subtract, np.multiply
+    # dot (np.dot's implementation, pinddp.core.linalg), not np.matmul: for 2-D operands
+    # it skips the gufunc machinery (0.25 us less per call here, three calls per knot);
+    # every `out` is C-contiguous, as dot requires, and passed by position (keyword
+    # parsing costs 10-20 ns a call)
+    add, subtract, multiply = np.add, np.subtract, np.multiply
     for t in range(T - 1, -1, -1):
         Ft, FtT, Qt, Qtop, Qxu, Qxx, Vt, Vn, AX, A, X = ws.knots[t]
         dot(FtT, Vn, FtV)

@@ -13,7 +13,12 @@ try:
 except ImportError:  # pragma: no cover - scipy is optional
     dposv = None
 
-__all__ = ["dposv", "cholesky_solve", "matvec", "vecmat"]
+__all__ = ["dposv", "cholesky_solve", "matvec", "vecmat", "dot"]
+
+# np.dot without its __array_function__ dispatcher (a Python call on every use: 0.81 against
+# 0.56 us for a (12, 36) @ (36,) product, the same result): the per-knot loops call it
+# a few times a knot; any numpy without the attribute keeps np.dot
+dot = getattr(np.dot, "_implementation", np.dot)
 
 
 def matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -28,7 +28,7 @@ from itertools import repeat
 import numpy as np
 import pinocchio as pin
 
-from ..core.linalg import dposv
+from ..core.linalg import dot, dposv
 
 __all__ = ["EulerRollout", "ContactEulerRollout", "accelerations", "BATCH_ABA"]
 
@@ -137,8 +137,8 @@ class EulerRollout:
         pmodel, own, nx, nv, ndx = st.model, self.integ.dyn.pin, st.nx, st.nv, st.ndx
         dx1 = self.dx1
         dx, dxq, dxv = dx1[:ndx], dx1[:nv], dx1[nv:ndx]
-        dot, subtract, update, abad, jac, difference, integrate = (  # np.dot: see backward.py
-            np.dot, np.subtract, pin.updateFramePlacement, pin.computeABADerivatives, pin.getFrameJacobian,
+        subtract, update, abad, jac, difference, integrate = (
+            np.subtract, pin.updateFramePlacement, pin.computeABADerivatives, pin.getFrameJacobian,
             pin.difference, pin.integrate)
         local = pin.ReferenceFrame.LOCAL
         ddq = own.ddq  # a view of Pinocchio's buffer, which each call overwrites in place
@@ -171,8 +171,8 @@ class EulerRollout:
         pmodel, own, nx, nv, ndx = st.model, self.integ.dyn.pin, st.nx, st.nv, st.ndx
         dx1 = self.dx1
         dx, dxq, dxv = dx1[:ndx], dx1[:nv], dx1[nv:ndx]
-        dot, subtract, update, difference, integrate = (
-            np.dot, np.subtract, pin.updateFramePlacement, pin.difference, pin.integrate)
+        subtract, update, difference, integrate = (
+            np.subtract, pin.updateFramePlacement, pin.difference, pin.integrate)
         vec, acc_of = st.vector_space, accelerations
         if BATCH_ABA:
             pool = self.pool
@@ -237,7 +237,7 @@ class ContactEulerRollout:
         st, dyn, data, dt = self.state, self.dynamics, self.integ.dyn, self.dt
         model, nq, nv = st.model, st.nq, st.nv
         dx, dxv, Kdx, dv = self.dx, self.dx[nv:], self.Kdx, self.dv
-        dot, add, subtract, multiply = np.dot, np.add, np.subtract, np.multiply
+        add, subtract, multiply = np.add, np.subtract, np.multiply
         difference, integrate, update, knot = pin.difference, pin.integrate, pin.updateFramePlacement, dyn.knot
         ubar = us + alpha * k
         # zip yields the rows of xs, K, ubar as views made in C (indexing costs more)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ..core.linalg import dot
 from ..validation import as_float
 from .contacts import Contact3D, Contact6D, ContactData, ContactDynamics
 from .dynamics import Actuation
@@ -151,7 +152,7 @@ class ImpulseRollout:
         st, data = self.state, self.integ.dyn
         model, nq, nv, pdata = st.model, st.nq, st.nv, data.pin
         dx, dxv, Kdx = self.dx, self.dx[nv:], self.Kdx
-        dot, add, subtract = np.dot, np.add, np.subtract
+        add, subtract = np.add, np.subtract
         difference, update, knot = pin.difference, pin.updateFramePlacement, self.dynamics.knot
         ubar = us + alpha * k
         for i, (xq, xv, Kt, ub, (q, v, u, xt, xn, xn_q, xn_v, a, frames)) in enumerate(zip(

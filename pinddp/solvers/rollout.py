@@ -30,13 +30,15 @@ import math
 
 import numpy as np
 
+from ..core.linalg import dot
+
 __all__ = ["Rollout"]
 
 
 def _diverged(x) -> bool:
     """Whether the state x (nx,) has a non-finite entry: x.x first (one BLAS call, which
     raises no floating-point warning), the entries only when it is not finite."""
-    return not math.isfinite(float(np.dot(x, x))) and not np.isfinite(x).all()
+    return not math.isfinite(float(dot(x, x))) and not np.isfinite(x).all()
 
 
 class Rollout:
@@ -99,7 +101,7 @@ class Rollout:
         xt, ut = self.xs_try, self.us_try
         vec = st.vector_space
         Kdx = np.empty(K.shape[1])
-        dot, add, subtract, difference_q = np.dot, np.add, np.subtract, st.difference_q
+        add, subtract, difference_q = np.add, np.subtract, st.difference_q
         nq, nv = st.nq, st.nv
         dx = np.empty(st.ndx)
         for t in range(a, b):
