@@ -172,3 +172,18 @@ def test_fd_helper_sanity():
     X = np.tile(problem.x0, (2, 1))
     J = fd_jacobian(lambda x, u: st.diff(X, x) @ A.T, st, X)
     np.testing.assert_allclose(J, np.broadcast_to(A, J.shape), atol=1e-8)
+
+
+def test_the_loops_dot_is_numpys_product_into_out():
+    # pinddp.core.linalg.dot (np.dot without its dispatcher) writes the same bits as
+    # np.dot into a C-contiguous `out`, for the matrix-matrix and matrix-vector shapes of
+    # the per-knot loops
+    from pinddp.core.linalg import dot
+
+    rng = np.random.default_rng(3)
+    for a, b in (((49, 37), (37, 37)), ((12, 36), (36,)), ((37, 12), (12, 37))):
+        A, B = rng.standard_normal(a), rng.standard_normal(b)
+        out, ref = np.empty((a[0],) + b[1:]), np.empty((a[0],) + b[1:])
+        assert dot(A, B, out) is out
+        np.dot(A, B, ref)
+        assert np.array_equal(out, ref)
