@@ -6,7 +6,7 @@ The robot (example-robot-data) stands in its reference posture with every foot o
 bench's gaits in contact (talos_legs: 6D soles; anymal: 3D feet); v and tau are random.
 Prints the installed Pinocchio's version and the median over 5 rounds of each call's time
 [us]: run it under two venvs to compare two Pinocchio builds (docs/benchmarks.md, eighth
-stop: the bench's pin 4.0.0 against 4.1.0).
+and thirteenth stops: the bench's pin 4.0.0 against 4.1.0).
 """
 from __future__ import annotations
 
@@ -53,6 +53,8 @@ def main(argv=None) -> None:
         cds.append(cm.createData())
     pin.initConstraintDynamics(model, data, cms, cds)
     prox = pin.ProximalSettings(1e-12, 0.0, 1)
+    pool = pin.ModelPool(model, 1)
+    Q, V, TAU, A = q[:, None].copy(), v[:, None].copy(), tau[:, None].copy(), np.zeros((model.nv, 1))
     calls = [
         ("constraintDynamics", lambda: pin.constraintDynamics(model, data, q, v, tau, cms, cds, prox)),
         ("computeConstraintDynamicsDerivatives", lambda: pin.computeConstraintDynamicsDerivatives(model, data, cms, cds, prox)),
@@ -66,6 +68,10 @@ def main(argv=None) -> None:
         ("rnea", lambda: pin.rnea(model, data, q, v, tau)),
         ("crba", lambda: pin.crba(model, data, q)),
         ("nonLinearEffects", lambda: pin.nonLinearEffects(model, data, q, v)),
+        # what pin 4.0.0's bindings add to each call of the algorithms above them in this
+        # list: their mimic-joint check copies the whole model first (4.1.0 reads it in place)
+        ("pin.Model(model), a copy of the model", lambda: pin.Model(model)),
+        ("abaInParallel, one knot (no such check)", lambda: pin.abaInParallel(1, pool, Q, V, TAU, A)),
     ]
     print(f"pinocchio {pin.__version__}, {a.robot} ({len(feet)} contacts), us per call:")
     for name, f in calls:
