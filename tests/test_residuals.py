@@ -97,3 +97,34 @@ def test_residual_input_errors():
         FrameRotationResidual(st, 7, 3, rotation=2 * np.eye(3))
     with pytest.raises(InputError, match="out of range"):
         FramePlacementResidual(st, 7, 10_000)
+
+
+def test_the_state_residual_reuses_r_only_at_the_same_state_and_reference():
+    # calc_diff keeps the r its last calc left when X and the reference are the same to
+    # the bit (the solver linearizes the trial it has just evaluated); any other X, or the
+    # reference changed in place, gives r afresh: compared with a data that never held one
+    from _core_helpers import humanoid_model
+    from pinddp import StateResidual
+
+    st = StateMultibody(humanoid_model())
+    rng = np.random.default_rng(5)
+    X0, X1 = random_states(st, N, rng), random_states(st, N, rng)
+    res = StateResidual(st, st.nv, st.rand(rng))
+
+    def fresh(X):
+        d = res.create_data(N)
+        res.calc_diff(d, None, X, None)
+        return d.r.copy(), d.Rq.copy()
+
+    d = res.create_data(N)
+    res.calc(d, None, X0, None)
+    res.calc_diff(d, None, X0, None)
+    for a, b in zip((d.r, d.Rq), fresh(X0)):
+        assert np.array_equal(a, b)
+    res.calc_diff(d, None, X1, None)  # another state
+    for a, b in zip((d.r, d.Rq), fresh(X1)):
+        assert np.array_equal(a, b)
+    res.reference[:st.nq] = st.rand(rng)[:st.nq]  # the reference changed in place
+    res.calc_diff(d, None, X1, None)
+    for a, b in zip((d.r, d.Rq), fresh(X1)):
+        assert np.array_equal(a, b)

@@ -243,6 +243,7 @@ class StateResidual(Residual):
         nv = self.nv
         data.Rq[:, :nv, :] = np.eye(nv)  # fixed parts of the Jacobian
         data.Rv[:, nv:, :] = np.eye(nv)
+        data.at = None  # the bytes of (X, reference) that r holds
         return data
 
     def calc(self, data, kin, X, U):
@@ -250,9 +251,14 @@ class StateResidual(Residual):
         ref = self.reference
         data.r[:, :nv] = self.state.difference_q(ref[:nq], X[:, :nq])
         np.subtract(X[:, nq:], ref[nq:], out=data.r[:, nv:])
+        data.at = X.tobytes() + ref.tobytes()
 
     def calc_diff(self, data, kin, X, U):
-        self.calc(data, kin, X, U)
+        # r as the last calc left it when that was at the same X and reference (the
+        # solver linearizes the trial whose costs it has just evaluated): a floating base's
+        # q (-) q_ref is one Pinocchio call a knot, some 50 us on the talos jump's 26 knots
+        if data.at != X.tobytes() + self.reference.tobytes():
+            self.calc(data, kin, X, U)
         c = self.state.lie_nv
         if c:  # d(q (-) q_ref)/dq on its first c entries, the identity elsewhere (create_data)
             model, nq = self.state.lead_model, self.state.lead_nq
