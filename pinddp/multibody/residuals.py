@@ -83,18 +83,22 @@ def knot_reference(reference: np.ndarray, kin, N: int, residual) -> np.ndarray:
     length, or rows beyond the stack; `residual` names the culprit)."""
     if reference.ndim == 1:
         return reference
-    what = f"{residual.kind} residual" + (f" of frame {residual.frame_id}" if hasattr(residual, "frame_id") else "")
     rows = getattr(kin, "rows", None)
     if rows is not None:
         if rows.size and rows.max() >= reference.shape[0]:
-            raise InputError(f"{what}: knot rows up to {rows.max()} but the per-knot reference has "
+            raise InputError(f"{_culprit(residual)}: knot rows up to {rows.max()} but the per-knot reference has "
                              f"{reference.shape[0]} rows")
         reference = reference[rows]
     if reference.shape[0] != N:
-        raise InputError(f"{what}: the per-knot reference has {reference.shape[0]} rows but is evaluated on "
-                         f"{N} knots; a model with per-knot references must be used for exactly that many "
+        raise InputError(f"{_culprit(residual)}: the per-knot reference has {reference.shape[0]} rows but "
+                         f"is evaluated on {N} knots; a model with per-knot references must be used for exactly that many "
                          "consecutive knots (one segment), or its data made with the knots' rows")
     return reference
+
+
+def _culprit(residual) -> str:
+    """The residual's name in a message (made only for one: 3 us a call)."""
+    return f"{residual.kind} residual" + (f" of frame {residual.frame_id}" if hasattr(residual, "frame_id") else "")
 
 
 def _frame_id(state, frame_id) -> int:
