@@ -408,3 +408,23 @@ def test_ending_diverging_trials_early_leaves_the_solve_unchanged(monkeypatch):
     np.testing.assert_array_equal(early.xs, full.xs)
     np.testing.assert_array_equal(early.us, full.us)
     assert [h["step"] for h in early.history] == [h["step"] for h in full.history]
+
+
+def test_an_overflowing_trial_is_rejected_without_warnings():
+    # a huge finite feedforward at the last knot: the final state is finite but past 1e154,
+    # where the divergence check's x.x overflows; the trial's cost is inf (not finite, so
+    # rejected) and numpy warns of nothing
+    import warnings
+
+    from pinddp import FDDP
+
+    problem = arm_problem(T=6)
+    solver = FDDP(problem)
+    xs, us = problem.initial_guess()
+    T, nu, ndx = problem.T, problem.nu, problem.state.ndx
+    solver.riccati.K[:], solver.riccati.k[:] = np.zeros((T, nu, ndx)), np.zeros((T, nu))
+    solver.riccati.k[5] = 1e200
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert solver.forward_pass(xs, us, solver.data.fs, 1.0, True) == np.inf
+    assert np.isfinite(solver.xs_try).all() and np.abs(solver.xs_try[-1]).max() > 1e160

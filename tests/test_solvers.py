@@ -226,6 +226,25 @@ def test_a_non_finite_cross_term_is_reported_as_such():
         assert "non-finite" in r.message
 
 
+@pytest.mark.parametrize("name", ["Lx", "Lxx", "Fx", "Fu", "Lu", "Lxu", "Luu", "fs"])
+def test_the_derivatives_check_sees_one_bad_entry_of_any_array(name):
+    """A single inf or NaN in any derivative stack or the gaps fails the check; finite
+    entries so large that a.a overflows (its first test) do not."""
+    from pinddp.solvers.base import _finite_derivatives
+    problem = arm_problem(T=10)
+    data = problem.create_data()
+    problem.calc_diff(data, *problem.initial_guess())
+    assert _finite_derivatives(data)
+    a = getattr(data, name)
+    flat = a.reshape(-1)
+    i = flat.size // 2
+    for value, finite in ((1e200, True), (-1e300, True), (np.inf, False), (-np.inf, False), (np.nan, False)):
+        old = flat[i]
+        flat[i] = value
+        assert _finite_derivatives(data) is finite, (name, value)
+        flat[i] = old
+
+
 def test_the_loop_parts_compose():
     """`solve` is `start`, then per iteration `compute_direction`, `try_step`,
     `update_regularization`, `record`, `stopping_criteria`, then `finish`: a loop written

@@ -34,7 +34,7 @@ from typing import Callable
 import numpy as np
 
 from ..core.backward import RiccatiBuffers, backward_pass
-from ..core.linalg import matvec
+from ..core.linalg import dot, matvec
 from ..errors import InputError, SolverError, closest, names_list
 from ..validation import as_float, as_int
 from .result import SolverResult
@@ -429,12 +429,12 @@ class ShootingSolver:
         problem, st, R = self.problem, self.problem.state, self.riccati
         close = feasible or alpha == 1.0 or not self.gaps
         x0 = problem.x0 if close else st.integrate(xs[0], alpha * fs[0])
-        self.trial_derivatives = self.rollout(xs, us, R.K, R.k, alpha, x0,
-                                              None if close else (alpha - 1.0) * fs, derivatives)
         xt, ut = self.xs_try, self.us_try
-        if not (np.isfinite(xt).all() and np.isfinite(ut).all()):
-            return np.inf
         with np.errstate(over="ignore", invalid="ignore"):  # a diverging trial: rejected by its cost
+            self.trial_derivatives = self.rollout(xs, us, R.K, R.k, alpha, x0,
+                                                  None if close else (alpha - 1.0) * fs, derivatives)
+            if not (np.isfinite(xt).all() and np.isfinite(ut).all()):
+                return np.inf
             if self.trial_derivatives:  # the whole linearization at the trial: nothing left if it
                 self.stale = True  # is accepted (most are); the iterate's is then overwritten
                 cost = problem.calc_diff(self.data, xt, ut, dynamics_ready=True, gaps=False)
@@ -493,8 +493,8 @@ class ShootingSolver:
 
 
 def _finite_derivatives(data) -> bool:
-    """Whether every derivative and gap is finite, by their sum (inf or NaN anywhere makes it
-    so; finite entries only past 1e308, unusable anyway): one pass per array, no temporaries."""
+    """Whether every derivative and gap is finite: a.a per array (one BLAS call, half the time
+    of a sum), its entries only when that is not (a.a overflows past 1e154: no warning then)."""
+    arrays = (data.Lx, data.Lxx, data.Fx, data.Fu, data.Lu, data.Lxu, data.Luu, data.fs)
     with np.errstate(over="ignore", invalid="ignore"):
-        arrays = (data.Lx, data.Lxx, data.Fx, data.Fu, data.Lu, data.Lxu, data.Luu, data.fs)
-        return math.isfinite(sum(float(np.add.reduce(a, axis=None)) for a in arrays))
+        return all(math.isfinite(float(dot(f, f))) or np.isfinite(f).all() for f in (a.reshape(-1) for a in arrays))

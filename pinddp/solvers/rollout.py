@@ -36,8 +36,9 @@ __all__ = ["Rollout"]
 
 
 def _diverged(x) -> bool:
-    """Whether the state x (nx,) has a non-finite entry: x.x first (one BLAS call, which
-    raises no floating-point warning), the entries only when it is not finite."""
+    """Whether the state x (nx,) has a non-finite entry: x.x first (one BLAS call), the
+    entries only when it is not finite (it overflows past 1e154, with numpy's floating-point
+    warning unless the caller silences it, as the solvers' forward pass does)."""
     return not math.isfinite(float(dot(x, x))) and not np.isfinite(x).all()
 
 
