@@ -237,6 +237,7 @@ def test_the_derivatives_check_sees_one_bad_entry_of_any_array(name):
     assert _finite_derivatives(data)
     a = getattr(data, name)
     flat = a.reshape(-1)
+    assert np.shares_memory(flat, a)  # (a view: the entries set below are the data's)
     i = flat.size // 2
     for value, finite in ((1e200, True), (-1e300, True), (np.inf, False), (-np.inf, False), (np.nan, False)):
         old = flat[i]
