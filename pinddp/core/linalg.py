@@ -6,6 +6,8 @@ scipy is optional (the `fast` extra): without it `dposv` is None and callers tak
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 try:
@@ -13,13 +15,21 @@ try:
 except ImportError:  # pragma: no cover - scipy is optional
     dposv = None
 
-__all__ = ["dposv", "cholesky_solve", "matvec", "vecmat", "dot"]
+__all__ = ["dposv", "cholesky_solve", "matvec", "vecmat", "dot", "all_finite"]
 
 # np.dot without its __array_function__ dispatcher (a Python call on every use: 0.81 against
 # 0.56 us for a (12, 36) @ (36,) product, the same result): the per-knot loops call it
 # a few times a knot; any numpy without the attribute keeps np.dot
 dot = getattr(np.dot, "_implementation", np.dot)
 
+
+
+def all_finite(a: np.ndarray) -> bool:
+    """Whether every entry of a is finite: a.a first (one BLAS call, about half the time of a
+    sum), the entries only when that is not finite. a.a overflows past 1e154, with numpy's
+    floating-point warning unless the caller silences it (np.errstate)."""
+    flat = a.reshape(-1)
+    return math.isfinite(float(dot(flat, flat))) or bool(np.isfinite(flat).all())
 
 def matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
     """M[t] @ v[t] of stacks M (N, m, n), v (N, n): (N, m), one batched matmul (einsum's

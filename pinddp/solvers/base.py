@@ -26,7 +26,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
-import math
 import threading
 import time
 from typing import Callable
@@ -34,7 +33,7 @@ from typing import Callable
 import numpy as np
 
 from ..core.backward import RiccatiBuffers, backward_pass
-from ..core.linalg import dot, matvec
+from ..core.linalg import all_finite, matvec
 from ..errors import InputError, SolverError, closest, names_list
 from ..validation import as_float, as_int
 from .result import SolverResult
@@ -493,8 +492,7 @@ class ShootingSolver:
 
 
 def _finite_derivatives(data) -> bool:
-    """Whether every derivative and gap is finite: a.a per array (one BLAS call, half the time
-    of a sum), its entries only when that is not (a.a overflows past 1e154: no warning then)."""
+    """Whether every derivative and gap is finite (`all_finite` per array)."""
     arrays = (data.Lx, data.Lxx, data.Fx, data.Fu, data.Lu, data.Lxu, data.Luu, data.fs)
     with np.errstate(over="ignore", invalid="ignore"):
-        return all(math.isfinite(float(dot(f, f))) or np.isfinite(f).all() for f in (a.reshape(-1) for a in arrays))
+        return all(all_finite(a) for a in arrays)

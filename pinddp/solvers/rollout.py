@@ -26,20 +26,17 @@ Afterwards each segment's data holds the knots' accelerations, next states and f
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from ..core.linalg import dot
+from ..core.linalg import all_finite, dot
 
 __all__ = ["Rollout"]
 
 
 def _diverged(x) -> bool:
-    """Whether the state x (nx,) has a non-finite entry: x.x first (one BLAS call), the
-    entries only when it is not finite (it overflows past 1e154, with numpy's floating-point
-    warning unless the caller silences it, as the solvers' forward pass does)."""
-    return not math.isfinite(float(dot(x, x))) and not np.isfinite(x).all()
+    """Whether the state x (nx,) has a non-finite entry (`all_finite`: the solvers' forward
+    pass silences its overflow warning)."""
+    return not all_finite(x)
 
 
 class Rollout:
