@@ -23,13 +23,13 @@ __all__ = ["dposv", "cholesky_solve", "matvec", "vecmat", "dot", "all_finite"]
 dot = getattr(np.dot, "_implementation", np.dot)
 
 
-
 def all_finite(a: np.ndarray) -> bool:
     """Whether every entry of a is finite: a.a first (one BLAS call, about half the time of a
     sum), the entries only when that is not finite. a.a overflows past 1e154, with numpy's
     floating-point warning unless the caller silences it (np.errstate)."""
     flat = a.reshape(-1)
     return math.isfinite(float(dot(flat, flat))) or bool(np.isfinite(flat).all())
+
 
 def matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
     """M[t] @ v[t] of stacks M (N, m, n), v (N, n): (N, m), one batched matmul (einsum's
